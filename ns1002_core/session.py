@@ -1,0 +1,316 @@
+"""Session files: one HDF5 file per session, readable with plain h5py.
+
+The layout is documented in ``docs/session-format.md``. In short::
+
+    /                     attrs: format="ns1002-session", schema_version
+    /session              attrs: name, created, operator, crs, start_enu_m, spec, versions
+    /raw/<instrument>/    bytes (uint8), chunk_t_s (float64, s), chunk_end (int64)
+                          attrs: plugin, serial settings, mounting, options
+    /streams/<instrument>/<stream>/<column>   decoded records, attrs unit
+    /calibration/<name>/  values with units
+    /tracks/<name>/       Track (t_s, enu_m, cov_enu_m2, ...)
+    /fused/<name>/        filtered/, smoothed/, extras/
+    /truth/               simulated sessions only; processing never reads it
+
+All times are seconds on the session clock (the host monotonic clock of ``chunk_t_s``).
+Derived groups are replaced on every run; ``/raw`` is never touched by processing.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ns1002_core.errors import SessionError
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+FORMAT = "ns1002-session"
+DERIVED = ("streams", "calibration", "tracks", "fused", "events")
+RAW_CHUNK = 1 << 16
+
+
+def _h5py():
+    import h5py  # heavy: imported only when a session is opened
+
+    return h5py
+
+
+def _jsonable(value: Any) -> Any:
+    import attrs
+
+    if attrs.has(type(value)):
+        return attrs.asdict(value)
+    return value
+
+
+class RawWriter:
+    """Appends received chunks to ``/raw/<instrument>``; safe to use while the file grows."""
+
+    def __init__(self, group):
+        self.group = group
+        self._bytes = group["bytes"]
+        self._t = group["chunk_t_s"]
+        self._end = group["chunk_end"]
+        self.n_bytes = int(self._bytes.shape[0])
+        self.n_chunks = int(self._t.shape[0])
+
+    def append(self, data: bytes, t_s: float) -> None:
+        """One chunk received at host time ``t_s`` (session clock, s)."""
+        if not data:
+            return
+        n = len(data)
+        self._bytes.resize((self.n_bytes + n,))
+        self._bytes[self.n_bytes:] = np.frombuffer(data, dtype=np.uint8)
+        self.n_bytes += n
+        self._t.resize((self.n_chunks + 1,))
+        self._end.resize((self.n_chunks + 1,))
+        self._t[self.n_chunks] = t_s
+        self._end[self.n_chunks] = self.n_bytes
+        self.n_chunks += 1
+
+    def append_many(self, data: bytes, chunk_t_s: np.ndarray, chunk_end: np.ndarray) -> None:
+        """Many chunks at once: ``chunk_end`` are offsets into ``data`` (as in the file)."""
+        chunk_end = np.asarray(chunk_end, dtype=np.int64)
+        n = len(data)
+        self._bytes.resize((self.n_bytes + n,))
+        self._bytes[self.n_bytes:] = np.frombuffer(data, dtype=np.uint8)
+        k = len(chunk_end)
+        self._t.resize((self.n_chunks + k,))
+        self._end.resize((self.n_chunks + k,))
+        self._t[self.n_chunks:] = chunk_t_s
+        self._end[self.n_chunks:] = chunk_end + self.n_bytes
+        self.n_bytes += n
+        self.n_chunks += k
+
+    def flush(self) -> None:
+        for ds in (self._bytes, self._t, self._end):
+            ds.flush()
+
+
+class Session:
+    """An open session file. Use as a context manager; see the module docstring."""
+
+    def __init__(self, h5file, path: Path):
+        self.h5 = h5file
+        self.path = path
+
+    # --- opening --------------------------------------------------------------------------
+    @classmethod
+    def create(cls, path: str | Path, *, name: str = "", operator: str = "",
+               crs: str = "local", start_enu_m=(0.0, 0.0, 0.0), spec_text: str = "",
+               overwrite: bool = False, extra: Mapping[str, Any] | None = None) -> Session:
+        """A new session file. Refuses to overwrite unless told to."""
+        h5py = _h5py()
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise SessionError(f"{path}: exists already; choose another name or pass "
+                               f"overwrite (CLI: --force)")
+        try:
+            f = h5py.File(path, "w", libver="latest")
+        except OSError as exc:
+            raise SessionError(f"{path}: cannot create the session file ({exc}); check that "
+                               f"the folder exists and is writable") from None
+        from ns1002_core import __version__
+
+        f.attrs["format"] = FORMAT
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        s = f.create_group("session")
+        s.attrs.update({
+            "name": name or path.stem, "operator": operator, "crs": crs,
+            "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "start_enu_m": np.asarray(start_enu_m, dtype=float), "spec": spec_text,
+            "ns1002_version": __version__, "plugin_versions": "{}"})
+        for k, v in (extra or {}).items():
+            s.attrs[k] = v
+        f.create_group("raw")
+        return cls(f, path)
+
+    @classmethod
+    def open(cls, path: str | Path, mode: str = "r", *, swmr: bool = False) -> Session:
+        """Open an existing session (``mode`` "r" or "a"). A file with only ``/raw`` (and
+        optionally ``/session``) written by any tool is accepted."""
+        h5py = _h5py()
+        path = Path(path)
+        if not path.exists():
+            raise SessionError(f"{path}: no such session file; check the path or create one "
+                               f"with `ns1002 simulate` or `ns1002 record`")
+        try:
+            f = h5py.File(path, mode, swmr=swmr) if mode == "r" else h5py.File(path, mode)
+        except OSError as exc:
+            raise SessionError(f"{path}: not a readable HDF5 session ({exc}); if a recording "
+                               f"was killed, try `h5clear -s {path}` and open it again") from None
+        version = f.attrs.get("schema_version")
+        if version is not None and int(version) > SCHEMA_VERSION:
+            f.close()
+            raise SessionError(f"{path}: schema_version {int(version)} is newer than this "
+                               f"ns1002 reads ({SCHEMA_VERSION}); upgrade ns1002")
+        if "raw" not in f and "streams" not in f and "tracks" not in f:
+            f.close()
+            raise SessionError(f"{path}: has no /raw group, so it is not a session; see "
+                               f"docs/session-format.md for the layout")
+        return cls(f, path)
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.h5.id.valid:
+            self.h5.close()
+
+    def flush(self) -> None:
+        self.h5.flush()
+
+    def start_swmr(self) -> None:
+        """Let readers open the file while it grows (no new groups can be made after)."""
+        self.h5.swmr_mode = True
+
+    # --- metadata -------------------------------------------------------------------------
+    @property
+    def attrs(self) -> dict[str, Any]:
+        if "session" not in self.h5:
+            return {}
+        return {k: (v.decode() if isinstance(v, bytes) else v)
+                for k, v in self.h5["session"].attrs.items()}
+
+    def set_session_attrs(self, **values: Any) -> None:
+        g = self.h5.require_group("session")
+        for k, v in values.items():
+            g.attrs[k] = json.dumps(v) if isinstance(v, dict) else v
+
+    # --- raw ------------------------------------------------------------------------------
+    def add_raw(self, instrument: str, *, plugin: str, serial: Any = None,
+                mounting: Any = None, options: Any = None, port: str = "") -> RawWriter:
+        """Create (or reopen, to append) ``/raw/<instrument>``."""
+        raw = self.h5.require_group("raw")
+        if instrument in raw:
+            return RawWriter(raw[instrument])
+        g = raw.create_group(instrument)
+        g.create_dataset("bytes", shape=(0,), maxshape=(None,), dtype=np.uint8,
+                         chunks=(RAW_CHUNK,))
+        g.create_dataset("chunk_t_s", shape=(0,), maxshape=(None,), dtype=np.float64,
+                         chunks=(4096,)).attrs["unit"] = "s"
+        g.create_dataset("chunk_end", shape=(0,), maxshape=(None,), dtype=np.int64,
+                         chunks=(4096,)).attrs["unit"] = "byte"
+        g["bytes"].attrs["unit"] = "byte"
+        g.attrs["plugin"] = plugin
+        g.attrs["port"] = port
+        if serial is not None:
+            for k, v in _jsonable(serial).items():
+                g.attrs[f"serial_{k}"] = v
+        if mounting is not None:
+            m = _jsonable(mounting)
+            g.attrs["mounting_rotation_rad"] = np.asarray(m["rotation_rad"], float)
+            g.attrs["mounting_lever_arm_m"] = np.asarray(m["lever_arm_m"], float)
+        g.attrs["options"] = json.dumps(_jsonable(options) or {}, default=str)
+        return RawWriter(g)
+
+    def raw_instruments(self) -> list[str]:
+        return list(self.h5["raw"]) if "raw" in self.h5 else []
+
+    def raw(self, instrument: str) -> tuple[bytes, np.ndarray, np.ndarray, dict[str, Any]]:
+        """``(bytes, chunk_t_s, chunk_end, attrs)`` of one instrument."""
+        try:
+            g = self.h5["raw"][instrument]
+            data = g["bytes"][()].tobytes()
+            t = g["chunk_t_s"][()]
+            end = g["chunk_end"][()]
+        except KeyError as exc:
+            raise SessionError(f"{self.path}: /raw/{instrument} lacks {exc}; a raw group needs "
+                               f"bytes, chunk_t_s and chunk_end (docs/session-format.md)") from None
+        if len(t) != len(end) or (len(end) and end[-1] > len(data)):
+            # a killed recorder may leave the index ahead of or behind the bytes: keep what
+            # is consistent
+            n = min(len(t), len(end))
+            t, end = t[:n], end[:n]
+            keep = end <= len(data)
+            t, end = t[keep], end[keep]
+            log.warning("%s: /raw/%s index was inconsistent (killed recording?); using the "
+                        "%d complete chunks", self.path, instrument, len(end))
+        return data, t, end, dict(g.attrs)
+
+    # --- derived --------------------------------------------------------------------------
+    def clear_derived(self) -> None:
+        """Remove every derived group (a re-run starts from /raw)."""
+        for name in DERIVED:
+            if name in self.h5:
+                del self.h5[name]
+
+    def _fresh(self, path: str):
+        if path in self.h5:
+            del self.h5[path]
+        return self.h5.require_group(path)
+
+    def write_stream(self, instrument: str, spec, records: Mapping[str, np.ndarray],
+                     counters: Mapping[str, Any] | None = None) -> None:
+        g = self._fresh(f"streams/{instrument}/{spec.name}")
+        units = {c.name: c.unit for c in spec.all_columns}
+        units.update(t_s="s", t_rx_s="s")
+        for col, values in records.items():
+            ds = g.create_dataset(col, data=values,
+                                  compression="gzip" if values.size > 4096 else None)
+            ds.attrs["unit"] = units.get(col, "")
+        g.attrs.update({"kind": spec.kind, "doc": spec.doc, "frame": spec.frame,
+                        "signs": spec.signs, "n": len(next(iter(records.values()), []))})
+        for k, v in spec.attrs.items():
+            g.attrs[k] = v
+        if counters is not None:
+            g.parent.attrs["counters"] = json.dumps(dict(counters))
+
+    def streams(self) -> Iterator[tuple[str, str]]:
+        if "streams" in self.h5:
+            for inst, g in self.h5["streams"].items():
+                for name in g:
+                    yield inst, name
+
+    def read_stream(self, instrument: str, stream: str) -> tuple[dict[str, np.ndarray], dict]:
+        g = self.h5["streams"][instrument][stream]
+        return {k: v[()] for k, v in g.items()}, dict(g.attrs)
+
+    def write_track(self, name: str, track) -> None:
+        track.to_h5(self._fresh(f"tracks/{name}"))
+
+    def read_track(self, name: str):
+        from ns1002_core.track import Track
+
+        return Track.from_h5(self.h5["tracks"][name])
+
+    def write_fused(self, name: str, result) -> None:
+        result.to_h5(self._fresh(f"fused/{name}"))
+
+    def read_fused(self, name: str):
+        from ns1002_core.track import FusedResult
+
+        return FusedResult.from_h5(self.h5["fused"][name])
+
+    def tracks(self) -> list[str]:
+        return list(self.h5["tracks"]) if "tracks" in self.h5 else []
+
+    def fused(self) -> list[str]:
+        return list(self.h5["fused"]) if "fused" in self.h5 else []
+
+    def write_calibration(self, name: str, result) -> None:
+        g = self._fresh(f"calibration/{name}")
+        for key, (value, unit) in result.values.items():
+            g.create_dataset(key, data=np.asarray(value)).attrs["unit"] = unit
+        g.attrs["facts"] = json.dumps(result.attrs, default=str)
+
+    def read_calibration(self, name: str):
+        from ns1002_core.interfaces import CalibrationResult
+
+        g = self.h5["calibration"][name]
+        values = {k: (v[()], str(v.attrs.get("unit", ""))) for k, v in g.items()}
+        return CalibrationResult(values, json.loads(g.attrs.get("facts", "{}")))
+
+    def calibrations(self) -> list[str]:
+        return list(self.h5["calibration"]) if "calibration" in self.h5 else []

@@ -1,0 +1,433 @@
+"""Pipeline specs: a TOML file that wires a run, validated with every problem reported at once.
+
+Layout (see ``docs/pipeline-spec.md`` and ``examples/``)::
+
+    version = 1
+    [session]          name, input (a session file), operator, live
+    [site]             crs, start_e_m, start_n_m, start_u_m, latitude_deg, height_m, ...
+    [instruments.X]    plugin, port, serial = {...}, mounting = {...}, options = {...}
+    [calibration.X]    plugin, inputs, session, window_s, options
+    [sources.X]        plugin, inputs, calibration, options
+    [filters.X]        plugin, inputs, calibration, options
+    [presenters.X]     plugin, inputs, options
+
+An input is ``"instrument.stream"`` (a decoded stream) or the name of a source or filter (its
+track). Problems are :class:`~ns1002_core.errors.Problem` objects:
+``file:line: key.path: what is wrong; how to fix it``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import attrs
+
+from ns1002_core.errors import PluginError, Problem, SpecError
+from ns1002_core.interfaces import Mounting, SerialSettings, Site, Slot
+from ns1002_core.options import build_options, closest, option
+from ns1002_core.registry import Registry, default_registry
+
+SPEC_VERSION = 1
+
+# section -> plugin kind
+SECTIONS = {"instruments": "instruments", "calibration": "calibration",
+            "sources": "positioning", "filters": "filters", "presenters": "presenters"}
+TOP_KEYS = ("version", "session", "site", *SECTIONS)
+ENTRY_KEYS = {
+    "instruments": ("plugin", "port", "serial", "mounting", "options", "description"),
+    "calibration": ("plugin", "inputs", "session", "window_s", "options", "description"),
+    "sources": ("plugin", "inputs", "calibration", "options", "description"),
+    "filters": ("plugin", "inputs", "calibration", "options", "description"),
+    "presenters": ("plugin", "inputs", "options", "description"),
+}
+
+
+@attrs.frozen
+class SessionSection:
+    name: str = option("", doc="Session name")
+    input: str = option("", doc="Session file to process (relative to the spec file)")
+    operator: str = option("", doc="Who recorded it")
+    live: bool = option(False, doc="Record/process from the instruments' ports")
+
+
+@attrs.frozen
+class SiteSection:
+    crs: str = option("local", doc="CRS of all E/N/U output, e.g. EPSG:25832, or 'local'")
+    start_e_m: float = option(0.0, unit="m", doc="Start point easting (manhole centre)")
+    start_n_m: float = option(0.0, unit="m", doc="Start point northing")
+    start_u_m: float = option(0.0, unit="m", doc="Start point height")
+    latitude_deg: float | None = option(None, unit="deg",
+                                        doc="Latitude, for normal gravity (from crs if unset)")
+    height_m: float = option(0.0, unit="m", doc="Ellipsoidal height, for normal gravity")
+    start_heading_deg: float | None = option(None, unit="deg",
+                                             doc="Known start heading (grid), if any")
+
+
+@attrs.frozen
+class MountingSection:
+    rotation_deg: tuple[float, float, float] = option(
+        (0.0, 0.0, 0.0), unit="deg", doc="Sensor-to-body roll, pitch, yaw (Z-Y-X)")
+    lever_arm_m: tuple[float, float, float] = option(
+        (0.0, 0.0, 0.0), unit="m", doc="Body-frame offset from the body origin to the sensor")
+
+    def mounting(self) -> Mounting:
+        return Mounting(tuple(math.radians(a) for a in self.rotation_deg), self.lever_arm_m)
+
+
+@attrs.frozen
+class InstrumentEntry:
+    name: str
+    plugin: str
+    cls: type
+    options: Any
+    port: str
+    serial: SerialSettings
+    mounting: Mounting
+
+    def create(self):
+        return self.cls(self.options)
+
+
+@attrs.frozen
+class StepEntry:
+    """A calibration, source, filter or presenter of a spec."""
+
+    section: str
+    name: str
+    plugin: str
+    cls: type
+    options: Any
+    inputs: tuple[str, ...]
+    calibration: tuple[str, ...] = ()
+    session: str = ""
+    window_s: tuple[float, float] | None = None
+
+    def create(self):
+        return self.cls(self.options)
+
+
+@attrs.frozen(eq=False)
+class Spec:
+    path: Path
+    text: str
+    version: int
+    session: SessionSection
+    site: Site
+    instruments: dict[str, InstrumentEntry]
+    calibration: dict[str, StepEntry]
+    sources: dict[str, StepEntry]
+    filters: dict[str, StepEntry]
+    presenters: dict[str, StepEntry]
+    order: tuple[str, ...]  # sources and filters, dependencies first
+
+    def input_path(self) -> Path | None:
+        if not self.session.input:
+            return None
+        p = Path(self.session.input)
+        return p if p.is_absolute() else self.path.parent / p
+
+
+# --- locating keys in the text -----------------------------------------------------------
+
+_HEADER = re.compile(r"^\s*\[\s*([^\]]+?)\s*\]")
+_KEY = re.compile(r'^\s*([A-Za-z0-9_\-."]+?)\s*=')
+_INLINE_KEY = re.compile(r'[{,]\s*([A-Za-z0-9_\-"]+)\s*=')
+
+
+def _split_key(key: str) -> list[str]:
+    return [p.strip().strip('"') for p in key.split(".")]
+
+
+def key_lines(text: str) -> dict[str, int]:
+    """Map dotted key paths to the 1-based line where they are written (tables too)."""
+    lines: dict[str, int] = {}
+    table: list[str] = []
+    for n, line in enumerate(text.splitlines(), 1):
+        stripped = line.split("#", 1)[0] if '"' not in line else line
+        if m := _HEADER.match(stripped):
+            table = _split_key(m.group(1))
+            for i in range(1, len(table) + 1):
+                lines.setdefault(".".join(table[:i]), n)
+            continue
+        if m := _KEY.match(stripped):
+            path = table + _split_key(m.group(1))
+            for i in range(len(table) + 1, len(path) + 1):
+                lines.setdefault(".".join(path[:i]), n)
+            rest = stripped[m.end():]
+            if "{" in rest:
+                # keys of an inline table on the same line, one nesting level
+                for km in _INLINE_KEY.finditer(rest):
+                    lines.setdefault(".".join([*path, km.group(1).strip('"')]), n)
+    return lines
+
+
+class _Collector:
+    def __init__(self, path: Path, text: str):
+        self.file = str(path)
+        self.lines = key_lines(text)
+        self.problems: list[Problem] = []
+
+    def line(self, key: str) -> int:
+        parts = key.split(".")
+        while parts:
+            if (k := ".".join(parts)) in self.lines:
+                return self.lines[k]
+            parts.pop()
+        return 1
+
+    def add(self, key: str, message: str, fix: str = "") -> None:
+        self.problems.append(Problem(self.file, self.line(key), key, message, fix))
+
+
+# --- loading ----------------------------------------------------------------------------
+
+def _options(c: _Collector, cls, values, key):
+    if values is not None and not isinstance(values, Mapping):
+        c.add(key, f"must be a table, got {values!r}", f"write `{key.rsplit('.', 1)[-1]} = {{ ... }}`")
+        return None
+    obj, problems = build_options(cls, values, key)
+    for p in problems:
+        c.add(p.key, p.message, p.fix)
+    return obj
+
+
+def _str_list(c: _Collector, value, key) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    if isinstance(value, str):
+        return (value,)
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        c.add(key, f"must be a list of names, got {value!r}", 'write e.g. `inputs = ["imu.inertial"]`')
+        return ()
+    return tuple(value)
+
+
+def load_spec(path: str | Path, registry: Registry | None = None) -> Spec:
+    """Load and validate a spec; raises :class:`SpecError` listing every problem."""
+    spec, problems = check_spec(path, registry)
+    if problems:
+        raise SpecError(problems)
+    return spec
+
+
+def check_spec(path: str | Path, registry: Registry | None = None
+               ) -> tuple[Spec | None, list[Problem]]:
+    """Validate a spec file: ``(spec or None, every problem found)``."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        return None, [Problem(str(path), 0, "(file)", f"cannot read the spec: {exc.strerror}",
+                              "check the path")]
+    return check_spec_text(text, path, registry)
+
+
+def check_spec_text(text: str, path: Path, registry: Registry | None = None
+                    ) -> tuple[Spec | None, list[Problem]]:
+    registry = registry or default_registry()
+    c = _Collector(path, text)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        return None, [Problem(str(path), int(m.group(1)) if m else 1, "(syntax)",
+                              f"not valid TOML: {exc}", "fix the syntax at that line")]
+
+    version = doc.get("version")
+    if version is None:
+        c.add("version", "missing", f"add `version = {SPEC_VERSION}` at the top")
+    elif version != SPEC_VERSION:
+        c.add("version", f"unsupported spec version {version!r}",
+              f"this ns1002 reads version {SPEC_VERSION}; convert the spec or upgrade ns1002")
+    for k in doc:
+        if k not in TOP_KEYS:
+            c.add(k, "unknown top-level key", closest(k, TOP_KEYS))
+
+    session = _options(c, SessionSection, doc.get("session"), "session")
+    site_sec = _options(c, SiteSection, doc.get("site"), "site")
+
+    entries: dict[str, dict[str, Any]] = {}
+    for section, kind in SECTIONS.items():
+        entries[section] = {}
+        table = doc.get(section, {})
+        if not isinstance(table, Mapping):
+            c.add(section, "must be a table of named entries",
+                  f"write `[{section}.NAME]` tables")
+            continue
+        for name, entry in table.items():
+            key = f"{section}.{name}"
+            if not isinstance(entry, Mapping):
+                c.add(key, "must be a table", f"write `[{key}]` with `plugin = ...`")
+                continue
+            for k in entry:
+                if k not in ENTRY_KEYS[section]:
+                    c.add(f"{key}.{k}", f"unknown key in a {section} entry",
+                          closest(k, ENTRY_KEYS[section]))
+            plugin = entry.get("plugin")
+            if not isinstance(plugin, str) or not plugin:
+                c.add(key, "missing `plugin`",
+                      f"add `plugin = \"...\"`; installed {kind}: "
+                      f"{', '.join(registry.names(kind)) or '(none)'}")
+                continue
+            try:
+                cls = registry.get(kind, plugin)
+            except PluginError as exc:
+                c.add(f"{key}.plugin", str(exc), f"installed {kind}: "
+                      f"{', '.join(registry.names(kind)) or '(none)'}")
+                continue
+            entries[section][name] = (cls, entry)
+
+    # names must be unique across sources and filters (they name tracks)
+    for name in set(entries["sources"]) & set(entries["filters"]):
+        c.add(f"filters.{name}", "a source has the same name", "rename one of them")
+
+    instruments: dict[str, InstrumentEntry] = {}
+    for name, (cls, entry) in entries["instruments"].items():
+        key = f"instruments.{name}"
+        opts = _options(c, cls.Options, entry.get("options"), f"{key}.options")
+        serial_values = attrs.asdict(cls.serial) | dict(entry.get("serial") or {})
+        serial = _options(c, SerialSettings, serial_values, f"{key}.serial")
+        mnt = _options(c, MountingSection, entry.get("mounting"), f"{key}.mounting")
+        port = entry.get("port", "")
+        if not isinstance(port, str):
+            c.add(f"{key}.port", f"must be a device path or pyserial URL, got {port!r}",
+                  'write e.g. `port = "/dev/ttyUSB0"`')
+            port = ""
+        if session is not None and session.live and not port:
+            c.add(key, "a live session needs a port for every instrument",
+                  'add `port = "/dev/ttyUSB0"` (or a pyserial URL such as "socket://host:4001")')
+        if None not in (opts, serial, mnt) or (opts is None and cls.Options is None
+                                               and serial is not None and mnt is not None):
+            instruments[name] = InstrumentEntry(name, cls.name, cls, opts, port, serial,
+                                                mnt.mounting())
+
+    # what each reference resolves to: a stream kind, or "track"
+    kinds: dict[str, str] = {}
+    for name, (cls, _) in entries["instruments"].items():
+        for s in cls.streams:
+            kinds[f"{name}.{s.name}"] = s.kind
+    track_names = set(entries["sources"]) | set(entries["filters"])
+    for name in track_names:
+        kinds[name] = "track"
+
+    steps: dict[str, dict[str, StepEntry]] = {s: {} for s in SECTIONS if s != "instruments"}
+    deps: dict[str, tuple[str, ...]] = {}
+    for section in steps:
+        for name, (cls, entry) in entries[section].items():
+            key = f"{section}.{name}"
+            opts = _options(c, cls.Options, entry.get("options"), f"{key}.options")
+            inputs = _str_list(c, entry.get("inputs"), f"{key}.inputs")
+            if section == "presenters" and "inputs" not in entry:
+                inputs = ()  # a presenter without inputs sees every result
+            else:
+                _check_inputs(c, key, cls.inputs, inputs, kinds, entries["instruments"])
+            if section == "calibration" and any(kinds.get(i) == "track" for i in inputs):
+                c.add(f"{key}.inputs", "calibration takes streams, not tracks",
+                      "give `instrument.stream` names")
+            cal = _str_list(c, entry.get("calibration"), f"{key}.calibration")
+            for cname in cal:
+                if cname not in entries["calibration"]:
+                    c.add(f"{key}.calibration", f"no calibration named {cname!r}",
+                          closest(cname, entries["calibration"]))
+            window = entry.get("window_s")
+            if window is not None and not (
+                    isinstance(window, list) and len(window) == 2
+                    and all(isinstance(v, int | float) for v in window) and window[0] < window[1]):
+                c.add(f"{key}.window_s", f"must be [start_s, end_s] with start < end, got "
+                      f"{window!r}", "write e.g. `window_s = [0, 60]` (session seconds)")
+                window = None
+            csession = entry.get("session", "")
+            if not isinstance(csession, str):
+                c.add(f"{key}.session", "must be a path to a calibration session file",
+                      'write e.g. `session = "calibration.h5"`')
+                csession = ""
+            if opts is not None or cls.Options is None:
+                steps[section][name] = StepEntry(
+                    section, name, cls.name, cls, opts, inputs, cal, csession,
+                    tuple(window) if window else None)
+            if section in ("sources", "filters"):
+                deps[name] = tuple(i for i in inputs if i in track_names)
+
+    order = _toposort(c, deps, {n: s for s in ("sources", "filters") for n in entries[s]})
+
+    site = None
+    if site_sec is not None:
+        lat = site_sec.latitude_deg
+        site = Site(site_sec.crs,
+                    (site_sec.start_e_m, site_sec.start_n_m, site_sec.start_u_m),
+                    None if lat is None else math.radians(lat), site_sec.height_m,
+                    None if site_sec.start_heading_deg is None
+                    else math.radians(site_sec.start_heading_deg))
+        if lat is not None and not -90 <= lat <= 90:
+            c.add("site.latitude_deg", f"must be within -90..90, got {lat}", "give degrees north")
+
+    if c.problems:
+        return None, c.problems
+    spec = Spec(path, text, int(version), session, site, instruments, steps["calibration"],
+                steps["sources"], steps["filters"], steps["presenters"], order)
+    return spec, []
+
+
+def _check_inputs(c: _Collector, key: str, slots: tuple[Slot, ...], inputs: tuple[str, ...],
+                  kinds: dict[str, str], instruments: dict[str, Any]) -> None:
+    counts = {s.name: 0 for s in slots}
+    for ref in inputs:
+        kind = kinds.get(ref)
+        if kind is None:
+            inst, _, stream = ref.partition(".")
+            if inst in instruments:
+                have = [s.name for s in instruments[inst][0].streams]
+                c.add(f"{key}.inputs", f"instrument {inst!r} provides no stream {stream!r}",
+                      f"its streams: {', '.join(have)}")
+            else:
+                c.add(f"{key}.inputs", f"{ref!r} is neither an instrument stream nor a source "
+                      f"or filter", closest(ref, kinds))
+            continue
+        slot = next((s for s in slots if kind in s.kinds
+                     and (s.max is None or counts[s.name] < s.max)), None)
+        if slot is None:
+            accepted = sorted({k for s in slots for k in s.kinds})
+            c.add(f"{key}.inputs", f"{ref!r} (a {kind}) is not accepted here",
+                  f"this plugin takes {', '.join(accepted) or 'no inputs'}"
+                  + (" (or that slot is full)" if kind in accepted else ""))
+            continue
+        counts[slot.name] += 1
+    for s in slots:
+        if counts[s.name] < s.min:
+            offers = [r for r, k in kinds.items() if k in s.kinds]
+            c.add(f"{key}.inputs", f"needs {s.min} input(s) of kind {'/'.join(s.kinds)} "
+                  f"for {s.name!r}, got {counts[s.name]}",
+                  f"add one of: {', '.join(offers)}" if offers else
+                  f"add an instrument that provides a {'/'.join(s.kinds)} stream")
+
+
+def _toposort(c: _Collector, deps: dict[str, tuple[str, ...]], section_of: dict[str, str]
+              ) -> tuple[str, ...]:
+    order: list[str] = []
+    state: dict[str, int] = {}  # 1 visiting, 2 done
+    reported: set[frozenset] = set()
+
+    def visit(n: str, path: list[str]) -> None:
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            cycle = [*path[path.index(n):], n]
+            if frozenset(cycle) not in reported:
+                reported.add(frozenset(cycle))
+                c.add(f"{section_of[n]}.{n}.inputs", "cycle: " + " -> ".join(cycle),
+                      "remove one of these inputs so results flow one way")
+            return
+        state[n] = 1
+        for d in deps.get(n, ()):
+            visit(d, [*path, n])
+        state[n] = 2
+        order.append(n)
+
+    for n in deps:
+        visit(n, [])
+    return tuple(order)
