@@ -199,6 +199,13 @@ class Instrument(abc.ABC):
     def encode(self, stream: str, records: Records) -> Encoded:
         """The exact bytes the device sends for ``records`` of ``stream`` (for emulation)."""
 
+    def example(self, rng: np.random.Generator, n: int = 50) -> dict[str, Records]:
+        """Valid records per stream (without ``byte_end``), for conformance tests and docs.
+
+        Drivers implement it so :func:`ns1002_core.testing.check_instrument` can exercise
+        their encoder and decoder."""
+        raise NotImplementedError(f"{self.name} provides no example records")
+
     def emulator(self, **kwargs: Any) -> Emulator:
         """An emulator of this device; see the driver's docs for its arguments."""
         raise NotImplementedError(f"{self.name} has no emulator")

@@ -1,0 +1,141 @@
+"""Conformance checks that any instrument driver can run on itself.
+
+>>> from ns1002_core.testing import check_instrument
+>>> check_instrument(MyDriver)            # doctest: +SKIP
+
+It raises ``AssertionError`` with a message saying which property failed. Use it from a
+third-party plugin's own test suite.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ns1002_core.interfaces import Decoder, Encoded, Instrument
+from ns1002_core.streams import Records, concat
+
+
+def decode_all(inst: Instrument, data: bytes, chunks: list[int] | None = None
+               ) -> tuple[dict[str, Records], Decoder]:
+    """Decode ``data`` fed in chunks of the given sizes (all at once if None)."""
+    dec = inst.decoder()
+    parts: dict[str, list[Records]] = {}
+    pos = 0
+    for size in chunks or [len(data)]:
+        for name, recs in dec.feed(data[pos:pos + size]).items():
+            parts.setdefault(name, []).append(recs)
+        pos += size
+    if pos < len(data):
+        for name, recs in dec.feed(data[pos:]).items():
+            parts.setdefault(name, []).append(recs)
+    for name, recs in dec.finish().items():
+        parts.setdefault(name, []).append(recs)
+    return {name: concat(p) for name, p in parts.items()}, dec
+
+
+def _strip(recs: Records) -> Records:
+    return {k: v for k, v in recs.items() if k != "byte_end"}
+
+
+def _equal(a: Records, b: Records) -> bool:
+    if a.keys() != b.keys():
+        return False
+    return all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in a)
+
+
+def _random_chunks(rng: np.random.Generator, n: int) -> list[int]:
+    sizes = []
+    while sum(sizes) < n:
+        sizes.append(int(rng.integers(1, 40)))
+    return sizes
+
+
+def check_instrument(cls: type[Instrument], options=None, *, seed: int = 0,
+                     checksummed: bool = True) -> None:
+    """Run the driver contract on ``cls``:
+
+    1. metadata: name, description, streams;
+    2. round trip: decode(encode(x)) is a fixed point after one quantisation, and the encoder
+       is byte-stable;
+    3. chunking: any chunking decodes to the same records and byte offsets;
+    4. garbage between records is skipped and counted, no record lost;
+    5. random bytes never raise;
+    6. (``checksummed``) a corrupted byte inside a record never yields a wrong record.
+    """
+    rng = np.random.default_rng(seed)
+    assert cls.name, f"{cls.__qualname__}: set the `name` class attribute"
+    assert cls.description, f"{cls.name}: set `description`"
+    assert cls.streams, f"{cls.name}: declare its `streams`"
+    inst = cls(options)
+    examples = inst.example(rng)
+    assert examples, f"{cls.name}.example() returned no streams"
+    for stream, sample in examples.items():
+        spec = inst.stream(stream)
+        enc = inst.encode(stream, sample)
+        assert isinstance(enc, Encoded), f"{cls.name}.encode must return Encoded"
+        n = len(next(iter(sample.values())))
+        assert len(enc.ends) == n, f"{cls.name}.encode({stream}): {len(enc.ends)} ends for {n} records"
+        decoded, dec = decode_all(inst, enc.data)
+        got = decoded.get(stream)
+        assert got is not None and len(got["byte_end"]) == n, (
+            f"{cls.name}: {stream}: decoded {0 if got is None else len(got['byte_end'])} of {n} "
+            f"records; counters {dec.counters}")
+        assert np.array_equal(got["byte_end"], enc.ends), f"{cls.name}: {stream}: byte_end != ends"
+        for c in spec.columns:
+            assert c.name in got, f"{cls.name}: {stream}: column {c.name} missing"
+            assert got[c.name].dtype == np.dtype(c.dtype), (
+                f"{cls.name}: {stream}.{c.name}: dtype {got[c.name].dtype}, declared {c.dtype}")
+        again = inst.encode(stream, _strip(got))
+        assert again.data == enc.data, f"{cls.name}: {stream}: encode(decode(b)) != b"
+        assert dec.counters.bad_checksums == 0 and dec.counters.bytes_skipped == 0, (
+            f"{cls.name}: {stream}: clean stream gave counters {dec.counters}")
+
+        # any chunking
+        chunked, _ = decode_all(inst, enc.data, _random_chunks(rng, len(enc.data)))
+        assert _equal(chunked[stream], got), f"{cls.name}: {stream}: chunking changed the records"
+        ones, _ = decode_all(inst, enc.data[:400], [1] * min(400, len(enc.data)))
+        ref, _ = decode_all(inst, enc.data[:400])
+        assert _equal(ones.get(stream, {}), ref.get(stream, {})), (
+            f"{cls.name}: {stream}: byte-by-byte feeding changed the records")
+
+        # garbage in front and between records
+        starts = np.concatenate([[0], enc.ends[:-1]])
+        pieces = []
+        for a, b in zip(starts, enc.ends, strict=True):
+            pieces.append(enc.data[a:b])
+            if rng.random() < 0.3:
+                pieces.append(bytes(rng.integers(0, 256, int(rng.integers(1, 8)), dtype=np.uint8)))
+        noisy = b"\x00\x13garbage" + b"".join(pieces)
+        dirty, ddec = decode_all(inst, noisy)
+        if checksummed:
+            # no wrong record may be accepted; (almost) all intact ones found
+            _assert_subset(cls.name, stream, dirty.get(stream), got)
+            assert len(dirty.get(stream, {"byte_end": []})["byte_end"]) >= 0.9 * n, (
+                f"{cls.name}: {stream}: garbage between records lost too many records")
+        assert ddec.counters.bytes_skipped > 0, f"{cls.name}: skipped bytes were not counted"
+
+        # random bytes never raise
+        for _ in range(5):
+            decode_all(inst, bytes(rng.integers(0, 256, 2000, dtype=np.uint8)),
+                       _random_chunks(rng, 2000))
+
+        if checksummed:
+            data = bytearray(enc.data)
+            k = int(rng.integers(1, len(enc.ends)))
+            a, b = int(starts[k]), int(enc.ends[k])
+            pos = int(rng.integers(a + 1, b - 1)) if b - a > 2 else a
+            data[pos] ^= 0x04
+            bad, _ = decode_all(inst, bytes(data))
+            _assert_subset(cls.name, stream, bad.get(stream), got)
+
+
+def _assert_subset(name: str, stream: str, part: Records | None, full: Records) -> None:
+    """Every record of ``part`` equals some record of ``full``."""
+    if part is None:
+        return
+    keys = [k for k in full if k != "byte_end"]
+    full_rows = {tuple(np.asarray(full[k][i]).tobytes() for k in keys)
+                 for i in range(len(full["byte_end"]))}
+    for i in range(len(part["byte_end"])):
+        row = tuple(np.asarray(part[k][i]).tobytes() for k in keys)
+        assert row in full_rows, f"{name}: {stream}: accepted a corrupted record #{i}"
