@@ -1,0 +1,90 @@
+"""Run a device emulator behind a real pseudo-terminal, so pyserial talks to it as to a device.
+
+>>> with serve_pty(IMU400CC().emulator(records=recs)) as port:     # doctest: +SKIP
+...     ser = serial.Serial(port, 38400, timeout=1)
+
+The emulator's clock is the host monotonic clock since the server started, times ``speed``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import select
+import threading
+import time
+import tty
+from collections.abc import Iterator
+
+from ns1002_core.interfaces import Emulator
+
+
+class PtyServer:
+    """Serves one emulator on a pty; ``port`` is the device path for pyserial."""
+
+    def __init__(self, emulator: Emulator, *, speed: float = 1.0, period_s: float = 0.002):
+        self.emulator = emulator
+        self.speed = speed
+        self.period_s = period_s
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)  # no echo, no line discipline: bytes pass unchanged
+        self.port = os.ttyname(self.slave)
+        self.silent = threading.Event()  # set: the device stops talking (a pulled cable)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name=f"pty {self.port}", daemon=True)
+        self.t0 = time.monotonic()
+        self.bytes_out = 0
+
+    def start(self) -> PtyServer:
+        self.t0 = time.monotonic()
+        self._thread.start()
+        return self
+
+    def now(self) -> float:
+        return (time.monotonic() - self.t0) * self.speed
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view and not self._stop.is_set():
+            try:
+                n = os.write(self.master, view)
+            except BlockingIOError:
+                time.sleep(0.001)
+                continue
+            except OSError:
+                return
+            view = view[n:]
+            self.bytes_out += n
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.master], [], [], self.period_s)
+            if r:
+                try:
+                    data = os.read(self.master, 4096)
+                except OSError:
+                    return
+                reply = self.emulator.handle(data)
+                if reply and not self.silent.is_set():
+                    self._write(reply)
+            out = self.emulator.poll(self.now())
+            if out and not self.silent.is_set():
+                self._write(out)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+@contextlib.contextmanager
+def serve_pty(emulator: Emulator, *, speed: float = 1.0) -> Iterator[str]:
+    """Context manager: the pty device path of a running emulator."""
+    server = PtyServer(emulator, speed=speed).start()
+    try:
+        yield server.port
+    finally:
+        server.close()
