@@ -20,7 +20,7 @@ from __future__ import annotations
 import abc
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, Protocol
 
 import attrs
 import numpy as np
@@ -206,6 +206,10 @@ class Instrument(abc.ABC):
         their encoder and decoder."""
         raise NotImplementedError(f"{self.name} provides no example records")
 
+    # File importers (logs, bags, CSV) also implement:
+    #     def read_file(self, path: Path) -> dict[str, Records]
+    # returning records that already carry ``t_s`` (session seconds).
+
     def emulator(self, **kwargs: Any) -> Emulator:
         """An emulator of this device; see the driver's docs for its arguments."""
         raise NotImplementedError(f"{self.name} has no emulator")
@@ -329,11 +333,33 @@ class Calibration(_Processing):
     def calibrate(self, ctx: Context) -> CalibrationResult: ...
 
 
+class Propagator(Protocol):
+    """A source that runs step by step and can be restarted from a fused state.
+
+    Filters that feed their estimate back into a source (Kalman methods 2 and 3) use it.
+    """
+
+    t_s: float  # time of the current state, session seconds
+
+    def advance(self, t_end_s: float) -> Track:
+        """Run on to ``t_end_s``; returns the epochs with ``t_s < t <= t_end_s``."""
+        ...
+
+    def reset(self, t_s: float, enu_m: np.ndarray, cov_enu_m2: np.ndarray,
+              vel_enu_mps: np.ndarray | None = None) -> None:
+        """Restart from a fused position (and velocity) at ``t_s``; attitude is kept."""
+        ...
+
+
 class PositionSource(_Processing):
     """Synchronised streams + calibration + options -> a :class:`Track`."""
 
     @abc.abstractmethod
     def compute(self, ctx: Context) -> Track: ...
+
+    def propagator(self, ctx: Context) -> Propagator:
+        """A restartable, step-by-step form of :meth:`compute` (optional)."""
+        raise NotImplementedError(f"{self.name} cannot be restarted")
 
 
 class Filter(_Processing):
