@@ -11,18 +11,18 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-from ns1002_core.errors import (  # noqa: E402
+from ns1002_core.errors import (
     DeviceError,
     NS1002Error,
     PluginError,
-    ProcessingError,
     Problem,
+    ProcessingError,
     SessionError,
     SpecError,
     UsageError,
 )
-from ns1002_core.hookspecs import hookimpl  # noqa: E402
-from ns1002_core.interfaces import (  # noqa: E402
+from ns1002_core.hookspecs import hookimpl
+from ns1002_core.interfaces import (
     Calibration,
     CalibrationResult,
     Command,
@@ -41,9 +41,9 @@ from ns1002_core.interfaces import (  # noqa: E402
     Slot,
     StreamInput,
 )
-from ns1002_core.options import option  # noqa: E402
-from ns1002_core.streams import KINDS, Column, Records, StreamSpec  # noqa: E402
-from ns1002_core.track import FusedResult, Track  # noqa: E402
+from ns1002_core.options import option
+from ns1002_core.streams import KINDS, Column, Records, StreamSpec
+from ns1002_core.track import FusedResult, Track
 
 # Heavier parts, imported on first attribute access.
 _LAZY = {

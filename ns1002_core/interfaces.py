@@ -312,7 +312,7 @@ class Context:
         return items[0] if items else None
 
 
-class _Processing(abc.ABC):
+class _Processing(abc.ABC):  # noqa: B024 (the subclasses declare the abstract step)
     """Common shape of calibration, positioning, filter and presenter plugins."""
 
     name: ClassVar[str] = ""

@@ -96,7 +96,7 @@ def _convert_unit(value: str, unit: str) -> float:
     try:
         q = _ureg.Quantity(value)
         return float(q.to(unit).magnitude if unit else q.m_as(""))
-    except (pint.errors.DimensionalityError,) as exc:
+    except pint.errors.DimensionalityError as exc:
         raise ValueError(f"{value!r} is not convertible to {unit or 'a plain number'} "
                          f"({exc.dim1} vs {exc.dim2})") from None
     except Exception as exc:  # pint raises many types for garbage text
@@ -188,7 +188,8 @@ def build_options(cls: type | None, values: Mapping[str, Any] | None,
             if f.validator is not None:
                 f.validator(None, f, converted)
         except (ValueError, TypeError) as exc:
-            fix = f"give a value in {unit}" if unit else f"see `ns1002 plugins --details` for {name}"
+            fix = (f"give a value in {unit}" if unit
+                   else f"see `ns1002 plugins --details` for {name}")
             problems.append(OptionProblem(f"{key}.{name}", str(exc), fix))
             continue
         kwargs[name] = converted

@@ -124,6 +124,7 @@ class Spec:
     filters: dict[str, StepEntry]
     presenters: dict[str, StepEntry]
     order: tuple[str, ...]  # sources and filters, dependencies first
+    kinds: dict[str, str] = attrs.field(factory=dict)  # input reference -> stream kind/"track"
 
     def input_path(self) -> Path | None:
         if not self.session.input:
@@ -188,7 +189,8 @@ class _Collector:
 
 def _options(c: _Collector, cls, values, key):
     if values is not None and not isinstance(values, Mapping):
-        c.add(key, f"must be a table, got {values!r}", f"write `{key.rsplit('.', 1)[-1]} = {{ ... }}`")
+        c.add(key, f"must be a table, got {values!r}",
+              f"write `{key.rsplit('.', 1)[-1]} = {{ ... }}`")
         return None
     obj, problems = build_options(cls, values, key)
     for p in problems:
@@ -202,7 +204,8 @@ def _str_list(c: _Collector, value, key) -> tuple[str, ...]:
     if isinstance(value, str):
         return (value,)
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        c.add(key, f"must be a list of names, got {value!r}", 'write e.g. `inputs = ["imu.inertial"]`')
+        c.add(key, f"must be a list of names, got {value!r}",
+              'write e.g. `inputs = ["imu.inertial"]`')
         return ()
     return tuple(value)
 
@@ -369,41 +372,57 @@ def check_spec_text(text: str, path: Path, registry: Registry | None = None
     if c.problems:
         return None, c.problems
     spec = Spec(path, text, int(version), session, site, instruments, steps["calibration"],
-                steps["sources"], steps["filters"], steps["presenters"], order)
+                steps["sources"], steps["filters"], steps["presenters"], order, kinds)
     return spec, []
+
+
+def assign_inputs(slots: tuple[Slot, ...], inputs: tuple[str, ...], kinds: Mapping[str, str]
+                  ) -> tuple[dict[str, list[str]], list[tuple[str, str]]]:
+    """Give each input reference to the first slot that accepts its kind and has room.
+
+    Returns ``(slot name -> references, [(message, fix), ...] for what does not fit)``;
+    references missing from ``kinds`` are left to the caller.
+    """
+    assigned: dict[str, list[str]] = {s.name: [] for s in slots}
+    problems = []
+    for ref in inputs:
+        kind = kinds.get(ref)
+        if kind is None:
+            continue
+        slot = next((s for s in slots if kind in s.kinds
+                     and (s.max is None or len(assigned[s.name]) < s.max)), None)
+        if slot is None:
+            accepted = sorted({k for s in slots for k in s.kinds})
+            problems.append((f"{ref!r} (a {kind}) is not accepted here",
+                             f"this plugin takes {', '.join(accepted) or 'no inputs'}"
+                             + (" (or that slot is full)" if kind in accepted else "")))
+            continue
+        assigned[slot.name].append(ref)
+    for s in slots:
+        if len(assigned[s.name]) < s.min:
+            offers = [r for r, k in kinds.items() if k in s.kinds]
+            problems.append((f"needs {s.min} input(s) of kind {'/'.join(s.kinds)} for "
+                             f"{s.name!r}, got {len(assigned[s.name])}",
+                             f"add one of: {', '.join(offers)}" if offers else
+                             f"add an instrument that provides a {'/'.join(s.kinds)} stream"))
+    return assigned, problems
 
 
 def _check_inputs(c: _Collector, key: str, slots: tuple[Slot, ...], inputs: tuple[str, ...],
                   kinds: dict[str, str], instruments: dict[str, Any]) -> None:
-    counts = {s.name: 0 for s in slots}
     for ref in inputs:
-        kind = kinds.get(ref)
-        if kind is None:
-            inst, _, stream = ref.partition(".")
-            if inst in instruments:
-                have = [s.name for s in instruments[inst][0].streams]
-                c.add(f"{key}.inputs", f"instrument {inst!r} provides no stream {stream!r}",
-                      f"its streams: {', '.join(have)}")
-            else:
-                c.add(f"{key}.inputs", f"{ref!r} is neither an instrument stream nor a source "
-                      f"or filter", closest(ref, kinds))
+        if ref in kinds:
             continue
-        slot = next((s for s in slots if kind in s.kinds
-                     and (s.max is None or counts[s.name] < s.max)), None)
-        if slot is None:
-            accepted = sorted({k for s in slots for k in s.kinds})
-            c.add(f"{key}.inputs", f"{ref!r} (a {kind}) is not accepted here",
-                  f"this plugin takes {', '.join(accepted) or 'no inputs'}"
-                  + (" (or that slot is full)" if kind in accepted else ""))
-            continue
-        counts[slot.name] += 1
-    for s in slots:
-        if counts[s.name] < s.min:
-            offers = [r for r, k in kinds.items() if k in s.kinds]
-            c.add(f"{key}.inputs", f"needs {s.min} input(s) of kind {'/'.join(s.kinds)} "
-                  f"for {s.name!r}, got {counts[s.name]}",
-                  f"add one of: {', '.join(offers)}" if offers else
-                  f"add an instrument that provides a {'/'.join(s.kinds)} stream")
+        inst, _, stream = ref.partition(".")
+        if inst in instruments:
+            have = [s.name for s in instruments[inst][0].streams]
+            c.add(f"{key}.inputs", f"instrument {inst!r} provides no stream {stream!r}",
+                  f"its streams: {', '.join(have)}")
+        else:
+            c.add(f"{key}.inputs", f"{ref!r} is neither an instrument stream nor a source "
+                  f"or filter", closest(ref, kinds))
+    for message, fix in assign_inputs(slots, inputs, kinds)[1]:
+        c.add(f"{key}.inputs", message, fix)
 
 
 def _toposort(c: _Collector, deps: dict[str, tuple[str, ...]], section_of: dict[str, str]

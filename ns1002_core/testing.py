@@ -74,7 +74,8 @@ def check_instrument(cls: type[Instrument], options=None, *, seed: int = 0,
         enc = inst.encode(stream, sample)
         assert isinstance(enc, Encoded), f"{cls.name}.encode must return Encoded"
         n = len(next(iter(sample.values())))
-        assert len(enc.ends) == n, f"{cls.name}.encode({stream}): {len(enc.ends)} ends for {n} records"
+        assert len(enc.ends) == n, (
+            f"{cls.name}.encode({stream}): {len(enc.ends)} ends for {n} records")
         decoded, dec = decode_all(inst, enc.data)
         got = decoded.get(stream)
         assert got is not None and len(got["byte_end"]) == n, (

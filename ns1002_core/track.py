@@ -14,7 +14,7 @@ import attrs
 import numpy as np
 
 
-def _as_array(ndim_tail: tuple[int, ...], name: str, optional: bool = False):
+def _as_array(name: str, optional: bool = False):
     def convert(value):
         if value is None:
             if optional:
@@ -23,6 +23,12 @@ def _as_array(ndim_tail: tuple[int, ...], name: str, optional: bool = False):
         return np.asarray(value, dtype=np.float64)
 
     return convert
+
+
+_SHAPES = {"enu_m": (3,), "cov_enu_m2": (3, 3), "vel_enu_mps": (3,),
+          "cov_vel_m2ps2": (3, 3), "att_rpy_rad": (3,), "cov_att_rad2": (3, 3)}
+_UNITS = {"t_s": "s", "enu_m": "m", "cov_enu_m2": "m^2", "vel_enu_mps": "m/s",
+         "cov_vel_m2ps2": "m^2/s^2", "att_rpy_rad": "rad", "cov_att_rad2": "rad^2"}
 
 
 @attrs.frozen(eq=False)
@@ -38,32 +44,27 @@ class Track:
     crs : the CRS of ``enu_m`` (e.g. ``"EPSG:25832"``), or ``"local"`` for offsets from the start
     """
 
-    t_s: np.ndarray = attrs.field(converter=_as_array((), "t_s"))
-    enu_m: np.ndarray = attrs.field(converter=_as_array((3,), "enu_m"))
-    cov_enu_m2: np.ndarray = attrs.field(converter=_as_array((3, 3), "cov_enu_m2"))
+    t_s: np.ndarray = attrs.field(converter=_as_array("t_s"))
+    enu_m: np.ndarray = attrs.field(converter=_as_array("enu_m"))
+    cov_enu_m2: np.ndarray = attrs.field(converter=_as_array("cov_enu_m2"))
     vel_enu_mps: np.ndarray | None = attrs.field(
-        default=None, converter=_as_array((3,), "vel_enu_mps", True))
+        default=None, converter=_as_array("vel_enu_mps", True))
     cov_vel_m2ps2: np.ndarray | None = attrs.field(
-        default=None, converter=_as_array((3, 3), "cov_vel_m2ps2", True))
+        default=None, converter=_as_array("cov_vel_m2ps2", True))
     att_rpy_rad: np.ndarray | None = attrs.field(
-        default=None, converter=_as_array((3,), "att_rpy_rad", True))
+        default=None, converter=_as_array("att_rpy_rad", True))
     cov_att_rad2: np.ndarray | None = attrs.field(
-        default=None, converter=_as_array((3, 3), "cov_att_rad2", True))
+        default=None, converter=_as_array("cov_att_rad2", True))
     producer: str = ""
     plugin: str = ""
     options: dict[str, Any] = attrs.field(factory=dict)
     crs: str = "local"
 
-    _SHAPES = {"enu_m": (3,), "cov_enu_m2": (3, 3), "vel_enu_mps": (3,),
-               "cov_vel_m2ps2": (3, 3), "att_rpy_rad": (3,), "cov_att_rad2": (3, 3)}
-    _UNITS = {"t_s": "s", "enu_m": "m", "cov_enu_m2": "m^2", "vel_enu_mps": "m/s",
-              "cov_vel_m2ps2": "m^2/s^2", "att_rpy_rad": "rad", "cov_att_rad2": "rad^2"}
-
     def __attrs_post_init__(self):
         n = self.t_s.shape[0] if self.t_s.ndim == 1 else -1
         if n < 0:
             raise ValueError(f"Track.t_s must have shape (n,), got {self.t_s.shape}")
-        for name, tail in self._SHAPES.items():
+        for name, tail in _SHAPES.items():
             value = getattr(self, name)
             if value is not None and value.shape != (n, *tail):
                 raise ValueError(f"Track.{name} must have shape {(n, *tail)}, got {value.shape}")
@@ -88,7 +89,7 @@ class Track:
     # --- persistence -------------------------------------------------------------------
     def to_h5(self, group) -> None:
         """Write into an (empty) h5py group: one dataset per array, units as attributes."""
-        for name, unit in self._UNITS.items():
+        for name, unit in _UNITS.items():
             value = getattr(self, name)
             if value is None:
                 continue
@@ -101,7 +102,7 @@ class Track:
 
     @classmethod
     def from_h5(cls, group) -> Track:
-        kw = {name: group[name][()] for name in cls._UNITS if name in group}
+        kw = {name: group[name][()] for name in _UNITS if name in group}
         a = group.attrs
         return cls(**kw, producer=str(a.get("producer", "")), plugin=str(a.get("plugin", "")),
                    options=json.loads(a.get("options", "{}")), crs=str(a.get("crs", "local")))

@@ -1,0 +1,1 @@
+"""Scenario simulator: routes, sensor error models, byte-level recording (issue 4)."""
