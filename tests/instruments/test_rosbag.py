@@ -1,0 +1,189 @@
+"""rosbag importer: the robot_localization regression bags, frame conversions, errors."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from ns1002_plugins.instruments.rosbag import (
+    IMU,
+    Options,
+    RosBag,
+    _pick,
+    euler_zyx,
+    ned_frd_from_ros,
+    quat_to_matrix,
+)
+
+from ns1002_core.errors import UsageError
+from ns1002_core.streams import KINDS
+
+pytest.importorskip("rosbags", reason="rosbags not installed: pip install 'ns1002[rosbag]'")
+
+
+def _shared() -> Path:
+    here = Path(__file__).resolve().parents[3] / "shared"  # /work/shared
+    return here if here.is_dir() else Path(os.environ.get("NS1002_SHARED", here))
+
+
+BAGS = _shared() / "testdata" / "robot_localization"
+G_MPS2 = 9.80  # Boston and the simulator: 9.80 +- 0.01
+
+
+def _bag(name: str) -> Path:
+    path = BAGS / name
+    if not path.exists():
+        pytest.skip(f"{path} absent: the shared test data (../shared/testdata) is not here; "
+                    f"set NS1002_SHARED to its folder")
+    return path
+
+
+@pytest.fixture(scope="module")
+def bags():
+    return {name: RosBag().read_file(_bag(name)) for name in ("test1.bag", "test2.bag")}
+
+
+def _bag_counts(path: Path) -> dict[str, int]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path]) as r:
+        return {c.topic: c.msgcount for c in r.connections}
+
+
+@pytest.mark.parametrize("name, topics, span_s", [
+    ("test1.bag", {"inertial": "/imu/data", "odometry": "/husky_velocity_controller/odom",
+                   "geodetic": "/fix"}, 395.0),
+    ("test2.bag", {"inertial": "/imu/data", "odometry": "/jackal_velocity_controller/odom"},
+     61.0),
+])
+def test_counts_match_the_bag_and_spans_match_the_readme(bags, name, topics, span_s):
+    out, counts = bags[name], _bag_counts(_bag(name))
+    for stream, topic in topics.items():
+        assert len(out[stream]["t_s"]) == counts[topic], stream
+    # the distance and velocity streams come from the odometry messages, one each
+    assert len(out["distance"]["t_s"]) == len(out["velocity"]["t_s"]) == counts[topics["odometry"]]
+    if "geodetic" not in topics:
+        assert "geodetic" not in out
+    t_all = np.concatenate([r["t_s"] for r in out.values()])
+    assert t_all.min() == 0.0
+    # README: test1 395 s, test2 61 s; header stamps vs. log times move the ends by < 0.5 s
+    assert t_all.max() == pytest.approx(span_s, abs=0.5)
+
+
+def test_streams_have_the_declared_columns_and_dtypes(bags):
+    inst = RosBag()
+    for out in bags.values():
+        for stream, recs in out.items():
+            spec = inst.stream(stream)
+            assert set(KINDS[spec.kind][0]) <= set(recs)
+            n = len(recs["t_s"])
+            for c in spec.all_columns:
+                assert recs[c.name].dtype == np.dtype(c.dtype), (stream, c.name)
+                assert recs[c.name].shape == (n, *c.shape), (stream, c.name)
+            assert recs["t_s"].dtype == np.float64
+            assert np.all(np.diff(recs["t_s"]) >= 0), stream
+
+
+def test_absolute_time_is_kept_exactly(bags):
+    r = bags["test1.bag"]["inertial"]
+    # test1 was recorded on 2015-05-21 (Unix time 1432235498 s); t_s is relative to it
+    assert r["stamp_ns"][0] // 1_000_000_000 == 1432235497
+    assert np.array_equal(np.round((r["stamp_ns"] - r["stamp_ns"][0]) * 1e-9, 9),
+                          np.round(r["t_s"] - r["t_s"][0], 9))
+    # the recorder receives each message after its stamp (transport latency), < 1 s here
+    lag_s = (r["log_ns"] - r["stamp_ns"]) * 1e-9
+    assert 0 < np.median(lag_s) < 1.0
+
+
+@pytest.mark.parametrize("name", ["test1.bag", "test2.bag"])
+def test_gravity_at_rest_and_the_frame_conversion(bags, name):
+    out = bags[name]
+    f = out["inertial"]["accel_mps2"]
+    # |f| is g whatever the frame: the median over the run is g within vibration (0.1 m/s^2)
+    assert np.median(np.linalg.norm(f, axis=1)) == pytest.approx(G_MPS2, abs=0.1)
+    # the attitude and the specific force, both converted, must agree: C_ned_frd f = (0, 0, -g)
+    # (REP-103 +g up becomes our (0, 0, -g)); the median over a ground vehicle's run is
+    # within 0.1 m/s^2 (~0.6 deg of tilt error) of it
+    a = out["attitude"]
+    f_ned = np.einsum("nij,nj->ni", ned_frd_from_ros(a["quat_ros_xyzw"]), f)
+    assert np.median(f_ned, axis=0) == pytest.approx([0.0, 0.0, -G_MPS2], abs=0.1)
+
+
+def test_level_imu_reads_minus_g_on_z(bags):
+    # test2's IMU is in base_link (level robot): at rest f_z ~ -g, gyro ~ 0 in the first 0.5 s
+    r = bags["test2.bag"]["inertial"]
+    first = r["t_s"] < 0.5
+    assert np.mean(r["accel_mps2"][first, 2]) == pytest.approx(-G_MPS2, abs=0.1)
+    assert np.abs(np.mean(r["gyro_radps"][first], axis=0)).max() < 0.05
+
+
+def test_odometry_distance_and_heading(bags):
+    o, d = bags["test1.bag"]["odometry"], bags["test1.bag"]["distance"]
+    p = np.column_stack([o["e_m"], o["n_m"], o["u_m"]])
+    # the cumulative path length is at least the straight line and grows monotonically
+    assert np.all(np.diff(d["distance_m"]) >= 0)
+    assert d["distance_m"][-1] >= np.linalg.norm(p[-1] - p[0])
+    # ... and is the integral of the wheel speed (the same encoders): within 2 %
+    v = np.linalg.norm(o["vel_body_mps"], axis=1)
+    integral_m = np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(o["t_s"]))
+    assert d["distance_m"][-1] == pytest.approx(integral_m, rel=0.02)
+    # wheel odometry moves forward along the body x axis only
+    assert np.abs(o["vel_body_mps"][:, 1:]).max() == 0.0
+    # the first pose: ROS yaw -15.63 deg (counter-clockwise from x) -> 90 + 15.63 deg
+    assert np.degrees(o["yaw_rad"][0]) == pytest.approx(105.63, abs=0.01)
+
+
+def test_navsatfix_is_boston(bags):
+    g = bags["test1.bag"]["geodetic"]
+    assert np.degrees(g["lat_rad"]) == pytest.approx(42.3758, abs=0.01)
+    assert np.degrees(g["lon_rad"]) == pytest.approx(-71.1474, abs=0.01)
+    assert np.all(g["status"] >= 0)
+    assert g["cov_enu_m2"][0, 0, 0] == pytest.approx(0.81)
+
+
+def test_topic_options(bags):
+    path = _bag("test2.bag")
+    only_imu = RosBag(Options(odometry_topic="", fix_topic="")).read_file(path)
+    assert set(only_imu) == {"inertial", "attitude"}
+    assert np.array_equal(only_imu["inertial"]["gyro_radps"],
+                          bags["test2.bag"]["inertial"]["gyro_radps"])
+    log_time = RosBag(Options(time_source="log")).read_file(path)
+    assert np.array_equal(log_time["inertial"]["log_ns"], bags["test2.bag"]["inertial"]["log_ns"])
+    # a pattern matching two topics of one type must be made precise
+    conns = [SimpleNamespace(topic=t, msgtype=IMU) for t in ("/a/imu", "/b/imu")]
+    with pytest.raises(UsageError, match="matches several"):
+        _pick(conns, "*/imu", IMU, path)
+    assert _pick(conns, "/b/*", IMU, path).topic == "/b/imu"
+
+
+def test_errors(tmp_path):
+    with pytest.raises(UsageError, match="no such bag"):
+        RosBag().read_file(tmp_path / "missing.bag")
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag at all")
+    with pytest.raises(UsageError, match="not a readable ROS bag"):
+        RosBag().read_file(junk)
+    with pytest.raises(NotImplementedError, match="ns1002 import"):
+        RosBag().decoder()
+    with pytest.raises(UsageError, match="file importer"):
+        RosBag().encode("inertial", {})
+
+
+def test_rotations():
+    # ROS identity: robot level, x facing east -> yaw 90 deg, roll = pitch = 0
+    r, p, y = euler_zyx(ned_frd_from_ros(np.array([[0.0, 0.0, 0.0, 1.0]])))
+    assert (r[0], p[0], y[0]) == pytest.approx((0.0, 0.0, np.pi / 2), abs=1e-12)
+    # ROS yaw +30 deg (counter-clockwise, towards north) -> heading 60 deg
+    h = np.radians(30) / 2
+    r, p, y = euler_zyx(ned_frd_from_ros(np.array([[0.0, 0.0, np.sin(h), np.cos(h)]])))
+    assert np.degrees(y[0]) == pytest.approx(60.0, abs=1e-9)
+    # ROS pitch +10 deg about y (left): nose down in FLU -> our pitch -10 deg (nose up positive)
+    h = np.radians(10) / 2
+    r, p, y = euler_zyx(ned_frd_from_ros(np.array([[0.0, np.sin(h), 0.0, np.cos(h)]])))
+    assert np.degrees(p[0]) == pytest.approx(-10.0, abs=1e-9)
+    # matrices are orthonormal even from an unnormalised quaternion
+    c = quat_to_matrix(np.array([[1.0, 2.0, 3.0, 4.0]]))
+    assert c[0] @ c[0].T == pytest.approx(np.eye(3), abs=1e-12)
