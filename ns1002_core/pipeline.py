@@ -43,6 +43,7 @@ class RunResult:
     tracks: dict[str, Track] = attrs.field(factory=dict)
     fused: dict[str, FusedResult] = attrs.field(factory=dict)
     files: list[Path] = attrs.field(factory=list)
+    t0_s: float = 0.0  # session time of the first received byte
 
 
 # --- decoding ------------------------------------------------------------------------------
@@ -101,10 +102,11 @@ def _progress(total: int, enabled: bool | None):
     return tqdm(total=total, disable=not enabled, unit="step", leave=False)
 
 
-def _window(recs: Records, window_s: tuple[float, float] | None) -> Records:
+def _window(recs: Records, window_s: tuple[float, float] | None, t0_s: float) -> Records:
+    """The records between ``window_s`` seconds counted from the start of the recording."""
     if window_s is None:
         return recs
-    t = recs["t_s"]
+    t = recs["t_s"] - t0_s
     return select(recs, (t >= window_s[0]) & (t <= window_s[1]))
 
 
@@ -196,6 +198,8 @@ def _named(track: Track, name: str, entry: StepEntry) -> Track:
 
 def _decode_all(spec: Spec, session, result: RunResult, registry: Registry, bar) -> None:
     have = session.raw_instruments()
+    starts = [session.raw(n)[1][:1] for n in have]
+    result.t0_s = float(np.min(np.concatenate(starts))) if any(len(s) for s in starts) else 0.0
     for name, entry in spec.instruments.items():
         if name not in have:
             raise SessionError(f"{session.path}: has no /raw/{name} for instrument {name!r} of "
@@ -235,9 +239,9 @@ def _calibrate_all(spec: Spec, result: RunResult, bar) -> None:
         inputs = {}
         assigned, _ = assign_inputs(entry.cls.inputs, entry.inputs, spec.kinds)
         for slot, refs in assigned.items():
-            inputs[slot] = [attrs.evolve(streams[r], records=_window(streams[r].records,
-                                                                    entry.window_s))
-                            for r in refs]
+            inputs[slot] = [attrs.evolve(streams[r], records=_window(
+                streams[r].records, entry.window_s, result.t0_s if streams is result.streams
+                else _first_time(streams))) for r in refs]
         ctx = Context(inputs=inputs, site=spec.site, name=name)
         with _step("calibration", name):
             cal = entry.create().calibrate(ctx)
@@ -247,6 +251,11 @@ def _calibrate_all(spec: Spec, result: RunResult, bar) -> None:
         with Session.open(result.session_path, "a") as s:
             s.write_calibration(name, cal)
         bar.update()
+
+
+def _first_time(streams: Mapping[str, StreamInput]) -> float:
+    firsts = [s.records["t_s"][0] for s in streams.values() if len(s.records["t_s"])]
+    return float(min(firsts)) if firsts else 0.0
 
 
 def _streams_of(spec: Spec, path: Path) -> dict[str, StreamInput]:

@@ -105,7 +105,7 @@ class StepEntry:
     inputs: tuple[str, ...]
     calibration: tuple[str, ...] = ()
     session: str = ""
-    window_s: tuple[float, float] | None = None
+    window_s: tuple[float, float] | None = None  # seconds from the start of the recording
 
     def create(self):
         return self.cls(self.options)

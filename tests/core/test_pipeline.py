@@ -1,0 +1,115 @@
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from ns1002_core.errors import ProcessingError, SessionError
+from ns1002_core.pipeline import LivePipeline, run
+from ns1002_core.spec import load_spec
+from ns1002_core.testing import check_instrument
+from tests.core.conftest import SPEC, write_counter_session
+
+
+def test_fake_driver_passes_the_conformance_checker():
+    from tests.core.fake_plugins import Counter
+
+    check_instrument(Counter)
+
+
+def test_conformance_checker_catches_a_broken_encoder():
+    from tests.core.fake_plugins import Counter
+
+    class Sloppy(Counter):
+        def encode(self, stream, records):
+            enc = super().encode(stream, records)
+            return type(enc)(enc.data[:-1], enc.ends)  # loses the last byte
+
+    with pytest.raises(AssertionError, match="decoded 49 of 50"):
+        check_instrument(Sloppy)
+
+
+@pytest.mark.parametrize("bare", [False, True])
+def test_run_a_raw_only_session_written_with_bare_h5py(tmp_path, fake_dist, bare):
+    (tmp_path / "spec.toml").write_text(SPEC)
+    dist = write_counter_session(tmp_path / "session.h5", n=3000, bare=bare)
+    result = run(tmp_path / "spec.toml", out_dir=tmp_path / "out")
+    tr = result.tracks["north"]
+    assert len(tr) == len(dist)
+    # walked 299.9 m north from the start point
+    assert tr.enu_m[-1, 1] - 6300000.0 == pytest.approx(dist[-1] - dist[0], abs=1e-9)
+    assert tr.enu_m[-1, 0] == 550000.0
+    assert tr.producer == "north" and tr.plugin == "northward"
+    assert tr.options == {"sigma_m": 0.01, "min_step_m": 0.0}
+    # the device clock was fitted: 10 Hz device time maps with the host's 50 ppm drift; over
+    # 300 s with 5-25 ms of one-sided latency, the envelope pins it to a few ppm
+    fit = result.clocks["odo.distance"]
+    assert fit.drift == pytest.approx(50e-6, abs=10e-6)
+    assert np.diff(tr.t_s) == pytest.approx(0.1 * (1 + 50e-6), abs=1e-6)
+    assert result.calibration["still"]["mean_step_m"] == pytest.approx(0.1)
+    assert (tmp_path / "out" / "ends.txt").read_text().startswith("north 550000.000")
+    with h5py.File(tmp_path / "session.h5") as f:
+        assert set(f) >= {"raw", "streams", "calibration", "tracks", "fused"}
+        assert f["streams/odo/distance/distance_m"].attrs["unit"] == "m"
+        assert f["streams/odo/distance/t_s"].attrs["unit"] == "s"
+        assert f["fused/avg/filtered/enu_m"].shape == (len(dist), 3)
+        assert "version = 1" in f["session"].attrs["spec"]
+        assert "counter" in f["session"].attrs["plugin_versions"]
+
+
+def test_rerun_replaces_derived_and_keeps_raw(tmp_path, fake_dist):
+    (tmp_path / "spec.toml").write_text(SPEC)
+    write_counter_session(tmp_path / "session.h5")
+    run(tmp_path / "spec.toml", out_dir=tmp_path / "out")
+    with h5py.File(tmp_path / "session.h5", "a") as f:
+        raw_before = f["raw/odo/bytes"][()].tobytes()
+        f.create_group("tracks/stale")
+    run(tmp_path / "spec.toml", out_dir=tmp_path / "out")
+    with h5py.File(tmp_path / "session.h5") as f:
+        assert "stale" not in f["tracks"]
+        assert f["raw/odo/bytes"][()].tobytes() == raw_before
+
+
+def test_missing_raw_instrument_is_named(tmp_path, fake_dist):
+    (tmp_path / "spec.toml").write_text(SPEC.replace("[instruments.odo]", "[instruments.wheel]")
+                                        .replace('"odo.distance"', '"wheel.distance"'))
+    write_counter_session(tmp_path / "session.h5")
+    with pytest.raises(SessionError, match=r"no /raw/wheel .* holds odo"):
+        run(tmp_path / "spec.toml")
+
+
+def test_plugin_failure_names_the_step(tmp_path, fake_dist):
+    from ns1002_core import PositionSource, Slot
+    from ns1002_core.registry import default_registry
+
+    class Boom(PositionSource):
+        name = "boom"
+        description = "always fails"
+        inputs = (Slot("distance", ("distance",)),)
+
+        def compute(self, ctx):
+            return 1 / 0
+
+    default_registry().register(Boom)
+    (tmp_path / "spec.toml").write_text(SPEC.replace('plugin = "northward"', 'plugin = "boom"')
+                                        .replace('options = { sigma_m = "1 cm" }', ""))
+    write_counter_session(tmp_path / "session.h5")
+    with pytest.raises(ProcessingError, match=r"sources\.north: the plugin failed: "
+                                              r"ZeroDivisionError"):
+        run(tmp_path / "spec.toml")
+
+
+def test_live_pipeline_times_records_by_byte_position(tmp_path, fake_dist):
+    from tests.core.fake_plugins import Counter
+
+    (tmp_path / "spec.toml").write_text(SPEC)
+    live = LivePipeline(load_spec(tmp_path / "spec.toml"))
+    seq = np.arange(4, dtype=np.uint16)
+    data = Counter().encode("distance", {"distance_m": seq * 0.1, "seq": seq}).data
+    out = live.feed("odo", data[:9], t_s=5.0)        # 1.5 records
+    assert len(out["distance"]["t_s"]) == 1
+    # record 0 ended 3 bytes before the chunk's end: 3 character times at 9600 baud
+    assert out["distance"]["t_s"][0] == pytest.approx(5.0 - 3 * 10 / 9600)
+    out = live.feed("odo", data[9:], t_s=5.1)
+    np.testing.assert_allclose(out["distance"]["distance_m"], [0.1, 0.2, 0.3])
+    assert live.counters["odo"]["records"] == 4

@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ns1002_core import timebase
+
+
+def test_reception_time_of_bytes_inside_a_chunk():
+    # a 38400-baud chunk of 36 bytes arriving at t=1.0: its first 18-byte record ended
+    # 18 character times (18 * 10 / 38400 s) before the chunk's last byte
+    t = timebase.reception_times(np.array([18, 36]), np.array([1.0]), np.array([36]), 38400)
+    np.testing.assert_allclose(t, [1.0 - 18 * 10 / 38400, 1.0])
+
+
+def test_lower_envelope_recovers_offset_and_drift_despite_latency():
+    rng = np.random.default_rng(3)
+    t_dev = np.arange(0, 600, 1 / 134)  # 10 minutes of IMU packets
+    drift, offset = 80e-6, 12.345
+    latency = rng.exponential(0.004, t_dev.size) + 0.001  # one-sided USB latency
+    t_rx = offset + (1 + drift) * t_dev + latency
+    fit = timebase.fit_clock(t_dev, t_rx)
+    # the envelope sits on the minimum latency (1 ms), not on the mean (5 ms)
+    assert fit.offset_s == pytest.approx(offset + 0.001, abs=2e-4)
+    assert fit.drift == pytest.approx(drift, abs=2e-6)
+    resid = fit.apply(t_dev) - (offset + 0.001 + (1 + drift) * t_dev)
+    assert np.max(np.abs(resid)) < 3e-4
+    assert np.all(t_rx >= fit.apply(t_dev) - 1e-12)  # never ahead of a reception
+    # a least-squares line would be biased by the mean latency
+    ls = np.polyfit(t_dev, t_rx, 1)
+    assert ls[1] - (offset + 0.001) > 0.003
+    assert fit.jitter_s == pytest.approx(np.sqrt(np.mean((latency - 0.001) ** 2)), rel=0.1)
+
+
+def test_gaps_and_reversals_are_counted():
+    t_dev = np.concatenate([np.arange(0, 1, 0.01), np.arange(1.5, 2, 0.01), [1.9]])
+    fit = timebase.fit_clock(t_dev, t_dev + 0.002)
+    assert fit.gaps == 1
+    assert fit.reversals == 1
+
+
+def test_original_interpolation():
+    t = timebase.original_sync(np.array([1.5]), np.array([1.0, 2.0]), np.array([10.0, 10.9]))
+    assert t[0] == pytest.approx(10.45)
