@@ -35,7 +35,7 @@ def test_create_write_reopen(tmp_path):
         assert f["session"].attrs["name"] == "run1"
         assert f["session"].attrs["crs"] == "EPSG:25832"
     with Session.open(path) as s:
-        data, t, end, attrs = s.raw("imu")
+        data, _t, _end, attrs = s.raw("imu")
         assert data.endswith(b"def") and attrs["plugin"] == "imu400cc"
 
 
@@ -115,6 +115,6 @@ def test_killed_recording_index_is_trimmed(tmp_path, caplog):
         f["raw/a/chunk_t_s"] = [0.1, 0.2, 0.3]
         f["raw/a/chunk_end"] = [3, 6, 9]
     with Session.open(path) as s:
-        data, t, end, _ = s.raw("a")
+        _data, t, end, _ = s.raw("a")
     assert list(end) == [3, 6] and list(t) == [0.1, 0.2]
     assert "inconsistent" in caplog.text
