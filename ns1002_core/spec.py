@@ -421,7 +421,8 @@ def _check_inputs(c: _Collector, key: str, slots: tuple[Slot, ...], inputs: tupl
         else:
             c.add(f"{key}.inputs", f"{ref!r} is neither an instrument stream nor a source "
                   f"or filter", closest(ref, kinds))
-    for message, fix in assign_inputs(slots, inputs, kinds)[1]:
+    others = {r: k for r, k in kinds.items() if r != key.split(".", 1)[1]}  # not itself
+    for message, fix in assign_inputs(slots, inputs, others)[1]:
         c.add(f"{key}.inputs", message, fix)
 
 
