@@ -1,0 +1,569 @@
+"""DR-IMU: strapdown dead reckoning from the IMU in a local-level NED frame.
+
+Mechanisation (spec section 4; Titterton & Weston, *Strapdown Inertial Navigation
+Technology*, 2nd ed., ch. 3 and 11; Groves, *Principles of GNSS, Inertial and Multisensor
+Integrated Navigation*, 2nd ed., ch. 5), with the simplifications of spec section 3 (no Earth
+rate, Coriolis, transport rate or curvature; gravity is one normal-gravity value):
+
+1. sensor -> body: ``w_b = C_bs (w_s - b_g)``, ``f_b = C_bs (f_s - b_a)``;
+2. attitude: ``q_k = q_(k-1) (x) dq_k`` with ``dq_k`` the exact quaternion of the rotation
+   vector ``theta_k = (w_(k-1) + w_k) / 2 * (t_k - t_(k-1))`` (the rate between two samples
+   from their time stamps), renormalised; or the original's first-order update
+   ``C_k = C_(k-1) (I + [theta_k x])`` (``attitude_update = "first_order"``);
+3. ``a_n = C_nb f_b + (0, 0, gamma)``: the "inertial" kind delivers *specific force*
+   (``(0, 0, -g)`` at rest and level), so gravity is added back in NED;
+4. velocity and position by the trapezoidal rule.
+
+The prefix products of step 2 are computed by a blocked scan (sequential inside blocks of
+about sqrt(n) samples, vectorised across blocks, then the block prefixes applied at once),
+so the whole mechanisation is a fixed number of numpy passes over the samples.
+
+Position covariance (per horizontal axis, elapsed time ``t`` since the start or a restart;
+Groves 2nd ed. sections 5.7 and 14.2.6; the double-integrated random walks as in IEEE Std
+952-1997 annex C)::
+
+    var(t) = P0 + s_v0^2 t^2 + g^2 s_tilt^2 t^4 / 4     initial position, velocity, tilt
+           + VRW^2 t^3 / 3                              accelerometer white noise
+           + g^2 ARW^2 t^5 / 20                         gyro white noise -> tilt random walk
+           + b_a^2 t^4 / 4 + g^2 b_g^2 t^6 / 36         residual accelerometer / gyro bias
+
+E and N are given the same variance, no cross-covariance; up has no tilt terms. With the
+original's interval method (``growth_model = "interval"``, spec 7.2) E and N come from the
+fitted polynomials instead, continued past their validity by the noise model.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any, Literal
+
+import attrs
+import numpy as np
+
+from ns1002_core.interfaces import (
+    CalibrationResult,
+    Context,
+    Mounting,
+    PositionSource,
+    Slot,
+    StreamInput,
+)
+from ns1002_core.options import option
+from ns1002_core.track import Track
+
+log = logging.getLogger(__name__)
+
+DEG = math.pi / 180.0
+SQRT_H = 60.0  # sqrt(3600 s): 1 unit/sqrt(h) = 1/60 unit/sqrt(s)
+CHUNK = 1 << 18  # samples per vectorised pass (bounds the temporaries to ~100 MB)
+
+
+# --- gravity ---------------------------------------------------------------------------------
+
+def normal_gravity(latitude_rad: float, height_m: float = 0.0) -> float:
+    """Normal gravity (m/s^2) on the GRS80 ellipsoid at ``latitude_rad`` and ``height_m``.
+
+    Somigliana's closed formula with the GRS80 constants and the second-order free-air
+    reduction (Hofmann-Wellenhof & Moritz, *Physical Geodesy*, 2nd ed., eqs. 2-146, 2-124;
+    Moritz, *Geodetic Reference System 1980*).
+    """
+    a, f, m = 6378137.0, 1 / 298.257222101, 0.00344978600308
+    gamma_e, k, e2 = 9.7803267715, 0.001931851353, 0.00669438002290
+    s2 = math.sin(latitude_rad) ** 2
+    gamma = gamma_e * (1 + k * s2) / math.sqrt(1 - e2 * s2)
+    return gamma * (1 - 2 / a * (1 + f + m - 2 * f * s2) * height_m + 3 * height_m ** 2 / a ** 2)
+
+
+def site_gravity(ctx: Context, override_mps2: float | None) -> float:
+    """The gravity a plugin uses: the override, else normal gravity at the site."""
+    if override_mps2 is not None:
+        return float(override_mps2)
+    if ctx.site.latitude_rad is None:
+        raise ValueError("normal gravity needs the site latitude: set `latitude_deg` in the "
+                         "spec's [site] (or a CRS it can be derived from), or give the plugin "
+                         "option `gravity_mps2`")
+    return normal_gravity(ctx.site.latitude_rad, ctx.site.height_m)
+
+
+# --- quaternions (Hamilton, [w, x, y, z], q_nb: v_n = q v_b q*) ------------------------------
+
+def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product ``p (x) q``; shapes (..., 4), broadcast."""
+    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz,
+                     pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx,
+                     pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_from_rotvec(theta: np.ndarray) -> np.ndarray:
+    """Exact quaternion of rotation vectors ``theta`` (..., 3), rad (Groves eq. 2.37)."""
+    angle = np.sqrt(np.einsum("...i,...i->...", theta, theta))
+    half_sinc = 0.5 * np.sinc(angle / (2 * np.pi))  # sin(angle/2)/angle, 1/2 at 0
+    return np.concatenate([np.cos(0.5 * angle)[..., None], theta * half_sinc[..., None]],
+                          axis=-1)
+
+
+def quat_from_euler(rpy_rad: np.ndarray) -> np.ndarray:
+    """Quaternion of Z-Y-X Euler angles (roll, pitch, yaw) (..., 3) (Groves eq. 2.40)."""
+    h = 0.5 * np.asarray(rpy_rad, dtype=float)
+    cr, sr = np.cos(h[..., 0]), np.sin(h[..., 0])
+    cp, sp = np.cos(h[..., 1]), np.sin(h[..., 1])
+    cy, sy = np.cos(h[..., 2]), np.sin(h[..., 2])
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
+
+
+def euler_from_quat(q: np.ndarray) -> np.ndarray:
+    """Z-Y-X Euler angles (..., 3) of quaternions (..., 4) (Groves eq. 2.38 via C_nb)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    c31 = np.clip(2 * (x * z - w * y), -1.0, 1.0)
+    return np.stack([np.arctan2(2 * (y * z + w * x), w * w - x * x - y * y + z * z),
+                     -np.arcsin(c31),
+                     np.arctan2(2 * (x * y + w * z), w * w + x * x - y * y - z * z)], axis=-1)
+
+
+def euler_from_dcm(c: np.ndarray) -> np.ndarray:
+    """Z-Y-X Euler angles (..., 3) of direction cosine matrices (..., 3, 3)."""
+    return np.stack([np.arctan2(c[..., 2, 1], c[..., 2, 2]),
+                     -np.arcsin(np.clip(c[..., 2, 0], -1.0, 1.0)),
+                     np.arctan2(c[..., 1, 0], c[..., 0, 0])], axis=-1)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``q v q*`` for unit quaternions (..., 4) and vectors (..., 3):
+    v + 2w (u x v) + 2 u x (u x v) (Groves eq. 2.41)."""
+    u, w = q[..., 1:], q[..., :1]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def dcm_rotate(c: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("...ij,...j->...i", c, v)
+
+
+def skew_increment(theta: np.ndarray) -> np.ndarray:
+    """``I + [theta x]`` (..., 3, 3): the original's first-order update (spec 4 step 2)."""
+    out = np.zeros((*theta.shape[:-1], 3, 3))
+    out[..., 0, 0] = out[..., 1, 1] = out[..., 2, 2] = 1.0
+    out[..., 0, 1], out[..., 0, 2] = -theta[..., 2], theta[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = theta[..., 2], -theta[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -theta[..., 1], theta[..., 0]
+    return out
+
+
+def prefix_products(x: np.ndarray, mul, identity: np.ndarray) -> np.ndarray:
+    """Inclusive prefix products ``x[0] x[1] ... x[k]`` of an associative product.
+
+    x : ndarray, shape (n, ...) (elements along axis 0, any batch and element shape after)
+    mul : the product, broadcasting over leading axes; identity : its neutral element
+
+    Blocked scan: blocks of b ~ sqrt(n) elements are multiplied out sequentially, all blocks
+    at once; the block totals are scanned the same way; each block is then multiplied by
+    the product of the blocks before it. About 2 n products in 2 sqrt(n) numpy steps.
+    """
+    n = x.shape[0]
+    if n <= 64:
+        out = x.copy()
+        for k in range(1, n):
+            out[k] = mul(out[k - 1], out[k])
+        return out
+    b = math.isqrt(n - 1) + 1
+    m = -(-n // b)
+    if m * b > n:
+        x = np.concatenate([x, np.broadcast_to(identity, (m * b - n, *x.shape[1:]))])
+    y = np.ascontiguousarray(x.reshape(m, b, *x.shape[1:]).swapaxes(0, 1))  # (b, m, ...)
+    for j in range(1, b):
+        y[j] = mul(y[j - 1], y[j])
+    totals = prefix_products(y[-1], mul, identity)  # (m, ...): blocks 0..i
+    y[:, 1:] = mul(totals[None, :-1], y[:, 1:])
+    return y.swapaxes(0, 1).reshape(m * b, *x.shape[1:])[:n]
+
+
+# --- mechanisation ---------------------------------------------------------------------------
+
+@attrs.define
+class NavState:
+    """The state of the mechanisation at one sample (NED, local, from the start point).
+
+    att : quaternion (..., 4) for the exact update, or a DCM (..., 3, 3) for the first-order
+    one; vel_ned_mps, pos_ned_m : (..., 3); gyro_radps, accel_mps2 : the last calibrated body
+    rate and specific force (needed for the next interval's mean rate and trapezoid)."""
+
+    t_s: Any
+    att: np.ndarray
+    vel_ned_mps: np.ndarray
+    pos_ned_m: np.ndarray
+    gyro_radps: np.ndarray
+    accel_ned_mps2: np.ndarray
+
+
+def mechanise(state: NavState, t_s: np.ndarray, gyro_radps: np.ndarray, fb_mps2: np.ndarray,
+              gravity_mps2: float, first_order: bool = False
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, NavState]:
+    """Strapdown mechanisation from ``state`` through the samples ``t_s``.
+
+    t_s : ndarray, shape (n, ...), sample times (s), after ``state.t_s``
+    gyro_radps, fb_mps2 : ndarray, shape (n, ..., 3), calibrated body rate and specific force
+    Returns ``(att, vel_ned_mps, pos_ned_m, new state)``, each with n samples on axis 0.
+    Trailing batch axes (``...``) run independent mechanisations at once.
+    """
+    dt = np.diff(np.concatenate([np.asarray(state.t_s, float)[None], t_s]), axis=0)
+    w = np.concatenate([state.gyro_radps[None], gyro_radps])
+    theta = 0.5 * (w[1:] + w[:-1]) * dt[..., None]  # mean rate between samples (spec 4 step 2)
+    if first_order:
+        att = prefix_products(skew_increment(theta), np.matmul, np.eye(3))
+        att = np.matmul(state.att[None], att)
+        a_n = dcm_rotate(att, fb_mps2)
+    else:
+        att = prefix_products(quat_from_rotvec(theta), quat_mul, np.array([1.0, 0, 0, 0]))
+        att = quat_mul(state.att[None], att)
+        att /= np.sqrt(np.einsum("...i,...i->...", att, att))[..., None]  # renormalise
+        a_n = quat_rotate(att, fb_mps2)
+    a_n[..., 2] += gravity_mps2  # specific force + gravity (spec 4 step 4, NED down)
+    a = np.concatenate([state.accel_ned_mps2[None], a_n])
+    vel = state.vel_ned_mps + np.cumsum(0.5 * (a[1:] + a[:-1]) * dt[..., None], axis=0)
+    v = np.concatenate([state.vel_ned_mps[None], vel])
+    pos = state.pos_ned_m + np.cumsum(0.5 * (v[1:] + v[:-1]) * dt[..., None], axis=0)
+    new = NavState(t_s[-1], att[-1], vel[-1], pos[-1], gyro_radps[-1], a_n[-1])
+    return att, vel, pos, new
+
+
+def start_state(t0_s, att0_rpy_rad: np.ndarray, gyro0_radps: np.ndarray, fb0_mps2: np.ndarray,
+                gravity_mps2: float, first_order: bool = False,
+                vel0_ned_mps: np.ndarray | None = None) -> NavState:
+    """The state at the first sample, at rest (or ``vel0_ned_mps``) at the start point."""
+    rpy = np.asarray(att0_rpy_rad, dtype=float)
+    if first_order:
+        att = np.stack([Mounting(tuple(r)).body_from_sensor()
+                        for r in rpy.reshape(-1, 3)]).reshape(*rpy.shape[:-1], 3, 3)
+        a_n = dcm_rotate(att, fb0_mps2)
+    else:
+        att = quat_from_euler(rpy)
+        a_n = quat_rotate(att, fb0_mps2)
+    a_n[..., 2] += gravity_mps2
+    zeros = np.zeros(np.broadcast_shapes(np.shape(fb0_mps2), rpy.shape))
+    vel = zeros.copy() if vel0_ned_mps is None else np.asarray(vel0_ned_mps, float) + zeros
+    return NavState(t0_s, att, vel, zeros.copy(), np.asarray(gyro0_radps, float), a_n)
+
+
+# --- error growth ----------------------------------------------------------------------------
+
+@attrs.frozen
+class Growth:
+    """Parameters of the position-error growth model (module docstring); SI units."""
+
+    arw_rad_per_sqrt_s: float
+    vrw_mps_per_sqrt_s: float
+    gyro_bias_radps: float
+    accel_bias_mps2: float
+    gravity_mps2: float
+    tilt_rad: float = 0.0
+    heading_rad: float = 0.0
+    poly_e_m2: np.ndarray | None = None
+    poly_n_m2: np.ndarray | None = None
+    valid_until_s: float = 0.0
+
+    def horizontal_m2(self, t: np.ndarray, tilt_rad: float | None = None) -> np.ndarray:
+        g2, tilt = self.gravity_mps2 ** 2, self.tilt_rad if tilt_rad is None else tilt_rad
+        return (g2 * tilt ** 2 * t ** 4 / 4 + self.vrw_mps_per_sqrt_s ** 2 * t ** 3 / 3
+                + g2 * self.arw_rad_per_sqrt_s ** 2 * t ** 5 / 20
+                + self.accel_bias_mps2 ** 2 * t ** 4 / 4
+                + g2 * self.gyro_bias_radps ** 2 * t ** 6 / 36)
+
+    def vertical_m2(self, t: np.ndarray) -> np.ndarray:
+        return self.vrw_mps_per_sqrt_s ** 2 * t ** 3 / 3 + self.accel_bias_mps2 ** 2 * t ** 4 / 4
+
+    def velocity_m2ps2(self, t: np.ndarray, tilt_rad: float | None = None) -> np.ndarray:
+        """Horizontal velocity variance: the time derivative terms of the same model."""
+        g2, tilt = self.gravity_mps2 ** 2, self.tilt_rad if tilt_rad is None else tilt_rad
+        return (g2 * tilt ** 2 * t ** 2 + self.vrw_mps_per_sqrt_s ** 2 * t
+                + g2 * self.arw_rad_per_sqrt_s ** 2 * t ** 3 / 3
+                + self.accel_bias_mps2 ** 2 * t ** 2 + g2 * self.gyro_bias_radps ** 2 * t ** 4 / 4)
+
+    def tilt_m2(self, t: np.ndarray) -> np.ndarray:
+        """Attitude error variance grown from the gyro noise and bias (rad^2)."""
+        return self.arw_rad_per_sqrt_s ** 2 * t + self.gyro_bias_radps ** 2 * t ** 2
+
+    def enu_m2(self, t: np.ndarray, tilt_rad: float | None = None) -> tuple[np.ndarray, ...]:
+        """Variances (E, N, U) after ``t`` s of free inertial navigation."""
+        h = self.horizontal_m2(t, tilt_rad)
+        if self.poly_e_m2 is None:
+            return h, h, self.vertical_m2(t)
+        from numpy.polynomial import polynomial as P
+
+        tv = np.minimum(t, self.valid_until_s)
+        extra = np.maximum(h - self.horizontal_m2(tv, tilt_rad), 0.0)  # noise model beyond
+        e = np.maximum(P.polyval(tv, self.poly_e_m2), 0.0) + extra
+        n = np.maximum(P.polyval(tv, self.poly_n_m2), 0.0) + extra
+        return e, n, self.vertical_m2(t)
+
+
+def find_calibration(ctx: Context, value: str, names: tuple[str, ...] = ()
+                     ) -> CalibrationResult | None:
+    """The calibration result named in ``names`` (or, if none are, any) that has ``value``."""
+    items = [(k, ctx.calibration[k]) for k in names if k in ctx.calibration] if names \
+        else list(ctx.calibration.items())
+    found = [c for _, c in items if value in c.values]
+    return found[0] if found else None
+
+
+# --- the plugin ------------------------------------------------------------------------------
+
+@attrs.frozen
+class Options:
+    attitude_update: Literal["exact", "first_order"] = option(
+        "exact", doc="Attitude integration: exact rotation-vector quaternion update, "
+        "renormalised, or the original's first-order C(I+A) (spec 4 step 2)")
+    decimate: int = option(1, doc="Use every n-th IMU record (the original used 3: 134 -> 45 Hz)",
+                           validator=attrs.validators.ge(1))
+    calibration: str = option(
+        "", doc="Name of the imu_static calibration to use (default: the one with biases)")
+    growth: str = option("", doc="Name of the imu_growth calibration to use (default: any)")
+    growth_model: Literal["noise", "interval"] = option(
+        "noise", doc="Position covariance from the noise parameters (Allan) or the original's "
+        "interval polynomials (spec 7.2; needs imu_growth with the interval method)")
+    heading_deg: float | None = option(
+        None, unit="deg", doc="Initial grid heading; default the site's start heading")
+    bank_deg: float | None = option(
+        None, unit="deg", doc="Initial bank (roll); default levelling stream, then calibration")
+    elevation_deg: float | None = option(
+        None, unit="deg", doc="Initial elevation (pitch); default levelling stream, then "
+        "calibration")
+    t_start_s: float | None = option(
+        None, unit="s", doc="Start of dead reckoning; default the end of the imu_static "
+        "standstill when it lies in this stream, else the first record")
+    gravity_mps2: float | None = option(
+        None, unit="m/s^2", doc="Gravity; default normal gravity (GRS80) at the site")
+    arw_deg_per_sqrt_h: float = option(
+        2.25, unit="deg/hour**0.5", doc="Gyro angle random walk when no imu_growth is given "
+        "(IMU400CC spec, spec 2.1)")
+    vrw_mps_per_sqrt_h: float = option(
+        0.1, unit="m/s/hour**0.5", doc="Accelerometer velocity random walk when no imu_growth "
+        "is given (IMU400CC spec, spec 2.1)")
+    gyro_bias_sigma_deg_s: float = option(
+        0.005, unit="deg/s", doc="Residual gyro bias after calibration when no imu_growth is "
+        "given (half the spread of 13 calibrations, spec 7.1)")
+    accel_bias_sigma_mps2: float = option(
+        0.0005, unit="m/s^2", doc="Residual accelerometer bias after calibration when no "
+        "imu_growth is given (half the spread of 13 calibrations, spec 7.1)")
+    sigma_levelling_deg: float = option(
+        0.005, unit="deg", doc="Initial bank/elevation uncertainty when the calibration gives "
+        "none (spec 4: thousandths of a degree are needed)")
+    sigma_heading_deg: float = option(
+        1.6, unit="deg", doc="Initial heading uncertainty (compass, spec 7.3)")
+    output_every: int = option(1, doc="Keep every n-th epoch in the track",
+                               validator=attrs.validators.ge(1))
+
+
+class DrImu(PositionSource):
+    name = "dr_imu"
+    description = "Strapdown dead reckoning from the IMU (spec section 4), restartable"
+    inputs = (Slot("imu", ("inertial",), doc="angular rate and specific force"),
+              Slot("levelling", ("levelling",), min=0,
+                   doc="inclinometer bank/elevation for the initial attitude"))
+    Options = Options
+
+    def compute(self, ctx: Context) -> Track:
+        return self.propagator(ctx).advance(math.inf)
+
+    def propagator(self, ctx: Context) -> DrImuPropagator:
+        return DrImuPropagator(self, ctx)
+
+
+class DrImuPropagator:
+    """DR-IMU run step by step (:class:`ns1002_core.interfaces.Propagator`)."""
+
+    def __init__(self, plugin: DrImu, ctx: Context):
+        o: Options = plugin.options
+        self.options, self.name = o, ctx.name or plugin.name
+        imu: StreamInput | None = ctx.one("imu")
+        if imu is None:
+            raise ValueError("dr_imu needs an inertial stream in its `imu` input")
+        rec = imu.records
+        if "t_s" not in rec:
+            raise ValueError(f"{imu.ref}: records have no session time t_s; run them through "
+                             "the pipeline (or add t_s) first")
+        self.site = ctx.site
+        self.gravity = site_gravity(ctx, o.gravity_mps2)
+        cal = find_calibration(ctx, "gyro_bias_radps", (o.calibration,) if o.calibration else ())
+        if o.calibration and cal is None:
+            raise ValueError(f"dr_imu: calibration {o.calibration!r} is not among this source's "
+                             f"calibrations ({', '.join(ctx.calibration) or 'none'}) or has no "
+                             "gyro_bias_radps; list it in the source's `calibration = [...]`")
+        t = np.asarray(rec["t_s"], float)
+        t0 = o.t_start_s
+        if t0 is None and cal is not None and "t1_s" in cal.values and t[0] <= cal["t1_s"] < t[-1]:
+            t0 = float(cal["t1_s"])
+        k0 = 0 if t0 is None else int(np.searchsorted(t, t0))
+        sl = slice(k0, None, o.decimate)
+        gyro_s, acc_s = rec["gyro_radps"][sl], rec["accel_mps2"][sl]
+        self._t = t[sl]
+        if len(self._t) < 2:
+            raise ValueError(f"{imu.ref}: fewer than two IMU records after t={t0} s")
+        if np.any(np.diff(self._t) <= 0):
+            k = int(np.argmax(np.diff(self._t) <= 0))
+            raise ValueError(f"{imu.ref}: t_s does not increase at record {k + 1} "
+                             f"(t={self._t[k + 1]:.6f} s); the time base must be fixed first")
+        bg = np.zeros(3) if cal is None else np.asarray(cal["gyro_bias_radps"], float)
+        ba = np.zeros(3) if cal is None else np.asarray(cal["accel_bias_mps2"], float)
+        if cal is None:
+            log.warning("%s: no imu_static calibration; running with zero biases", self.name)
+        c_bs = imu.mounting.body_from_sensor()
+        self._gyro = (gyro_s - bg) @ c_bs.T  # spec 4 step 1, then sensor -> body
+        self._fb = (acc_s - ba) @ c_bs.T
+        rpy0, sig_tilt = self._initial_attitude(ctx, cal)
+        self.growth = self._growth(ctx, sig_tilt)
+        self._first = o.attitude_update == "first_order"
+        self._state = start_state(self._t[0], rpy0, self._gyro[0], self._fb[0], self.gravity,
+                                  self._first)
+        self._k = 1  # next sample to integrate
+        self._t_ref, self._cov0 = float(self._t[0]), np.zeros((3, 3))  # growth restart point
+        self._tilt_at_ref = self.growth.tilt_rad
+        self._var_v0 = 0.0  # horizontal velocity variance carried over a restart (m^2/s^2)
+        self._emitted_first = False
+        self.t_s = float(self._t[0])
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _initial_attitude(self, ctx: Context, cal: CalibrationResult | None):
+        o = self.options
+        lev = ctx.one("levelling")
+        bank = elev = None
+        sig = o.sigma_levelling_deg * DEG
+        if lev is not None and len(lev.records["bank_rad"]):
+            lt = lev.records.get("t_s")
+            k = 0 if lt is None else int(np.clip(np.searchsorted(lt, self._t[0]), 0,
+                                                 len(lt) - 1))
+            bank, elev = float(lev.records["bank_rad"][k]), float(lev.records["elevation_rad"][k])
+        elif cal is not None and "bank_rad" in cal.values:
+            bank, elev = float(cal["bank_rad"]), float(cal["elevation_rad"])
+            if "sigma_bank_rad" in cal.values:
+                sig = float(max(cal["sigma_bank_rad"], cal["sigma_elevation_rad"]))
+        bank = o.bank_deg * DEG if o.bank_deg is not None else bank
+        elev = o.elevation_deg * DEG if o.elevation_deg is not None else elev
+        if bank is None:
+            log.warning("%s: no bank/elevation from a levelling stream, calibration or options; "
+                        "starting level", self.name)
+            bank = elev = 0.0
+        heading = o.heading_deg * DEG if o.heading_deg is not None else ctx.site.start_heading_rad
+        if heading is None:
+            log.warning("%s: no start heading (site start_heading_deg or option heading_deg); "
+                        "starting at 0 (north)", self.name)
+            heading = 0.0
+        return np.array([bank, elev, heading]), sig
+
+    def _growth(self, ctx: Context, tilt_rad: float) -> Growth:
+        o = self.options
+        cal = find_calibration(ctx, "arw_rad_per_sqrt_s", (o.growth,) if o.growth else ())
+        if cal is None:
+            cal = find_calibration(ctx, "poly_e_m2", (o.growth,) if o.growth else ())
+        kw: dict[str, Any] = dict(
+            arw_rad_per_sqrt_s=o.arw_deg_per_sqrt_h * DEG / SQRT_H,
+            vrw_mps_per_sqrt_s=o.vrw_mps_per_sqrt_h / SQRT_H,
+            gyro_bias_radps=o.gyro_bias_sigma_deg_s * DEG, accel_bias_mps2=o.accel_bias_sigma_mps2)
+        horiz = slice(0, 2)  # the horizontal axes carry the position error
+
+        def worst(name):
+            return float(np.max(np.atleast_1d(cal[name])[horiz]))
+
+        if cal is not None and "arw_rad_per_sqrt_s" in cal.values:
+            kw.update(arw_rad_per_sqrt_s=worst("arw_rad_per_sqrt_s"),
+                      vrw_mps_per_sqrt_s=worst("vrw_mps_per_sqrt_s"),
+                      gyro_bias_radps=worst("bias_instability_radps"),
+                      accel_bias_mps2=worst("accel_bias_instability_mps2"))
+        if o.growth_model == "interval":
+            if cal is None or "poly_e_m2" not in cal.values:
+                raise ValueError("dr_imu: growth_model = 'interval' needs an imu_growth "
+                                 "calibration made with the interval method (poly_e_m2); add "
+                                 "it to the source's `calibration` list or use 'noise'")
+            kw.update(poly_e_m2=np.asarray(cal["poly_e_m2"], float),
+                      poly_n_m2=np.asarray(cal["poly_n_m2"], float),
+                      valid_until_s=float(cal["valid_until_s"]))
+        return Growth(**kw, gravity_mps2=self.gravity, tilt_rad=tilt_rad,
+                      heading_rad=o.sigma_heading_deg * DEG)
+
+    # -- Propagator --------------------------------------------------------------------------
+    def advance(self, t_end_s: float) -> Track:
+        """Integrate the records with ``t_s <= t_end_s``; the first call includes the start."""
+        k1 = int(np.searchsorted(self._t, t_end_s, side="right"))
+        parts, times = [], []
+        if not self._emitted_first:
+            s = self._state
+            parts.append((s.att[None], s.vel_ned_mps[None], s.pos_ned_m[None]))
+            times.append(self._t[:1])
+            self._emitted_first = True
+        for a in range(self._k, k1, CHUNK):
+            b = min(a + CHUNK, k1)
+            att, vel, pos, self._state = mechanise(self._state, self._t[a:b], self._gyro[a:b],
+                                                   self._fb[a:b], self.gravity, self._first)
+            parts.append((att, vel, pos))
+            times.append(self._t[a:b])
+        self._k = max(self._k, k1)
+        self.t_s = float(self._state.t_s)
+        return self._track(times, parts)
+
+    def reset(self, t_s: float, enu_m: np.ndarray, cov_enu_m2: np.ndarray,
+              vel_enu_mps: np.ndarray | None = None) -> None:
+        """Restart from a fused position (and velocity); the attitude is kept (spec 6)."""
+        e, n, u = np.asarray(enu_m, float) - np.asarray(self.site.start_enu_m, float)
+        self._state.pos_ned_m = np.array([n, e, -u])
+        dt = max(t_s - self._t_ref, 0.0)
+        tilt = self._tilt_at_ref if self._t_ref > self._t[0] else None
+        if vel_enu_mps is not None:
+            ve, vn, vu = np.asarray(vel_enu_mps, float)
+            self._state.vel_ned_mps = np.array([vn, ve, -vu])
+            self._var_v0 = 0.0  # the filter's velocity replaces ours
+        else:  # our velocity error is kept and grows the position error as s_v0^2 t^2
+            self._var_v0 += float(self.growth.velocity_m2ps2(np.array(dt), tilt))
+        # the attitude error keeps growing from the start; position restarts from cov_enu_m2
+        self._tilt_at_ref = float(np.sqrt(self._tilt_at_ref ** 2 + self.growth.tilt_m2(dt)))
+        self._t_ref, self._cov0 = float(t_s), np.asarray(cov_enu_m2, float)
+
+    def _track(self, times, parts) -> Track:
+        o = self.options
+        every = slice(None, None, o.output_every)
+        if not times:
+            return _empty_track(self)
+        t = np.concatenate(times)[every]
+        att = np.concatenate([p[0] for p in parts])[every]
+        vel = np.concatenate([p[1] for p in parts])[every]
+        pos = np.concatenate([p[2] for p in parts])[every]
+        n = len(t)
+        start = np.asarray(self.site.start_enu_m, float)
+        enu = np.empty((n, 3))
+        enu[:, 0], enu[:, 1], enu[:, 2] = pos[:, 1] + start[0], pos[:, 0] + start[1], \
+            start[2] - pos[:, 2]
+        vel_enu = np.stack([vel[:, 1], vel[:, 0], -vel[:, 2]], axis=1)
+        tau = t - self._t_ref
+        tilt = self._tilt_at_ref if self._t_ref > self._t[0] else None
+        cov = np.zeros((n, 3, 3))
+        for i, var in enumerate(self.growth.enu_m2(tau, tilt)):
+            cov[:, i, i] = var
+        cov[:, 0, 0] += self._var_v0 * tau ** 2
+        cov[:, 1, 1] += self._var_v0 * tau ** 2
+        cov += self._cov0
+        vh = self.growth.velocity_m2ps2(tau, tilt) + self._var_v0
+        cov_v = np.zeros((n, 3, 3))
+        cov_v[:, 0, 0] = cov_v[:, 1, 1] = vh
+        cov_v[:, 2, 2] = self.growth.vrw_mps_per_sqrt_s ** 2 * tau
+        dtilt = self.growth.tilt_m2(t - self._t[0])
+        cov_a = np.zeros((n, 3, 3))
+        cov_a[:, 0, 0] = cov_a[:, 1, 1] = self.growth.tilt_rad ** 2 + dtilt
+        cov_a[:, 2, 2] = self.growth.heading_rad ** 2 + dtilt
+        rpy = euler_from_dcm(att) if self._first else euler_from_quat(att)
+        return Track(t, enu, cov, vel_enu_mps=vel_enu, cov_vel_m2ps2=cov_v, att_rpy_rad=rpy,
+                     cov_att_rad2=cov_a, producer=self.name, plugin=DrImu.name,
+                     options=attrs.asdict(o), crs=self.site.crs)
+
+
+def _empty_track(p: DrImuPropagator) -> Track:
+    z3, z33 = np.empty((0, 3)), np.empty((0, 3, 3))
+    return Track(np.empty(0), z3, z33, vel_enu_mps=z3, cov_vel_m2ps2=z33, att_rpy_rad=z3,
+                 cov_att_rad2=z33, producer=p.name, plugin=DrImu.name,
+                 options=attrs.asdict(p.options), crs=p.site.crs)

@@ -1,0 +1,223 @@
+"""DR-IMU: exactness of the mechanisation on synthetic motion with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ns1002_plugins.positioning.dr_imu import (
+    DrImu,
+    Options,
+    normal_gravity,
+    prefix_products,
+    quat_from_rotvec,
+    quat_mul,
+)
+
+from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
+
+RATE_HZ = 134.0
+LAT = math.radians(57.0)  # Aalborg
+G = normal_gravity(LAT, 0.0)
+INERTIAL = StreamSpec("inertial", "inertial", (Column("gyro_radps", "float64", "rad/s", shape=(3,)),
+                                               Column("accel_mps2", "float64", "m/s^2",
+                                                      shape=(3,))))
+
+
+def times(duration_s: float, rng=None) -> np.ndarray:
+    """Sample times at 134 Hz with +-1 ms jitter, so the step lengths come from t_s."""
+    t = np.arange(0.0, duration_s, 1 / RATE_HZ)
+    if rng is not None:
+        t[1:-1] += rng.uniform(-1e-3, 1e-3, len(t) - 2)
+    return t
+
+
+def imu_input(t, gyro, accel, mounting: Mounting | None = None) -> StreamInput:
+    records = {"t_s": t, "gyro_radps": gyro, "accel_mps2": accel}
+    return StreamInput("imu.inertial", INERTIAL, records, mounting or Mounting(), "imu400cc")
+
+
+def context(imu, cal=None, site=None, **kw) -> Context:
+    site = site or Site(crs="EPSG:25832", start_enu_m=(550000.0, 6320000.0, 10.0),
+                        latitude_rad=LAT, start_heading_rad=0.0)
+    return Context(inputs={"imu": [imu]}, calibration=cal or {}, site=site, name="dr", **kw)
+
+
+def run(imu, cal=None, site=None, **options):
+    return DrImu(Options(**options)).compute(context(imu, cal, site))
+
+
+def test_normal_gravity_reference_values():
+    # GRS80 normal gravity: 9.7803267715 at the equator, 9.8321863685 at the poles (Moritz 1980)
+    assert normal_gravity(0.0) == pytest.approx(9.7803267715, abs=1e-9)
+    assert normal_gravity(math.pi / 2) == pytest.approx(9.8321863685, abs=1e-9)
+    # free-air gradient about -3.086e-6 s^-2
+    assert normal_gravity(LAT, 100.0) - normal_gravity(LAT) == pytest.approx(-3.086e-4, rel=3e-3)
+
+
+def test_prefix_products_match_sequential():
+    rng = np.random.default_rng(1)
+    for n in (1, 5, 64, 65, 1000, 4097):
+        dq = quat_from_rotvec(rng.normal(0, 0.1, (n, 3)))
+        seq = dq.copy()
+        for k in range(1, n):
+            seq[k] = quat_mul(seq[k - 1], dq[k])
+        got = prefix_products(dq, quat_mul, np.array([1.0, 0, 0, 0]))
+        np.testing.assert_allclose(got, seq, atol=1e-12)
+
+
+def test_stationary_with_exact_biases_does_not_drift():
+    rng = np.random.default_rng(2)
+    t = times(60.0, rng)
+    n = len(t)
+    bank, elev = math.radians(1.5), math.radians(-0.8)
+    bg, ba = np.array([-4e-4, -4.5e-4, 9e-4]), np.array([-3e-4, 1.6e-3, 2e-3])
+    f_level = G * np.array([math.sin(elev), -math.sin(bank) * math.cos(elev),
+                            -math.cos(bank) * math.cos(elev)])
+    cal = {"static": CalibrationResult({"gyro_bias_radps": (bg, "rad/s"),
+                                        "accel_bias_mps2": (ba, "m/s^2"),
+                                        "bank_rad": (bank, "rad"), "elevation_rad": (elev, "rad")})}
+    track = run(imu_input(t, np.tile(bg, (n, 1)), np.tile(f_level + ba, (n, 1))), cal)
+    local = track.enu_m - np.array([550000.0, 6320000.0, 10.0])
+    # only rounding remains: 8000 steps of ~1e-16 relative on 10 m/s^2 terms
+    assert np.abs(local).max() < 1e-9
+    np.testing.assert_allclose(track.att_rpy_rad[-1], [bank, elev, 0.0], atol=1e-12)
+    assert track.crs == "EPSG:25832" and len(track) == n
+
+
+def test_constant_rotation_gives_exact_attitude():
+    t = times(20.0, np.random.default_rng(3))
+    w = np.array([0.02, -0.03, 0.25])  # rad/s, about a fixed body axis
+    n = len(t)
+    track = run(imu_input(t, np.tile(w, (n, 1)), np.tile([0, 0, -G], (n, 1))),
+                gravity_mps2=G)
+    from ns1002_plugins.positioning.dr_imu import euler_from_quat
+
+    expected = euler_from_quat(quat_from_rotvec(w * (t - t[0])[:, None]))
+    err = np.angle(np.exp(1j * (track.att_rpy_rad - expected)))
+    # the exact update composes exactly: only rounding over 2680 products
+    assert np.abs(err).max() < 1e-11
+
+
+def circle(duration_s: float, radius_m=5.0, speed_mps=1.0, tau_s=5.0, rng=None):
+    """A right-hand circle started from rest: s(t) = v (t - tau (1 - exp(-t/tau)))."""
+    t = times(duration_s, rng)
+    e = np.exp(-t / tau_s)
+    s = speed_mps * (t - tau_s * (1 - e))
+    v = speed_mps * (1 - e)
+    a = speed_mps / tau_s * e
+    psi = s / radius_m
+    n = len(t)
+    gyro = np.zeros((n, 3))
+    gyro[:, 2] = v / radius_m
+    accel = np.stack([a, v ** 2 / radius_m, np.full(n, -G)], axis=1)  # specific force, body
+    north, east = radius_m * np.sin(psi), radius_m * (1 - np.cos(psi))
+    return t, gyro, accel, np.stack([east, north], axis=1), psi
+
+
+def test_circle_with_ideal_specific_force_is_reproduced():
+    t, gyro, accel, en, psi = circle(60.0, rng=np.random.default_rng(4))
+    track = run(imu_input(t, gyro, accel))
+    local = track.enu_m[:, :2] - np.array([550000.0, 6320000.0])
+    # trapezoidal errors are ~ (w dt)^2 / 12 ~ 2e-7 of the motion: well below a millimetre
+    assert np.abs(local - en).max() < 1e-3
+    assert np.abs(track.enu_m[:, 2] - 10.0).max() < 1e-6
+    yaw_err = np.angle(np.exp(1j * (track.att_rpy_rad[:, 2] - psi)))
+    assert np.abs(yaw_err).max() < 1e-6
+
+
+def test_mounting_rotation_is_undone():
+    # the IMU turned 180 deg about Z (the original's fix, spec 2.1): sensor X points backwards
+    t, gyro, accel, en, _ = circle(30.0)
+    flip = np.diag([-1.0, -1.0, 1.0])  # C_sb for a 180 deg yaw
+    imu = imu_input(t, gyro @ flip.T, accel @ flip.T, Mounting((0.0, 0.0, math.pi)))
+    track = run(imu)
+    local = track.enu_m[:, :2] - np.array([550000.0, 6320000.0])
+    assert np.abs(local - en).max() < 1e-3
+
+
+def test_first_order_update_drifts_as_predicted():
+    # C(I+A) with constant A: each step scales the plane normal to the axis by sqrt(1+theta^2)
+    # exactly (the factors commute), so after n steps the norm is (1+theta^2)^(n/2)
+    t = np.arange(0, 30.0, 1 / 45.0)  # the original's 45 Hz
+    n, w = len(t), 0.3
+    gyro = np.tile([0, 0, w], (n, 1))
+    imu = imu_input(t, gyro, np.tile([0, 0, -G], (n, 1)))
+    prop = DrImu(Options(attitude_update="first_order")).propagator(context(imu))
+    prop.advance(math.inf)
+    c = prop._state.att
+    theta = w / 45.0
+    expected = (1 + theta ** 2) ** ((n - 1) / 2)
+    assert np.linalg.norm(c[:, 0]) == pytest.approx(expected, rel=1e-9)
+    assert expected - 1 > 1e-3  # a visible drift in 30 s: 0.1 % scale error
+    assert c[2, 2] == pytest.approx(1.0, abs=1e-12)  # the axis itself is untouched
+    # the exact update keeps the attitude orthonormal
+    exact = DrImu(Options()).propagator(context(imu))
+    exact.advance(math.inf)
+    assert np.linalg.norm(exact._state.att) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_first_order_on_a_circle_errs_more_than_exact():
+    t, gyro, accel, en, _ = circle(60.0)
+    exact = run(imu_input(t, gyro, accel), decimate=3)
+    first = run(imu_input(t, gyro, accel), decimate=3, attitude_update="first_order")
+    start = np.array([550000.0, 6320000.0])
+    tt = exact.t_s
+    ref = np.stack([np.interp(tt, t, en[:, 0]), np.interp(tt, t, en[:, 1])], axis=1)
+    e_exact = np.abs(exact.enu_m[:, :2] - start - ref).max()
+    e_first = np.abs(first.enu_m[:, :2] - start - ref).max()
+    # the first-order DCM grows by s(t) = exp(w^2 dt t / 2) - 1 (2.7 % after 60 s at 45 Hz),
+    # scaling the 0.2 m/s^2 centripetal force; twice integrated this is bounded by
+    # a w^2 dt T^3 / 12 = 3.2 m and, as the error vector turns with the circle, far less
+    bound = 0.2 * 0.2 ** 2 * (3 / RATE_HZ) * 60.0 ** 3 / 12
+    assert 0.01 < e_first < bound
+    assert e_exact < 1e-3 and e_first > 10 * e_exact
+
+
+def test_decimate_uses_every_third_record():
+    t, gyro, accel, _, _ = circle(10.0)
+    track = run(imu_input(t, gyro, accel), decimate=3)
+    np.testing.assert_array_equal(track.t_s, t[::3])
+
+
+def test_covariance_follows_the_growth_model():
+    t = times(60.0)
+    n = len(t)
+    track = run(imu_input(t, np.zeros((n, 3)), np.tile([0, 0, -G], (n, 1))))
+    s = track.sigma_enu_m
+    assert s[0, 0] == 0.0
+    # defaults at 60 s: ARW 2.25 deg/sqrt(h) -> g^2 N^2 t^5/20 = (40 m)^2; gyro bias 0.005
+    # deg/s -> g^2 b^2 t^6/36 = (31 m)^2: about the original's +-50 m after 1 min (spec 10)
+    assert 45.0 < s[-1, 0] < 55.0 and s[-1, 0] == s[-1, 1]
+    assert np.all(np.diff(s[:, 0]) >= 0)
+
+
+def test_propagator_restart_moves_position_and_keeps_attitude():
+    t, gyro, accel, _, _ = circle(30.0)
+    prop = DrImu(Options()).propagator(context(imu_input(t, gyro, accel)))
+    first = prop.advance(10.0)
+    assert first.t_s[-1] <= 10.0 and prop.t_s == first.t_s[-1]
+    true_vel = first.vel_enu_mps[-1]
+    target = np.array([550000.0 + 1.0, 6320000.0 + 2.0, 10.0])
+    prop.reset(prop.t_s, target, np.diag([0.01, 0.01, 0.04]), true_vel)
+    second = prop.advance(12.0)
+    assert second.t_s[0] > first.t_s[-1]
+    # the motion continues as before, displaced by the reset
+    full = run(imu_input(t, gyro, accel))
+    k = np.searchsorted(full.t_s, second.t_s)
+    k0 = len(first) - 1
+    shift = target - full.enu_m[k0]
+    np.testing.assert_allclose(second.enu_m, full.enu_m[k] + shift, atol=1e-9)
+    np.testing.assert_allclose(second.att_rpy_rad, full.att_rpy_rad[k], atol=1e-12)
+    # covariance restarts from the given one and grows again
+    assert second.cov_enu_m2[0, 0, 0] >= 0.01 and second.cov_enu_m2[0, 0, 0] < 0.02
+    assert second.cov_enu_m2[-1, 0, 0] > second.cov_enu_m2[0, 0, 0]
+
+
+def test_missing_latitude_is_explained():
+    t = times(1.0)
+    imu = imu_input(t, np.zeros((len(t), 3)), np.tile([0, 0, -G], (len(t), 1)))
+    with pytest.raises(ValueError, match="latitude_deg"):
+        run(imu, site=Site())
