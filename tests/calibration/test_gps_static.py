@@ -1,0 +1,47 @@
+"""gps_static: the point sigma of a static receiver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ns1002_plugins.calibration.gps_static import GpsStatic, Options
+
+from ns1002_core.interfaces import Context, Mounting, StreamInput
+from ns1002_core.streams import Column, StreamSpec
+
+GRID = StreamSpec("grid", "grid_position", (Column("e_m", "float64", "m"),
+                                            Column("n_m", "float64", "m"),
+                                            Column("u_m", "float64", "m"),
+                                            Column("quality", "int8")))
+
+
+def grid_input(rng, n, sigma=(0.007, 0.005, 0.015), quality=None) -> StreamInput:
+    enu = np.array([550000.0, 6320000.0, 12.0]) + rng.normal(0, sigma, (n, 3))
+    rec = {"t_s": np.arange(n, dtype=float), "e_m": enu[:, 0], "n_m": enu[:, 1],
+           "u_m": enu[:, 2], "quality": np.full(n, 3, np.int8) if quality is None else quality}
+    return StreamInput("gps500.grid", GRID, rec, Mounting(), "gps500")
+
+
+def test_sigma_per_axis_within_its_own_uncertainty():
+    rng = np.random.default_rng(7)
+    res = GpsStatic().calibrate(Context(inputs={"gps": [grid_input(rng, 2000)]}))
+    for axis, true in zip("enu", (0.007, 0.005, 0.015), strict=True):
+        # sigma of a sigma from 2000 fixes: 1.6 %; 3 of them bound the estimate
+        assert abs(res[f"sigma_{axis}_m"] - true) < 3 * res[f"sigma_sigma_{axis}_m"]
+    assert res["n_fixes"] == 2000 and res["duration_s"] == 1999.0
+
+
+def test_quality_filter_drops_float_fixes():
+    rng = np.random.default_rng(8)
+    q = np.full(500, 3, np.int8)
+    q[::5] = 2
+    inp = grid_input(rng, 500, quality=q)
+    inp.records["e_m"][::5] += 0.5  # float fixes far off
+    res = GpsStatic(Options(qualities=(3,))).calibrate(Context(inputs={"gps": [inp]}))
+    assert res["n_fixes"] == 400 and res["sigma_e_m"] < 0.01
+
+
+def test_too_few_fixes_is_explained():
+    rng = np.random.default_rng(9)
+    with pytest.raises(ValueError, match="min_fixes"):
+        GpsStatic().calibrate(Context(inputs={"gps": [grid_input(rng, 5)]}))
