@@ -1,0 +1,266 @@
+"""Recording a simulated run: sensor records -> the drivers' encoders -> chunked host
+reception -> a session file, exactly as the recorder would have written it.
+
+Serial line: a record leaves the device ``output_delay_s`` after it was sampled, one byte
+every ``bits_per_byte / baud`` s, queued behind the previous record when the line is busy.
+USB-serial adapter (FTDI-like): bytes are gathered into USB packets of at most
+``usb_packet_bytes``; a partly filled packet is sent when the ``latency_timer_s`` window
+ends. The host sees each packet ``host_latency_s`` later plus exponential jitter and rare
+scheduling spikes; a late packet holds back the ones behind it (reception times never go
+backwards). The session clock is the host clock; each device clock drifts against it
+(:func:`ns1002_core.sim.sensors.sample_times`).
+
+``/truth`` layout: see ``docs/scenarios.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import zlib
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from ns1002_core.errors import SpecError, UsageError
+from ns1002_core.interfaces import Instrument
+from ns1002_core.options import build_options, closest, option
+from ns1002_core.sim import sensors
+from ns1002_core.sim.scenario import Scenario, _Problems
+from ns1002_core.sim.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+TRUTH_SCHEMA = 1
+
+
+@attrs.frozen
+class ReceptionOptions:
+    latency_timer_s: float = option(0.016, unit="s",
+                                    doc="USB-serial latency timer (FTDI default 16 ms)")
+    usb_packet_bytes: int = option(62, unit="byte", doc="Payload of one USB packet (FTDI: 62)",
+                                   validator=attrs.validators.ge(1))
+    host_latency_s: float = option(0.001, unit="s", doc="USB frame + driver latency")
+    jitter_s: float = option(0.0005, unit="s", doc="Mean of the exponential host jitter")
+    spike_probability: float = option(0.002, doc="Chance a packet is held up by the scheduler")
+    spike_s: float = option(0.03, unit="s", doc="Mean extra delay of a held-up packet")
+    baudrate: int = option(0, unit="baud", doc="Line speed; 0 takes the driver's default")
+
+
+def _rng(seed: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def _crc(name: str) -> int:
+    return zlib.crc32(name.encode())
+
+
+def receive(ends: np.ndarray, t_emit_s: np.ndarray, byte_time_s: float,
+            opts: ReceptionOptions, rng: np.random.Generator
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Chunk reception times and end offsets (``chunk_t_s``, ``chunk_end``) of a byte stream.
+
+    ends : ndarray, shape (n,), offset after each record (increasing)
+    t_emit_s : ndarray, shape (n,), session time each record is ready to send (increasing)
+    """
+    ends = np.asarray(ends, dtype=np.int64)
+    if len(ends) == 0:
+        return np.zeros(0), np.zeros(0, np.int64)
+    length = np.diff(ends, prepend=0)
+    # line busy: end_i = max_j<=i (emit_j + sum_{k=j..i} L_k bt) = c_i + max_j (emit_j - c_{j-1})
+    c = np.cumsum(length) * byte_time_s
+    rec_end_t = c + np.maximum.accumulate(np.asarray(t_emit_s, float) - (c - length * byte_time_s))
+    rec = np.repeat(np.arange(len(ends)), length)
+    b = np.arange(int(ends[-1]))
+    t_byte = rec_end_t[rec] - (ends[rec] - 1 - b) * byte_time_s
+    lt = opts.latency_timer_s
+    phase = rng.uniform(0, lt) if lt > 0 else 0.0
+    window = np.floor((t_byte - phase) / lt).astype(np.int64) if lt > 0 else b
+    new = np.concatenate([[True], window[1:] != window[:-1]])
+    first = np.maximum.accumulate(np.where(new, b, 0))
+    sub = (b - first) // opts.usb_packet_bytes
+    boundary = new | np.concatenate([[False], sub[1:] != sub[:-1]])
+    starts = np.flatnonzero(boundary)
+    chunk_end = np.append(starts[1:], len(b)).astype(np.int64)
+    last = chunk_end - 1
+    full = (chunk_end - starts) == opts.usb_packet_bytes
+    t_send = np.where(full, t_byte[last], (window[last] + 1) * lt + phase) if lt > 0 \
+        else t_byte[last]
+    k = len(chunk_end)
+    delay = opts.host_latency_s + rng.exponential(opts.jitter_s, k) if opts.jitter_s > 0 \
+        else np.full(k, opts.host_latency_s)
+    if opts.spike_probability > 0:
+        delay += (rng.random(k) < opts.spike_probability) * rng.exponential(opts.spike_s, k)
+    return np.maximum.accumulate(t_send + delay), chunk_end
+
+
+def _column(values: dict[str, np.ndarray], col, n: int, who: str) -> np.ndarray:
+    if col.name in values:
+        v = np.asarray(values[col.name])
+        if v.dtype.kind == "f" and np.dtype(col.dtype).kind in "iu":
+            v = np.round(v)
+        return v.astype(col.dtype).reshape((n, *col.shape))
+    kind = np.dtype(col.dtype).kind
+    log.debug("%s: column %s not simulated; filled with %s", who, col.name,
+              "NaN" if kind == "f" else "0")
+    return np.full((n, *col.shape), np.nan if kind == "f" else 0, dtype=col.dtype)
+
+
+def encode_stream(inst: Instrument, stream: str, out: sensors.StreamOut, who: str):
+    """Records in the driver's columns -> (bytes, ends)."""
+    spec = inst.stream(stream)
+    n = len(out.t_sample_s)
+    recs = {c.name: _column(out.values, c, n, f"{who}.{stream}") for c in spec.columns}
+    enc = inst.encode(stream, recs)
+    ends = np.asarray(enc.ends, dtype=np.int64)
+    if len(ends) != n:
+        raise UsageError(f"{who}: {inst.name}.encode({stream!r}) returned {len(ends)} record "
+                         f"ends for {n} records; the driver's encoder must emit every record")
+    return bytes(enc.data), ends
+
+
+def merge_streams(parts: list[tuple[bytes, np.ndarray, np.ndarray]]
+                  ) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """Interleave several streams' records by emission time: (data, ends, t_emit_s)."""
+    if len(parts) == 1:
+        return parts[0]
+    base = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    data = np.frombuffer(b"".join(p[0] for p in parts), dtype=np.uint8)
+    ends = np.concatenate([p[1] + o for p, o in zip(parts, base, strict=True)])
+    lengths = np.concatenate([np.diff(p[1], prepend=0) for p in parts])
+    t_emit = np.concatenate([p[2] for p in parts])
+    order = np.argsort(t_emit, kind="stable")
+    lo = lengths[order]
+    new_ends = np.cumsum(lo)
+    src_start = (ends - lengths)[order]
+    idx = (np.arange(int(new_ends[-1]) if len(lo) else 0)
+           + np.repeat(src_start - (new_ends - lo), lo))
+    return data[idx].tobytes(), new_ends.astype(np.int64), t_emit[order]
+
+
+def _problems_to_error(sc: Scenario, problems) -> None:
+    if problems:
+        c = _Problems(sc.path, sc.text)
+        for p in problems:
+            c.add(p.key, p.message, p.fix)
+        raise SpecError(c.problems)
+
+
+def check_models(sc: Scenario, registry=None) -> dict[str, tuple[Any, Any, Any, type]]:
+    """Build every instrument's driver, error-model and reception options, reporting every
+    problem at once. Returns name -> (errors, reception, driver instance, driver class)."""
+    from ns1002_core.errors import PluginError
+    from ns1002_core.registry import default_registry
+
+    registry = registry or default_registry()
+    problems, out = [], {}
+    for name, cfg in sc.instruments.items():
+        key = f"instruments.{name}"
+        if cfg.plugin not in sensors.MODELS:
+            problems.append(_P(f"{key}.plugin", f"no error model for {cfg.plugin!r}",
+                               closest(cfg.plugin, sensors.MODELS)))
+            continue
+        errors_cls, _ = sensors.MODELS[cfg.plugin]
+        errors, p1 = build_options(errors_cls, cfg.errors, f"{key}.errors")
+        reception, p2 = build_options(ReceptionOptions, cfg.reception, f"{key}.reception")
+        problems += p1 + p2
+        try:
+            cls = registry.get("instruments", cfg.plugin)
+        except PluginError as exc:
+            problems.append(_P(f"{key}.plugin", str(exc), "install the driver"))
+            continue
+        dopts, p3 = build_options(cls.Options, cfg.options, f"{key}.options")
+        problems += p3
+        if not (p1 or p2 or p3):
+            out[name] = (errors, reception, cls(dopts), cls)
+    _problems_to_error(sc, problems)
+    return out
+
+
+@attrs.frozen
+class _P:
+    key: str
+    message: str
+    fix: str = ""
+
+
+def write_truth(session, traj: Trajectory, params: dict[str, dict[str, Any]]) -> None:
+    """``/truth`` on the session clock (layout in docs/scenarios.md)."""
+    sc = traj.scenario
+    rate = sc.motion.truth_rate_hz
+    t = np.arange(0.0, traj.t_end_s + 0.5 / rate, 1.0 / rate)
+    st = traj.state(t)
+    g = session.h5.require_group("truth")
+    data = {"t_s": (t, "s"), "enu_m": (st["enu_m"] + traj.start_enu_m, "m"),
+            "vel_enu_mps": (st["vel_enu_mps"], "m/s"),
+            "acc_enu_mps2": (st["acc_enu_mps2"], "m/s^2"),
+            "att_rpy_rad": (st["att_rpy_rad"], "rad"),
+            "omega_b_radps": (st["omega_b_radps"], "rad/s"),
+            "f_b_mps2": (st["f_b_mps2"], "m/s^2"), "distance_m": (st["distance_m"], "m"),
+            "path_m": (st["path_m"], "m")}
+    for name, (value, unit) in data.items():
+        g.create_dataset(name, data=value, compression="gzip" if value.size > 4096 else None)
+        g[name].attrs["unit"] = unit
+    g.attrs.update({
+        "schema_version": TRUTH_SCHEMA, "rate_hz": rate, "crs": sc.site.crs,
+        "start_enu_m": traj.start_enu_m, "gravity_mps2": traj.gravity_mps2,
+        "t_static_end_s": sc.motion.static_s, "t_motion_start_s": traj.t_motion_start_s,
+        "t_end_s": traj.t_end_s, "declination_rad": math.radians(sc.site.declination_deg),
+        "convergence_rad": math.radians(sc.site.convergence_deg),
+        "frames": "enu_m grid E/N/U of the body origin (the rotation axis); att_rpy_rad "
+                  "Z-Y-X roll, pitch, grid yaw of body (X fwd, Y right, Z down) in NED; "
+                  "omega_b_radps, f_b_mps2 in body axes"})
+    legs = g.create_group("legs")
+    for name in ("t0_s", "kind", "sign", "pushed"):
+        legs.create_dataset(name, data=getattr(traj.legs, name))
+    errs = g.create_group("errors")
+    for inst, values in params.items():
+        ig = errs.create_group(inst)
+        for k, v in values.items():
+            ig.create_dataset(k, data=np.asarray(v))
+
+
+def simulate(scenario: Scenario, path: str | Path, *, seed: int | None = None,
+             registry=None, overwrite: bool = False) -> Path:
+    """Simulate ``scenario`` and write the session file at ``path``; returns the path."""
+    from ns1002_core.session import Session
+
+    seed = scenario.seed if seed is None else int(seed)
+    models = check_models(scenario, registry)
+    traj = Trajectory(scenario)
+    path = Path(path)
+    site = scenario.site
+    start = (site.start_e_m, site.start_n_m, site.start_u_m)
+    raws, params = {}, {}
+    for name, cfg in scenario.instruments.items():
+        errors, reception, inst, _ = models[name]
+        _, model = sensors.MODELS[cfg.plugin]
+        out = model(traj, cfg, errors, _rng(seed, _crc(name)))
+        params[name] = out.params
+        parts = []
+        for stream, so in out.streams.items():
+            data, ends = encode_stream(inst, stream, so, name)
+            parts.append((data, ends, so.t_emit_s))
+        data, ends, t_emit = merge_streams(parts)
+        ser = inst.serial
+        baud = reception.baudrate or ser.baudrate
+        bits = 1 + ser.bytesize + ser.stopbits + (ser.parity != "N")
+        chunk_t, chunk_end = receive(ends, t_emit, bits / baud, reception,
+                                     _rng(seed, _crc(name), 1))
+        raws[name] = (inst, cfg, data, chunk_t, chunk_end)
+    with Session.create(path, name=scenario.name, crs=site.crs, start_enu_m=start,
+                        spec_text="", overwrite=overwrite,
+                        extra={"simulated": True, "seed": seed,
+                               "latitude_deg": site.latitude_deg, "height_m": site.height_m,
+                               "start_heading_deg": site.start_heading_deg,
+                               "utc_start": site.utc_start}) as s:
+        s.set_session_attrs(scenario=scenario.text, scenario_name=scenario.name)
+        for name, (inst, cfg, data, chunk_t, chunk_end) in raws.items():
+            w = s.add_raw(name, plugin=cfg.plugin, serial=inst.serial, mounting=cfg.mounting,
+                          options=inst.options, port=f"sim:{name}")
+            w.append_many(data, chunk_t, chunk_end)
+        write_truth(s, traj, params)
+    log.info("simulated %s (seed %d, %.1f s) -> %s", scenario.name, seed, traj.t_end_s, path)
+    return path
