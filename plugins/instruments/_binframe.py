@@ -1,0 +1,200 @@
+"""Vectorised framing of fixed-length binary packets (shared by the imu400cc and gx1 drivers).
+
+A packet starts with a header byte that fixes its length and ends with a checksum. Finding
+packets in a byte buffer without per-byte Python work:
+
+1. every header byte with a complete window is a *candidate*; all candidates' checksums are
+   verified at once (cumulative sums, so each check is two look-ups);
+2. a passing candidate is *strong* when another passing one starts where it ends (or it starts
+   right after the previous call's last packet): packets of a stream chain end to start;
+3. strong candidates are taken greedily forward (earliest first, no overlap);
+4. *weak* (isolated) passing candidates fill the gaps left, those on the grid of the
+   neighbouring packets first.
+
+Why not plain greedy over all passing candidates: a header value inside a payload (0xFF is the
+high byte of every small negative int16) passes an 8-bit checksum once in 256; after a corrupted
+packet, plain greedy would take such a window and lose the intact packet that overlaps it.
+Requiring a chain (steps 2-3) makes a false pick need two independent checksum accidents.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import attrs
+import numpy as np
+
+#: check(arr, starts, length) -> bool array: do the packets of ``length`` at ``starts`` pass?
+Check = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
+
+
+@attrs.frozen
+class Framing:
+    """Result of :func:`frame` on one buffer (offsets relative to the buffer)."""
+
+    starts: np.ndarray      # int64, committed packets, ascending
+    lengths: np.ndarray     # int64, their lengths
+    consumed: int           # bytes the caller may drop (committed packets + skipped bytes)
+    skipped: int            # bytes consumed that belong to no committed packet
+    stretches: int          # skipped stretches starting in this buffer (resyncs)
+    bad: int                # failed candidates in the skipped stretches (non-overlapping)
+    ends_in_skip: bool      # the consumed part ends with skipped bytes
+
+
+def greedy(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Earliest-first non-overlapping choice of intervals ``[starts, ends)`` (starts ascending).
+
+    Returns a bool mask. Python work happens only where the choice is not simply "the next
+    one" (an interval overlapping its successor), so a clean stream costs one numpy pass.
+    """
+    n = len(starts)
+    take = np.zeros(n, dtype=bool)
+    if n == 0:
+        return take
+    irregular = np.flatnonzero(starts[1:] < ends[:-1])  # overlaps its successor
+    nxt = np.searchsorted(starts, ends[irregular], side="left")  # first one after its end
+    i = 0
+    while i < n:
+        k = int(np.searchsorted(irregular, i))
+        if k == len(irregular):
+            take[i:] = True
+            break
+        j = int(irregular[k])
+        take[i:j + 1] = True
+        i = int(nxt[k])
+    return take
+
+
+def _member(values: np.ndarray, sorted_set: np.ndarray) -> np.ndarray:
+    """values in sorted_set (sorted_set ascending), vectorised."""
+    if len(sorted_set) == 0:
+        return np.zeros(len(values), dtype=bool)
+    idx = np.minimum(np.searchsorted(sorted_set, values), len(sorted_set) - 1)
+    return sorted_set[idx] == values
+
+
+def _chained(p: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """For candidates ``[p, e)`` (p ascending): does another start at e[i] or end at p[i]?
+    The usual case, the neighbour in the array, is checked first without a search."""
+    n = len(p)
+    nxt = np.zeros(n, dtype=bool)
+    nxt[:-1] = p[1:] == e[:-1]
+    out = nxt.copy()
+    out[1:] |= nxt[:-1]
+    rest = np.flatnonzero(~out)
+    if len(rest):
+        out[rest] = _member(e[rest], p) | _member(p[rest], np.sort(e))
+    return out
+
+
+def _overlaps(a: np.ndarray, b: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Does ``[a, b)`` overlap any of the disjoint, ascending intervals ``[s, e)``?"""
+    if len(s) == 0:
+        return np.zeros(len(a), dtype=bool)
+    idx = np.searchsorted(e, a, side="right")  # first interval ending after a
+    ok = idx < len(s)
+    out = np.zeros(len(a), dtype=bool)
+    out[ok] = s[idx[ok]] < b[ok]
+    return out
+
+
+def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Weak candidates ``ws`` (lengths ``wl``) that fit between the strong picks ``[ss, se)``."""
+    keep = ~_overlaps(ws, ws + wl, ss, se)
+    ws, wl = ws[keep], wl[keep]
+    if len(ws) == 0:
+        return ws, wl
+    gap = np.searchsorted(ss, ws)  # index of the next strong pick
+    se0 = np.concatenate([[0], se])       # end of the previous strong pick (0: buffer start)
+    ss1 = np.concatenate([ss, [-1]])      # start of the next one (-1: none)
+    prev_end, nxt = se0[gap], ss1[gap]
+    aligned = ((ws - prev_end) % wl == 0) | ((nxt >= 0) & ((nxt - ws - wl) % wl == 0))
+    order = np.lexsort((ws, ~aligned, gap))
+    chosen: list[int] = []
+    taken: list[tuple[int, int]] = []  # few: only gaps in the strong chain get here
+    for i in order.tolist():
+        a, b = int(ws[i]), int(ws[i] + wl[i])
+        if all(b <= s or a >= e for s, e in taken):
+            taken.append((a, b))
+            chosen.append(i)
+    chosen.sort()
+    return ws[chosen], wl[chosen]
+
+
+def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: bool,
+          linked_at_zero: bool) -> Framing:
+    """Find the packets in ``arr`` (uint8).
+
+    lengths : header byte -> packet length (bytes, including header and checksum)
+    check : the checksum test (see :data:`Check`)
+    final : no more bytes will come; otherwise packets whose choice could still change with
+        the next bytes (those starting in the last ``2 * max length - 1`` bytes) are left for
+        the next call
+    linked_at_zero : the previous call's last packet ended at ``arr[0]``
+    """
+    n = len(arr)
+    lmax = max(lengths.values())
+    pos_ok, len_ok, pos_bad, len_bad = [], [], [], []
+    for header, length in lengths.items():
+        pos = np.flatnonzero(arr[:max(n - length + 1, 0)] == header)
+        ok = check(arr, pos, length) if len(pos) else np.zeros(0, dtype=bool)
+        pos_ok.append(pos[ok])
+        pos_bad.append(pos[~ok])
+        len_ok.append(np.full(int(ok.sum()), length, dtype=np.int64))
+        len_bad.append(np.full(int((~ok).sum()), length, dtype=np.int64))
+    p = np.concatenate(pos_ok).astype(np.int64)
+    lp = np.concatenate(len_ok)
+    if len(lengths) > 1:
+        o = np.argsort(p, kind="stable")
+        p, lp = p[o], lp[o]
+    e = p + lp
+
+    # strong: chained to another passing candidate (or to the previous call's last packet)
+    strong = _chained(p, e)
+    if linked_at_zero and len(p) and p[0] == 0:
+        strong[0] = True
+    ss, sl = p[strong], lp[strong]
+    take = greedy(ss, ss + sl)
+    ss, sl = ss[take], sl[take]
+    ws, wl = _fill_weak(p[~strong], lp[~strong], ss, ss + sl)
+    starts = np.concatenate([ss, ws])
+    lens = np.concatenate([sl, wl])
+    if len(ws):
+        o = np.argsort(starts, kind="stable")
+        starts, lens = starts[o], lens[o]
+
+    horizon = n if final else max(n - 2 * lmax + 1, 0)
+    commit = starts < horizon
+    starts, lens = starts[commit], lens[commit]
+    last_end = int(starts[-1] + lens[-1]) if len(starts) else 0
+    consumed = max(last_end, horizon)
+
+    # skipped stretches: before, between and after the committed packets
+    bounds_s = np.concatenate([[0], starts + lens])          # stretch starts
+    bounds_e = np.concatenate([starts, [consumed]])          # stretch ends
+    sizes = bounds_e - bounds_s
+    skipped = int(sizes.sum())
+    stretches = int((sizes > 0).sum())
+
+    fb = np.concatenate(pos_bad).astype(np.int64)
+    fl = np.concatenate(len_bad)
+    bad = 0
+    if len(fb) and skipped:
+        o = np.argsort(fb, kind="stable")
+        fb, fl = fb[o], fl[o]
+        inside = (fb < consumed) & ~_overlaps(fb, fb + 1, starts, starts + lens)
+        fb, fl = fb[inside], fl[inside]
+        bad = int(greedy(fb, fb + fl).sum())
+    return Framing(starts, lens, consumed, skipped, stretches, bad,
+                   ends_in_skip=bool(sizes[-1] > 0))
+
+
+def gather(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
+    """The packets at ``starts`` as an ``(n, length)`` uint8 array (a view when contiguous)."""
+    n = len(starts)
+    if n and starts[-1] - starts[0] == (n - 1) * length and (
+            n < 3 or np.all(np.diff(starts) == length)):
+        s0 = int(starts[0])
+        return arr[s0:s0 + n * length].reshape(n, length)
+    return arr[starts[:, None] + np.arange(length)]
