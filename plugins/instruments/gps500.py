@@ -1,0 +1,348 @@
+"""Leica GPS System 500 (SR500/SR530): local-grid NMEA ``$--LLK`` / ``$--LLQ``, plus GGA/RMC/GLL.
+
+LLK and LLQ share one layout (protocols-research.md 4.2)::
+
+    $GPLLK,hhmmss.ss,mmddyy,eeeeee.eee,M,nnnnnn.nnn,M,q,ss,d.d,hhh.hhh,M*hh
+
+time, date, grid easting and northing (m), quality (0 no fix, 1 navigation fix, 2 RTK float,
+3 RTK fixed), satellites used, GDOP (LLK) or coordinate quality CQ in m (LLQ), height (m).
+Leica writes the date **mmddyy**, Trimble ``ddmmyy`` [?]: ``date_order`` chooses, and with
+``detect_date_order`` a date impossible in that order but possible in the other switches it
+(logged once). Any talker ID (GN when several GNSS are used). Empty fields mean "no fix":
+such records are kept with NaN coordinates, or dropped (``no_fix = "drop"``); the decoder
+counts them in ``no_fix``.
+
+Streams: ``grid`` (kind grid_position) from LLK/LLQ, ``geodetic`` (kind geodetic_position)
+from GGA/RMC/GLL. ``t_dev_s`` is the receiver's UTC as seconds since midnight of the first
+date seen (RMC/ZDA/LLK dates), unwrapped across midnight. Serial settings are configured on
+the receiver; 9600 8N1 is the common default [I].
+"""
+
+from __future__ import annotations
+
+import logging
+from datetime import date
+from typing import Any, ClassVar, Literal
+
+import attrs
+import numpy as np
+
+from ns1002_core.interfaces import Encoded, Instrument, SerialSettings
+from ns1002_core.options import option
+from ns1002_core.streams import Column, Records, StreamSpec
+
+from . import _nmea
+from .azimuth1000 import StreamEmulator
+
+log = logging.getLogger(__name__)
+
+LLK, LLQ = 0, 1
+GGA, RMC, GLL = 0, 1, 2
+KNOT_MPS = 1852.0 / 3600.0  # 1 kn = 1 nmi/h, 1 nmi = 1852 m (research 5.2)
+
+GRID_COLUMNS = (
+    Column("e_m", "float64", "m", "grid easting (NaN: no fix)"),
+    Column("n_m", "float64", "m", "grid northing (NaN: no fix)"),
+    Column("u_m", "float64", "m", "height, orthometric (ellipsoidal when no geoid)"),
+    Column("quality", "uint8", "", "0 no fix, 1 navigation, 2 RTK float, 3 RTK fixed"),
+    Column("n_sats", "int16", "", "satellites used (-1: not sent)"),
+    Column("dop", "float64", "", "LLK: GDOP; LLQ: coordinate quality CQ (m)"),
+    Column("t_dev_s", "float64", "s", "UTC, s since midnight of the first date"),
+    Column("sentence", "uint8", "", "0 LLK, 1 LLQ"),
+)
+GEODETIC_COLUMNS = (
+    Column("lat_rad", "float64", "rad", "latitude (NaN: no fix)"),
+    Column("lon_rad", "float64", "rad", "longitude (NaN: no fix)"),
+    Column("h_m", "float64", "m", "GGA: ellipsoidal height (altitude + geoid separation; "
+           "altitude when no separation is sent); NaN for RMC/GLL"),
+    Column("geoid_sep_m", "float64", "m", "GGA geoid separation (NaN: not sent)"),
+    Column("quality", "uint8", "", "GGA fix quality; RMC/GLL: 1 valid, 0 invalid"),
+    Column("n_sats", "int16", "", "satellites used (-1: not sent)"),
+    Column("hdop", "float64", "", "GGA HDOP"),
+    Column("speed_mps", "float64", "m/s", "RMC speed over ground"),
+    Column("course_rad", "float64", "rad", "RMC course over ground, true"),
+    Column("t_dev_s", "float64", "s", "UTC, s since midnight of the first date"),
+    Column("sentence", "uint8", "", "0 GGA, 1 RMC, 2 GLL"),
+)
+
+
+@attrs.frozen
+class Options:
+    date_order: Literal["mmddyy", "ddmmyy"] = option(
+        "mmddyy", doc="LLK/LLQ date order: Leica documents mmddyy, Trimble ddmmyy [?]")
+    detect_date_order: bool = option(True, doc="switch the date order when a date is "
+                                     "impossible in the configured one but not in the other")
+    no_fix: Literal["keep", "drop"] = option(
+        "keep", doc="sentences with empty coordinates: keep as NaN records, or drop")
+    talker: str = option("GP", doc="talker ID the encoder and emulator write",
+                         validator=attrs.validators.matches_re(r"[A-Z0-9]{2}"))
+    start_date: str = option("2009-06-01", doc="UTC date of t_dev_s = 0 for the encoder and "
+                             "emulator (ISO 8601)")
+    rate_hz: float = option(1.0, unit="Hz", doc="emulator output rate",
+                            validator=attrs.validators.gt(0))
+    require_checksum: bool = option(True, doc="drop sentences without *hh")
+    max_length: int = option(82, unit="byte", doc="longest sentence accepted (NMEA: 82); "
+                             "0 for no limit")
+
+
+class GnssParser:
+    """LLK/LLQ/GGA/RMC/GLL/ZDA frames -> grid and geodetic records, with the UTC clock state
+    carried from buffer to buffer. Also keeps ``anchors``: (byte_end, t_utc) of every timed
+    sentence, for importers that time untimed sentences between them."""
+
+    TIMED = (b"LLK", b"LLQ", b"GGA", b"RMC", b"GLL", b"ZDA")
+
+    def __init__(self, options: Options):
+        self.options = options
+        self.date_order = options.date_order
+        self.clock = _nmea.UtcClock()
+        self.no_fix = 0
+        self.anchors: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def _grid_dates(self, col: np.ndarray) -> np.ndarray:
+        if self.options.detect_date_order:
+            v = _nmea.to_int(col, -1, "int32")
+            v = v[v >= 0]
+            first, second = v // 10000, (v // 100) % 100
+            wrong = (first > 12) if self.date_order == "mmddyy" else (second > 12)
+            if wrong.any():
+                other = "ddmmyy" if self.date_order == "mmddyy" else "mmddyy"
+                log.warning("LLK/LLQ date %06d is impossible as %s; reading dates as %s "
+                            "(set date_order to silence this)", int(v[wrong][0]),
+                            self.date_order, other)
+                self.date_order = other
+        return _nmea.date_ordinals(col, self.date_order)
+
+    def parse(self, fr: _nmea.Frames) -> tuple[Records, Records, np.ndarray]:
+        """Returns (grid records, geodetic records, frames used)."""
+        idx = fr.select(*self.TIMED)
+        if not len(idx):
+            return {}, {}, np.zeros(0, np.int64)
+        f = fr.fields(idx, 14)
+        key = fr.key[idx]
+        tod = np.full(len(idx), np.nan)
+        day = np.full(len(idx), np.nan)
+        grid = (key == b"LLK") | (key == b"LLQ")
+        gga, rmc, gll, zda = (key == b"GGA"), (key == b"RMC"), (key == b"GLL"), (key == b"ZDA")
+        tod[grid | gga | rmc | zda] = _nmea.hms_to_s(f[grid | gga | rmc | zda, 0])
+        tod[gll] = _nmea.hms_to_s(f[gll, 4])
+        if grid.any():
+            day[grid] = self._grid_dates(f[grid, 1])
+        if rmc.any():
+            day[rmc] = _nmea.date_ordinals(f[rmc, 8], "ddmmyy")
+        if zda.any():
+            day[zda] = _zda_ordinals(f[zda])
+        t_utc = self.clock(tod, day)
+        timed = np.isfinite(t_utc)
+        self.anchors.append((fr.byte_end(idx[timed]), t_utc[timed]))
+
+        grid_recs = self._grid(fr, idx[grid], f[grid], key[grid], t_utc[grid])
+        geo_recs = self._geodetic(fr, idx, f, key, t_utc, gga, rmc, gll)
+        used = np.concatenate([idx[zda & timed],
+                               *(np.searchsorted(fr.end, r["byte_end"] - fr.offset)
+                                 for r in (grid_recs, geo_recs) if r)])
+        return grid_recs, geo_recs, used
+
+    def _keep(self, ok: np.ndarray, fix: np.ndarray) -> np.ndarray:
+        self.no_fix += int(np.count_nonzero(ok & ~fix))
+        return ok & fix if self.options.no_fix == "drop" else ok
+
+    def _grid(self, fr, idx, f, key, t_utc) -> Records:
+        if not len(idx):
+            return {}
+        e, n, u = _nmea.to_float(f[:, 2]), _nmea.to_float(f[:, 4]), _nmea.to_float(f[:, 9])
+        quality = _nmea.to_int(f[:, 6], 0, "int16")
+        fix = np.isfinite(e) & np.isfinite(n)
+        keep = np.flatnonzero(self._keep(np.isfinite(t_utc) & (quality >= 0), fix))
+        return {
+            "e_m": e[keep], "n_m": n[keep], "u_m": u[keep],
+            "quality": np.clip(quality[keep], 0, 255).astype(np.uint8),
+            "n_sats": _nmea.to_int(f[keep, 7]), "dop": _nmea.to_float(f[keep, 8]),
+            "t_dev_s": t_utc[keep],
+            "sentence": np.where(key[keep] == b"LLQ", LLQ, LLK).astype(np.uint8),
+            "byte_end": fr.byte_end(idx[keep]),
+        }
+
+    def _geodetic(self, fr, idx, f, key, t_utc, gga, rmc, gll) -> Records:
+        sel = gga | rmc | gll
+        if not sel.any():
+            return {}
+        m = len(idx)
+        lat, lon = np.full(m, np.nan), np.full(m, np.nan)
+        # field positions of latitude and longitude differ: GGA 1-4, RMC 2-5, GLL 0-3
+        for mask, c in ((gga, 1), (rmc, 2), (gll, 0)):
+            if mask.any():
+                lat[mask] = _nmea.ddmm_to_rad(f[mask, c], f[mask, c + 1], b"S")
+                lon[mask] = _nmea.ddmm_to_rad(f[mask, c + 2], f[mask, c + 3], b"W")
+        nan = np.full(m, np.nan)
+        alt = np.where(gga, _nmea.to_float(f[:, 8]), nan)
+        sep = np.where(gga, _nmea.to_float(f[:, 10]), nan)
+        h = np.where(np.isfinite(sep), alt + sep, alt)
+        quality = np.where(gga, _nmea.to_int(f[:, 5], 0, "int16"), 0)
+        quality = np.where(rmc, f[:, 1] == b"A", quality)
+        quality = np.where(gll, f[:, 5] == b"A", quality)
+        n_sats = np.where(gga, _nmea.to_int(f[:, 6]), -1).astype(np.int16)
+        hdop = np.where(gga, _nmea.to_float(f[:, 7]), nan)
+        speed = np.where(rmc, _nmea.to_float(f[:, 6]) * KNOT_MPS, nan)
+        course = np.where(rmc, np.deg2rad(_nmea.to_float(f[:, 7])), nan)
+        fix = np.isfinite(lat) & np.isfinite(lon)
+        keep = np.flatnonzero(self._keep(sel & np.isfinite(t_utc) & (quality >= 0), fix))
+        code = np.where(rmc, RMC, np.where(gll, GLL, GGA)).astype(np.uint8)
+        return {
+            "lat_rad": lat[keep], "lon_rad": lon[keep], "h_m": h[keep],
+            "geoid_sep_m": sep[keep], "quality": np.clip(quality[keep], 0, 255).astype(np.uint8),
+            "n_sats": n_sats[keep], "hdop": hdop[keep], "speed_mps": speed[keep],
+            "course_rad": course[keep], "t_dev_s": t_utc[keep], "sentence": code[keep],
+            "byte_end": fr.byte_end(idx[keep]),
+        }
+
+
+def _zda_ordinals(f: np.ndarray) -> np.ndarray:
+    """ZDA ``hhmmss.ss,dd,mm,yyyy`` -> day numbers (NaN when impossible)."""
+    d, mo, y = (_nmea.to_int(f[:, k], -1, "int32") for k in (1, 2, 3))
+    y = np.where((y >= 0) & (y < 100), np.where(y < 80, 2000 + y, 1900 + y), y)  # 2-digit
+    out = np.full(len(d), np.nan)
+    for i in np.flatnonzero((d > 0) & (mo > 0) & (y > 0)):
+        try:
+            out[i] = date(int(y[i]), int(mo[i]), int(d[i])).toordinal()
+        except ValueError:
+            pass
+    return out
+
+
+class _Decoder(_nmea.NmeaDecoder):
+    def __init__(self, instrument, **kw):
+        super().__init__(instrument, **kw)
+        self.gnss = GnssParser(instrument.options)
+
+    @property
+    def no_fix(self) -> int:
+        """Sentences with empty coordinates seen (kept or dropped per ``no_fix``)."""
+        return self.gnss.no_fix
+
+    def records(self, fr):
+        grid, geo, used = self.gnss.parse(fr)
+        out = {name: r for name, r in (("grid", grid), ("geodetic", geo)) if r}
+        return out, used
+
+
+def grid_bodies(records: Records, talker: str, day0: int, date_order: str) -> list[str]:
+    bodies = []
+    code = records.get("sentence", np.zeros(len(records["e_m"]), np.uint8))
+    for i in range(len(records["e_m"])):
+        t = float(records["t_dev_s"][i])
+        d = _nmea.ordinal_to_ddmmyy(day0 + int(t // 86400), date_order) if np.isfinite(t) else ""
+        llq = int(code[i]) == LLQ
+        sats = int(records["n_sats"][i])
+        bodies.append(",".join([
+            f"{talker}{'LLQ' if llq else 'LLK'}", _nmea.s_to_hms(t), d,
+            _nmea.fmt(records["e_m"][i], 3), "M", _nmea.fmt(records["n_m"][i], 3), "M",
+            str(int(records["quality"][i])), f"{sats:02d}" if sats >= 0 else "",
+            _nmea.fmt(records["dop"][i], 3 if llq else 1),
+            _nmea.fmt(records["u_m"][i], 3), "M"]))
+    return bodies
+
+
+def geodetic_bodies(records: Records, talker: str, day0: int) -> list[str]:
+    bodies = []
+    code = records.get("sentence", np.zeros(len(records["lat_rad"]), np.uint8))
+    for i in range(len(records["lat_rad"])):
+        t = float(records["t_dev_s"][i])
+        lat = _nmea.rad_to_ddmm(float(records["lat_rad"][i]), 2, 5, "NS")
+        lon = _nmea.rad_to_ddmm(float(records["lon_rad"][i]), 3, 5, "EW")
+        q = int(records["quality"][i])
+        c = int(code[i])
+        if c == RMC:
+            d = _nmea.ordinal_to_ddmmyy(day0 + int(t // 86400)) if np.isfinite(t) else ""
+            speed = float(records["speed_mps"][i]) / KNOT_MPS
+            course = float(np.rad2deg(records["course_rad"][i]))
+            bodies.append(f"{talker}RMC,{_nmea.s_to_hms(t)},{'A' if q else 'V'},{lat},{lon},"
+                          f"{_nmea.fmt(speed, 2)},{_nmea.fmt(course, 1)},{d},,,"
+                          f"{'A' if q else 'N'}")
+        elif c == GLL:
+            bodies.append(f"{talker}GLL,{lat},{lon},{_nmea.s_to_hms(t)},{'A' if q else 'V'},"
+                          f"{'A' if q else 'N'}")
+        else:
+            sep = float(records["geoid_sep_m"][i])
+            h = float(records["h_m"][i])
+            alt = h - sep if np.isfinite(sep) else h
+            sats = int(records["n_sats"][i])
+            bodies.append(f"{talker}GGA,{_nmea.s_to_hms(t)},{lat},{lon},{q},"
+                          f"{f'{sats:02d}' if sats >= 0 else ''},"
+                          f"{_nmea.fmt(records['hdop'][i], 1)},{_nmea.fmt(alt, 3)},M,"
+                          f"{_nmea.fmt(sep, 3)},M,,")
+    return bodies
+
+
+class GPS500(Instrument):
+    name: ClassVar[str] = "gps500"
+    description: ClassVar[str] = ("Leica GPS System 500 RTK receiver: local-grid LLK/LLQ "
+                                  "(and GGA/RMC/GLL) NMEA, 1 Hz")
+    serial: ClassVar[SerialSettings] = SerialSettings(baudrate=9600)
+    streams: ClassVar[tuple[StreamSpec, ...]] = (
+        StreamSpec("grid", "grid_position", GRID_COLUMNS,
+                   doc="local grid position from $--LLK / $--LLQ",
+                   frame="grid east, north, up of the receiver's configured CRS"),
+        StreamSpec("geodetic", "geodetic_position", GEODETIC_COLUMNS,
+                   doc="latitude/longitude from $--GGA / $--RMC / $--GLL",
+                   frame="WGS 84 (receiver datum)"),
+    )
+    Options: ClassVar[type] = Options
+
+    def decoder(self) -> _Decoder:
+        return _Decoder(self, max_length=self.options.max_length,
+                        require_checksum=self.options.require_checksum)
+
+    def _day0(self) -> int:
+        return date.fromisoformat(self.options.start_date).toordinal()
+
+    def encode(self, stream: str, records: Records) -> Encoded:
+        self.stream(stream)
+        o = self.options
+        if stream == "grid":
+            bodies = grid_bodies(records, o.talker, self._day0(), o.date_order)
+        else:
+            bodies = geodetic_bodies(records, o.talker, self._day0())
+        return Encoded(*_nmea.sentences(bodies))
+
+    def example(self, rng: np.random.Generator, n: int = 50) -> dict[str, Records]:
+        """A slow drive at 1 Hz: RTK-fixed grid fixes in KP2000J-like coordinates, and the
+        matching GGA/RMC; the clock starts 2 s before midnight to cross it."""
+        t = 86398.0 + np.arange(n) / self.options.rate_hz
+        e = np.round(546628.909 + np.cumsum(rng.normal(0.5, 0.1, n)), 3)
+        nn = np.round(5250781.888 + np.cumsum(rng.normal(0.3, 0.1, n)), 3)
+        u = np.round(366.582 + rng.normal(0, 0.01, n), 3)
+        code = (rng.random(n) < 0.3).astype(np.uint8)
+        dop = np.where(code == LLQ, np.round(rng.uniform(0.005, 0.05, n), 3),
+                       np.round(rng.uniform(1.2, 3.0, n), 1))
+        grid = {"e_m": e, "n_m": nn, "u_m": u,
+                "quality": rng.choice([1, 2, 3], n, p=[0.1, 0.2, 0.7]).astype(np.uint8),
+                "n_sats": rng.integers(5, 14, n).astype(np.int16), "dop": dop,
+                "t_dev_s": t, "sentence": code, "t_s": t - t[0]}
+        # latitude/longitude on a 1e-5 arc-minute grid (what the encoder writes)
+        lat = np.deg2rad((55.5 * 60 + np.round(np.cumsum(rng.normal(1e-4, 2e-5, n)), 5)) / 60)
+        lon = np.deg2rad(-(12.3 * 60 + np.round(np.cumsum(rng.normal(2e-4, 2e-5, n)), 5)) / 60)
+        gcode = rng.choice([GGA, RMC], n).astype(np.uint8)
+        gga = gcode == GGA
+        nan = np.full(n, np.nan)
+        sep = np.round(rng.normal(40, 1, n), 3)
+        geo = {"lat_rad": lat, "lon_rad": lon,
+               "h_m": np.where(gga, np.round(rng.normal(50, 1, n), 3) + sep, nan),
+               "geoid_sep_m": np.where(gga, sep, nan),
+               "quality": np.where(gga, rng.choice([1, 2, 4, 5], n), 1).astype(np.uint8),
+               "n_sats": np.where(gga, rng.integers(5, 14, n), -1).astype(np.int16),
+               "hdop": np.where(gga, np.round(rng.uniform(0.6, 2, n), 1), nan),
+               "speed_mps": np.where(gga, nan, np.round(rng.uniform(0, 3, n), 2) * KNOT_MPS),
+               "course_rad": np.where(gga, nan, np.deg2rad(np.round(rng.uniform(0, 359, n), 1))),
+               "t_dev_s": t, "sentence": gcode, "t_s": t - t[0]}
+        return {"grid": grid, "geodetic": geo}
+
+    def emulator(self, records: Records | None = None, *, stream: str = "grid",
+                 loop: bool = True, **kwargs: Any) -> StreamEmulator:
+        """Streams ``records`` of ``stream`` (default: a generated 10-minute drive) at
+        their ``t_s``; with ``loop`` it starts over at the end."""
+        if records is None:
+            records = self.example(np.random.default_rng(0), 600)[stream]
+        enc = self.encode(stream, records)
+        t_s = records.get("t_s", np.arange(len(enc.ends)) / self.options.rate_hz)
+        return StreamEmulator(enc.data, enc.ends, t_s, loop=loop)
