@@ -1,0 +1,127 @@
+"""imu_static: biases and levelling from synthetic static data with known truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ns1002_plugins.calibration.imu_static import (
+    ImuStatic,
+    Options,
+    detect_standstill,
+    expected_specific_force,
+)
+from ns1002_plugins.positioning.dr_imu import normal_gravity
+
+from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
+
+RATE_HZ = 134.0
+LAT = math.radians(57.0)
+G = normal_gravity(LAT)
+SITE = Site(latitude_rad=LAT)
+INERTIAL = StreamSpec("inertial", "inertial", (Column("gyro_radps", "float64", "rad/s", shape=(3,)),
+                                               Column("accel_mps2", "float64", "m/s^2",
+                                                      shape=(3,))))
+LEVELLING = StreamSpec("levelling", "levelling", (Column("bank_rad", "float64", "rad"),
+                                                  Column("elevation_rad", "float64", "rad")))
+# IMU400CC noise at 134 Hz: ARW 2.25 deg/sqrt(h) and VRW 0.1 m/s/sqrt(h) times sqrt(rate)
+GYRO_NOISE = 2.25 * math.pi / 180 / 60 * math.sqrt(RATE_HZ)
+ACCEL_NOISE = 0.1 / 60 * math.sqrt(RATE_HZ)
+BG = np.array([-0.022, -0.025, 0.053]) * math.pi / 180  # spec table 8.2
+BA = np.array([-0.0002, 0.0015, 0.0020])
+BANK, ELEV = math.radians(0.8), math.radians(-1.3)
+
+
+def static_imu(rng, duration_s=60.0, moving_after_s=None, mounting=None):
+    t = np.arange(0, duration_s, 1 / RATE_HZ)
+    n = len(t)
+    gyro = BG + rng.normal(0, GYRO_NOISE, (n, 3))
+    accel = expected_specific_force(BANK, ELEV, G) + BA + rng.normal(0, ACCEL_NOISE, (n, 3))
+    if moving_after_s is not None:
+        k = t > moving_after_s
+        accel[k, 0] += 0.3 * np.sin(2 * (t[k] - moving_after_s))  # pushing the trolley
+        gyro[k, 2] += 0.2 * np.sin(0.5 * (t[k] - moving_after_s))  # and turning it
+    rec = {"t_s": t + 100.0, "gyro_radps": gyro, "accel_mps2": accel}
+    return StreamInput("imu.inertial", INERTIAL, rec, mounting or Mounting(), "imu400cc")
+
+
+def calibrate(imu, levelling=None, **options):
+    inputs = {"imu": [imu]} | ({"levelling": [levelling]} if levelling is not None else {})
+    return ImuStatic(Options(**options)).calibrate(Context(inputs=inputs, site=SITE))
+
+
+def test_biases_within_three_sigma_of_their_own_uncertainty_with_known_levelling():
+    res = calibrate(static_imu(np.random.default_rng(11)), bank_deg=math.degrees(BANK),
+                    elevation_deg=math.degrees(ELEV))
+    for name, true in (("gyro_bias_radps", BG), ("accel_bias_mps2", BA)):
+        sigma = res[f"sigma_{name}"]
+        assert np.all(np.abs(res[name] - true) < 3 * sigma), name
+        # ... and that uncertainty is the white-noise standard error (1 min at 134 Hz)
+        noise = GYRO_NOISE if name.startswith("gyro") else ACCEL_NOISE
+        assert np.all(sigma >= noise / math.sqrt(8040) * 0.95) and np.all(sigma < 5 * noise / 90)
+    assert res.attrs["levelling"] == "options"
+    assert res["duration_s"] == pytest.approx(60.0, abs=0.02) and res["t0_s"] == 100.0
+
+
+def test_levelling_from_accelerometers_absorbs_the_horizontal_bias():
+    res = calibrate(static_imu(np.random.default_rng(12)))
+    # the horizontal biases act as a tilt of b/g: 1.5e-3/9.8 rad = 0.009 deg
+    assert res["bank_rad"] == pytest.approx(BANK - BA[1] / G, abs=3 * res["sigma_bank_rad"])
+    assert res["elevation_rad"] == pytest.approx(ELEV + BA[0] / G,
+                                                 abs=3 * res["sigma_elevation_rad"])
+    # the vertical bias (along gravity) is still found
+    f_exp = expected_specific_force(res["bank_rad"], res["elevation_rad"], G)
+    along = res["accel_bias_mps2"] @ (f_exp / G)
+    assert along == pytest.approx(BA @ (expected_specific_force(BANK, ELEV, G) / G), abs=3e-4)
+    # 1 min of white noise: 0.019 m/s^2 / sqrt(8040) / g = 2.2e-5 rad (0.001 deg)
+    assert 1.5e-5 < res["sigma_bank_rad"] < 3e-5
+
+
+def test_levelling_stream_is_used_when_given():
+    imu = static_imu(np.random.default_rng(13))
+    t = imu.records["t_s"][::134]
+    lev = StreamInput("incl.levelling", LEVELLING,
+                      {"t_s": t, "bank_rad": np.full(len(t), BANK),
+                       "elevation_rad": np.full(len(t), ELEV)}, Mounting(), "inclinometer")
+    res = calibrate(imu, lev)
+    assert res.attrs["levelling"] == "levelling stream"
+    assert np.all(np.abs(res["accel_bias_mps2"] - BA) < 3 * res["sigma_accel_bias_mps2"])
+
+
+def test_standstill_detected_before_the_motion_starts():
+    imu = static_imu(np.random.default_rng(14), duration_s=90.0, moving_after_s=45.0)
+    res = calibrate(imu, bank_deg=math.degrees(BANK), elevation_deg=math.degrees(ELEV))
+    # windows of 1 s every 0.5 s: the standstill ends within a window of the true start
+    assert 44.0 <= res["t1_s"] - 100.0 <= 45.0
+    assert np.all(np.abs(res["gyro_bias_radps"] - BG) < 3 * res["sigma_gyro_bias_radps"])
+    rec = imu.records
+    assert detect_standstill(rec["t_s"], rec["gyro_radps"], rec["accel_mps2"]) == \
+        res["n_samples"]
+
+
+def test_too_short_standstill_is_explained():
+    imu = static_imu(np.random.default_rng(15), duration_s=30.0, moving_after_s=3.0)
+    with pytest.raises(ValueError, match="window_s"):
+        calibrate(imu)
+
+
+def test_mounting_is_respected():
+    # sensor turned 180 deg about Z: the biases stay in the sensor frame
+    rng = np.random.default_rng(16)
+    flip = np.diag([-1.0, -1.0, 1.0])
+    imu = static_imu(rng)
+    rec = dict(imu.records)
+    body_f = rec["accel_mps2"] - BA
+    rec["accel_mps2"] = body_f @ flip.T + BA  # sensor = C_sb f_b + sensor bias
+    imu = StreamInput(imu.ref, imu.spec, rec, Mounting((0.0, 0.0, math.pi)), imu.instrument)
+    res = calibrate(imu, bank_deg=math.degrees(BANK), elevation_deg=math.degrees(ELEV))
+    assert np.all(np.abs(res["accel_bias_mps2"] - BA) < 3 * res["sigma_accel_bias_mps2"] + 1e-12)
+
+
+def test_bias_vs_length_curve_converges():
+    res = calibrate(static_imu(np.random.default_rng(17)))
+    length, curve = res["length_s"], res["gyro_bias_vs_length_radps"]
+    assert length[-1] == pytest.approx(res["duration_s"]) and np.all(np.diff(length) > 0)
+    np.testing.assert_allclose(curve[-1], res["gyro_bias_radps"], rtol=1e-9)
