@@ -1,0 +1,33 @@
+"""Compile the filters' inner loops with numba when it is installed (``ns1002[fast]``).
+
+The loops are plain Python over scalars and small arrays, so they also run, about 1000 times
+slower, without numba; set ``NS1002_NO_NUMBA=1`` to force that (tests run both ways).
+numba is imported only when a loop is first used, never when plugins are listed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+
+log = logging.getLogger(__name__)
+
+_compiled: dict[Callable, Callable] = {}
+
+
+def jit(fn: Callable) -> Callable:
+    """``fn`` compiled by numba (cached on disk), or ``fn`` itself when numba is missing."""
+    if fn in _compiled:
+        return _compiled[fn]
+    out = fn
+    if not os.environ.get("NS1002_NO_NUMBA"):
+        try:
+            import numba
+        except ImportError:
+            log.info("numba is not installed: the Kalman filter runs as plain Python "
+                     "(pip install ns1002[fast] for about 1000x the speed)")
+        else:
+            out = numba.njit(cache=True, nogil=True)(fn)
+    _compiled[fn] = out
+    return out

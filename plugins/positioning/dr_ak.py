@@ -1,0 +1,292 @@
+"""DR-AK: dead reckoning from compass heading and distance (spec section 5).
+
+Each step n has a distance S_n (between two GPS fixes, as the original, or from an odometer)
+and a grid bearing a_n (the corrected compass: magnetic + declination + deviation(h) -
+convergence, spec 5). The position is the blind traverse (spec 5)::
+
+    E_n = E_{n-1} + S_n sin a_n,     N_n = N_{n-1} + S_n cos a_n
+
+and its covariance carries the previous one along, adding the first-order propagation of
+(sigma_S, sigma_a) through the step (spec 5 / 8.1; Ghilani, *Adjustment Computations*, 6.2)::
+
+    P_n = P_{n-1} + J diag(sS^2, sa^2) J^T,    J = [[sin a, S cos a], [cos a, -S sin a]]
+
+Heading errors of consecutive steps are taken as independent, as the original did. The track
+is 2D: U stays at the start height and its variance is not modelled (0).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Literal
+
+import attrs
+import numpy as np
+from ns1002_plugins.calibration.compass_deviation import grid_bearing_rad, interval_circular_mean
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import CalibrationResult, Context, PositionSource, Slot, StreamInput
+from ns1002_core.options import option
+from ns1002_core.track import Track
+
+log = logging.getLogger(__name__)
+
+#: the original's values (spec 2.3 and 7.3)
+SIGMA_DISTANCE_M = 0.010
+SIGMA_HEADING_RAD = math.radians(1.6)
+
+
+# --- pure functions -------------------------------------------------------------------------
+
+def step_covariance(distance_m: np.ndarray, bearing_rad: np.ndarray, sigma_distance_m: float,
+                    sigma_bearing_rad: float) -> np.ndarray:
+    """Covariance of each step's (dE, dN), spec 5 / 8.1.
+
+    distance_m, bearing_rad : ndarray, shape (n,) -> ndarray, shape (n, 2, 2), m^2
+    """
+    s, c = np.sin(bearing_rad), np.cos(bearing_rad)
+    vs, va = sigma_distance_m**2, sigma_bearing_rad**2
+    d2 = np.asarray(distance_m) ** 2
+    q = np.empty((len(s), 2, 2))
+    q[:, 0, 0] = s * s * vs + d2 * c * c * va
+    q[:, 1, 1] = c * c * vs + d2 * s * s * va
+    q[:, 0, 1] = q[:, 1, 0] = s * c * (vs - d2 * va)  # = 1/2 sin 2a (sS^2 - S^2 sa^2)
+    return q
+
+
+def dead_reckon(distance_m: np.ndarray, bearing_rad: np.ndarray, sigma_distance_m: float,
+                sigma_bearing_rad: float, en0_m: np.ndarray | None = None,
+                cov0_m2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and covariances after each step (spec 5).
+
+    distance_m, bearing_rad : ndarray, shape (n,), grid bearing clockwise from grid north
+    en0_m : ndarray, shape (2,), start (default 0); cov0_m2 : ndarray, shape (2, 2) (default 0)
+    Returns ``(en_m (n, 2), cov_en_m2 (n, 2, 2))``.
+    """
+    distance_m, bearing_rad = np.asarray(distance_m, float), np.asarray(bearing_rad, float)
+    if distance_m.shape != bearing_rad.shape or distance_m.ndim != 1:
+        raise ValueError(f"distance_m and bearing_rad must both have shape (n,), got "
+                         f"{distance_m.shape} and {bearing_rad.shape}")
+    en0 = np.zeros(2) if en0_m is None else np.asarray(en0_m, float)
+    cov0 = np.zeros((2, 2)) if cov0_m2 is None else np.asarray(cov0_m2, float)
+    d = np.stack([distance_m * np.sin(bearing_rad), distance_m * np.cos(bearing_rad)], axis=1)
+    q = step_covariance(distance_m, bearing_rad, sigma_distance_m, sigma_bearing_rad)
+    return en0 + np.cumsum(d, axis=0), cov0 + np.cumsum(q, axis=0)
+
+
+def accepted_steps(t_s: np.ndarray, position_m: np.ndarray, min_distance_m: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the distance epochs kept and the distance of each kept step.
+
+    position_m : ndarray, shape (n, 2) for fixes (E, N), or (n, 1) for a cumulative odometer
+    distance. A step shorter than ``min_distance_m`` is dropped and the next one is measured
+    from the last kept epoch, so GPS noise at standstill does not add up (spec 5, faults).
+    Returns ``(index (k + 1,), distance_m (k,))``; index[0] = 0 is the start.
+    """
+    p = np.asarray(position_m, float)
+    if min_distance_m <= 0:
+        idx = np.arange(len(t_s))
+    else:
+        keep, ref = [0], p[0]
+        for i in range(1, len(p)):  # sequential by nature: each step starts at the last kept
+            if math.sqrt(float(np.sum((p[i] - ref) ** 2))) >= min_distance_m:
+                keep.append(i)
+                ref = p[i]
+        idx = np.asarray(keep)
+    step = np.diff(p[idx], axis=0)
+    return idx, np.sqrt(np.sum(step**2, axis=1))
+
+
+# --- the plugin ---------------------------------------------------------------------------------
+
+@attrs.frozen
+class DrAkOptions:
+    heading_mode: Literal["mean", "last"] = option(
+        "mean", doc="Bearing of a step: circular mean of the readings since the last distance "
+        "epoch (the original), or the last reading")
+    min_distance_m: float = option(0.0, unit="m", validator=attrs.validators.ge(0),
+                                   doc="Drop steps shorter than this (0 = the original; "
+                                   "0.05 suppresses GPS noise at standstill)")
+    sigma_distance_m: float | None = option(
+        None, unit="m", doc="Distance sigma per step (default: from a gps_static calibration, "
+        "else 0.010 m as the original)")
+    sigma_heading_rad: float | None = option(
+        None, unit="rad", doc="Bearing sigma per step (default: the compass calibration's, "
+        "else 1.6 deg as the original)")
+    compass_calibration: str = option(
+        "", doc="Name of the compass_deviation calibration to use (default: the one given)")
+    deviation_coeffs_rad: tuple[float, float, float, float, float] = option(
+        (0.0, 0.0, 0.0, 0.0, 0.0), unit="rad",
+        doc="A, B, C, D, E of the deviation when no calibration is given")
+    declination_rad: float = option(0.0, unit="rad",
+                                    doc="Declination when no calibration is given (east +)")
+    convergence_rad: float = option(0.0, unit="rad",
+                                    doc="Meridian convergence when no calibration is given")
+    initial_sigma_m: float = option(0.0, unit="m", validator=attrs.validators.ge(0),
+                                    doc="Sigma of the start point per axis")
+
+
+def _calibration_with(ctx: Context, value: str, name: str = "") -> CalibrationResult | None:
+    if name:
+        if name not in ctx.calibration:
+            raise ProcessingError(f"dr_ak: calibration {name!r} is not given to this source "
+                                  f"(it has {', '.join(ctx.calibration) or 'none'}); list it "
+                                  f"in the source's `calibration = [...]`")
+        return ctx.calibration[name]
+    return next((c for c in ctx.calibration.values() if value in c.values), None)
+
+
+class DrAk(PositionSource):
+    name = "dr_ak"
+    description = "Dead reckoning from compass heading and distance (spec section 5), restartable"
+    inputs = (
+        Slot("heading", ("heading",), doc="the compass (magnetic heading)"),
+        Slot("distance", ("distance", "grid_position"),
+             doc="an odometer (cumulative distance) or GPS fixes (distance between fixes)"),
+    )
+    Options = DrAkOptions
+
+    def compute(self, ctx: Context) -> Track:
+        return self.propagator(ctx).advance(math.inf)
+
+    def propagator(self, ctx: Context) -> DrAkPropagator:
+        return DrAkPropagator(self, ctx)
+
+
+class DrAkPropagator:
+    """DR-AK step by step (:class:`ns1002_core.interfaces.Propagator`).
+
+    Steps (distance and corrected bearing) are fixed by the data; a reset moves the position
+    and its covariance, and later steps add to them.
+    """
+
+    def __init__(self, plugin: DrAk, ctx: Context):
+        o: DrAkOptions = plugin.options
+        self.name = ctx.name or plugin.name
+        self.site = ctx.site
+        heading: StreamInput = ctx.one("heading")
+        distance: StreamInput = ctx.one("distance")
+        if heading is None or distance is None:
+            raise ProcessingError(f"{self.name}: needs a heading and a distance input")
+        t_d, pos = self._distance_epochs(distance)
+        idx, step_m = accepted_steps(t_d, pos, o.min_distance_m)
+        t_epoch = t_d[idx]
+        if len(t_epoch) > 1 and np.any(np.diff(t_epoch) <= 0):
+            k = int(np.argmax(np.diff(t_epoch) <= 0)) + 1
+            raise ProcessingError(f"{self.name}: distance epoch {k} (t={t_epoch[k]:.6f} s) does "
+                                  f"not follow the previous one; fix the time base first")
+        bearing, sigma_a, sigma_s, self.facts = self._bearings(ctx, o, heading, distance, t_epoch)
+        self._t = t_epoch[1:]
+        self._d_en = np.stack([step_m * np.sin(bearing), step_m * np.cos(bearing)], axis=1)
+        self._q = step_covariance(step_m, bearing, sigma_s, sigma_a)
+        self._bearing, self._distance = bearing, step_m
+        start = np.asarray(self.site.start_enu_m, float)
+        self._t0 = float(t_epoch[0])
+        self.t_s = self._t0
+        self._pos = start.copy()
+        self._cov = np.zeros((3, 3))
+        self._cov[0, 0] = self._cov[1, 1] = o.initial_sigma_m**2
+        self._k = 0
+        self._emitted_first = False
+        self._options = attrs.asdict(o)
+
+    @staticmethod
+    def _distance_epochs(distance: StreamInput) -> tuple[np.ndarray, np.ndarray]:
+        r = distance.records
+        t = np.asarray(r["t_s"], float)
+        if "distance_m" in r:
+            pos = np.asarray(r["distance_m"], float)[:, None]
+        else:
+            pos = np.stack([np.asarray(r["e_m"], float), np.asarray(r["n_m"], float)], axis=1)
+        ok = np.isfinite(t) & np.all(np.isfinite(pos), axis=1)
+        if not np.all(ok):
+            log.info("%s: %d distance epochs without a value are skipped", distance.ref,
+                     int(np.sum(~ok)))
+        if np.sum(ok) < 2:
+            raise ProcessingError(f"{distance.ref}: fewer than two distance epochs; DR-AK needs "
+                                  f"a moving odometer or GPS")
+        return t[ok], pos[ok]
+
+    def _bearings(self, ctx: Context, o: DrAkOptions, heading: StreamInput,
+                  distance: StreamInput, t_epoch: np.ndarray):
+        cal = _calibration_with(ctx, "coeffs_rad", o.compass_calibration)
+        if cal is not None:
+            coeffs = np.asarray(cal["coeffs_rad"], float)
+            decl, conv = float(cal["declination_rad"]), float(cal["convergence_rad"])
+            sigma_a = float(cal["sigma_heading_rad"])
+        else:
+            coeffs = np.asarray(o.deviation_coeffs_rad, float)
+            decl, conv, sigma_a = o.declination_rad, o.convergence_rad, SIGMA_HEADING_RAD
+        if o.sigma_heading_rad is not None:
+            sigma_a = o.sigma_heading_rad
+        reference = str(heading.attrs.get("reference", heading.spec.attrs.get("reference",
+                                                                              "magnetic")))
+        if reference == "true":
+            decl = 0.0
+        elif reference == "grid":
+            decl = conv = 0.0
+        t_h = np.asarray(heading.records["t_s"], float)
+        h = np.asarray(heading.records["heading_rad"], float)
+        ok = np.isfinite(t_h) & np.isfinite(h)
+        t_h, h = t_h[ok], h[ok]
+        if len(t_h) == 0:
+            raise ProcessingError(f"{heading.ref}: no heading readings; check the compass input")
+        if len(t_h) > 1 and np.any(np.diff(t_h) < 0):
+            raise ProcessingError(f"{heading.ref}: t_s decreases; fix the time base first")
+        grid = grid_bearing_rad(h, coeffs, decl, conv)  # spec 5: correct, then average
+        if o.heading_mode == "mean":
+            mean, count, _ = interval_circular_mean(t_h, grid, t_epoch)
+            bearing = mean[1:]
+            if np.any(count[1:] == 0):
+                log.info("%s: %d steps without a compass reading use the last reading",
+                         self.name, int(np.sum(count[1:] == 0)))
+        else:
+            last = np.clip(np.searchsorted(t_h, t_epoch[1:], side="right") - 1, 0, len(h) - 1)
+            bearing = grid[last]
+        gps = _calibration_with(ctx, "sigma_e_m")
+        if o.sigma_distance_m is not None:
+            sigma_s = o.sigma_distance_m
+        elif gps is not None and "distance_m" not in distance.records:
+            sigma_s = math.hypot(float(gps["sigma_e_m"]), float(gps["sigma_n_m"]))  # spec 2.3
+        else:
+            sigma_s = SIGMA_DISTANCE_M
+        facts = {"reference": reference, "declination_rad": decl, "convergence_rad": conv,
+                 "sigma_heading_rad": sigma_a, "sigma_distance_m": sigma_s,
+                 "compass_calibration": "" if cal is None else "given"}
+        return bearing, sigma_a, sigma_s, facts
+
+    # -- Propagator ----------------------------------------------------------------------------
+    def advance(self, t_end_s: float) -> Track:
+        """The epochs with ``t_s < t <= t_end_s``; the first call includes the start."""
+        k1 = int(np.searchsorted(self._t, t_end_s, side="right"))
+        sl = slice(self._k, max(k1, self._k))
+        pos = self._pos[:2] + np.cumsum(self._d_en[sl], axis=0)
+        cov = self._cov[:2, :2] + np.cumsum(self._q[sl], axis=0)
+        t = self._t[sl]
+        n = len(t)
+        enu = np.empty((n, 3))
+        enu[:, :2], enu[:, 2] = pos, self._pos[2]
+        cov3 = np.zeros((n, 3, 3))
+        cov3[:, :2, :2], cov3[:, 2, 2] = cov, self._cov[2, 2]
+        if not self._emitted_first:
+            t = np.concatenate([[self._t0], t])
+            enu = np.concatenate([self._pos[None], enu])
+            cov3 = np.concatenate([self._cov[None], cov3])
+            self._emitted_first = True
+        if n:
+            self._pos, self._cov = enu[-1].copy(), cov3[-1].copy()
+            self.t_s = float(self._t[sl][-1])
+            self._k = sl.stop
+        return Track(t, enu, cov3, producer=self.name, plugin="dr_ak", options=self._options,
+                     crs=self.site.crs)
+
+    def reset(self, t_s: float, enu_m: np.ndarray, cov_enu_m2: np.ndarray,
+              vel_enu_mps: np.ndarray | None = None) -> None:
+        """Move the position (and covariance) to a fused one at ``t_s``; the steps after
+        ``t_s`` then add to it (the original's method 3, spec 6). Velocity is not used."""
+        self._pos = np.asarray(enu_m, float).copy()
+        self._cov = np.asarray(cov_enu_m2, float).copy()
+        self._k = max(self._k, int(np.searchsorted(self._t, t_s, side="right")))
+        self.t_s = float(t_s)
+        self._emitted_first = True
