@@ -9,7 +9,7 @@ packets in a byte buffer without per-byte Python work:
    right after the previous call's last packet): packets of a stream chain end to start;
 3. strong candidates are taken greedily forward (earliest first, no overlap);
 4. *weak* (isolated) passing candidates fill the gaps left, those on the grid of the
-   neighbouring packets first.
+   neighbouring packets first (and only those, where the gap's two ends share one grid).
 
 Why not plain greedy over all passing candidates: a header value inside a payload (0xFF is the
 high byte of every small negative int16) passes an 8-bit checksum once in 256; after a corrupted
@@ -98,18 +98,28 @@ def _overlaps(a: np.ndarray, b: np.ndarray, s: np.ndarray, e: np.ndarray) -> np.
     return out
 
 
-def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Weak candidates ``ws`` (lengths ``wl``) that fit between the strong picks ``[ss, se)``."""
+def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray,
+               linked_at_zero: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Weak candidates ``ws`` (lengths ``wl``) that fit between the strong picks ``[ss, se)``.
+
+    Those on the grid of a neighbouring pick go first. In a gap whose two ends are on one grid
+    (bytes were damaged, none inserted or lost) a real packet can only be on that grid, so
+    off-grid candidates there are refused: they are windows starting inside a payload.
+    """
     keep = ~_overlaps(ws, ws + wl, ss, se)
     ws, wl = ws[keep], wl[keep]
     if len(ws) == 0:
         return ws, wl
     gap = np.searchsorted(ss, ws)  # index of the next strong pick
-    se0 = np.concatenate([[0], se])       # end of the previous strong pick (0: buffer start)
-    ss1 = np.concatenate([ss, [-1]])      # start of the next one (-1: none)
+    se0 = np.concatenate([[0 if linked_at_zero else -1], se])  # previous pick's end (-1: none)
+    ss1 = np.concatenate([ss, [-1]])                             # next pick's start (-1: none)
     prev_end, nxt = se0[gap], ss1[gap]
-    aligned = ((ws - prev_end) % wl == 0) | ((nxt >= 0) & ((nxt - ws - wl) % wl == 0))
+    on_prev = (prev_end >= 0) & ((ws - prev_end) % wl == 0)
+    on_next = (nxt >= 0) & ((nxt - ws - wl) % wl == 0)
+    one_grid = (prev_end >= 0) & (nxt >= 0) & ((nxt - prev_end) % wl == 0)
+    aligned = on_prev | on_next
+    keep = aligned | ~one_grid
+    ws, wl, gap, aligned = ws[keep], wl[keep], gap[keep], aligned[keep]
     order = np.lexsort((ws, ~aligned, gap))
     chosen: list[int] = []
     taken: list[tuple[int, int]] = []  # few: only gaps in the strong chain get here
@@ -157,7 +167,7 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
     ss, sl = p[strong], lp[strong]
     take = greedy(ss, ss + sl)
     ss, sl = ss[take], sl[take]
-    ws, wl = _fill_weak(p[~strong], lp[~strong], ss, ss + sl)
+    ws, wl = _fill_weak(p[~strong], lp[~strong], ss, ss + sl, linked_at_zero)
     starts = np.concatenate([ss, ws])
     lens = np.concatenate([sl, wl])
     if len(ws):

@@ -1,0 +1,237 @@
+"""Crossbow IMU400CC driver: contract, test vector, signs, timer, corruption, pty emulator."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import attrs
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from ns1002_plugins.instruments.imu400cc import IMU400CC, Options
+
+from ns1002_core.emulation import PtyServer, serve_pty
+from ns1002_core.errors import DeviceError
+from ns1002_core.serialio import open_port, run_commands
+from ns1002_core.testing import check_instrument, decode_all
+
+VECTOR = bytes.fromhex("ff 0064 ff38 012c 4000 c000 2aab 0800 fde8 8a")  # research 1.5
+
+CONFIGS = [Options(), Options(mode="voltage"), Options(family="vg400", mode="angle"),
+           Options(family="ahrs400"), Options(family="ahrs400", mode="angle"),
+           Options(family="ahrs400", mode="voltage")]
+
+
+@pytest.mark.parametrize("opts", CONFIGS, ids=lambda o: f"{o.family}-{o.mode}")
+def test_contract(opts):
+    for seed in range(3):
+        check_instrument(IMU400CC, opts, seed=seed)
+
+
+def test_angle_mode_needs_an_angle_family():
+    with pytest.raises(ValueError, match="angle mode needs family"):
+        Options(mode="angle")
+
+
+def test_spec_test_vector():
+    recs, dec = decode_all(IMU400CC(), VECTOR)
+    r = recs["inertial"]
+    # rate = counts * RR * 1.5 / 2^15 deg/s, RR = 100 (research 1.5)
+    np.testing.assert_allclose(np.degrees(r["gyro_radps"][0]),
+                               np.array([100, -200, 300]) * 150 / 32768, rtol=1e-12)
+    # reported accel = counts * GR * 1.5 / 2^15 g = (1.5, -1.5, 1.00003) g; specific force is
+    # its negative (spec 2.1), g = 9.80
+    np.testing.assert_allclose(r["accel_mps2"][0],
+                               -np.array([1.5, -1.5, 10923 * 3 / 32768]) * 9.80, rtol=1e-12)
+    assert r["temp_C"][0] == pytest.approx((2048 * 5 / 4096 - 1.375) * 44.44)  # 49.995 C
+    assert r["timer_ticks"][0] == 65000 and r["byte_end"][0] == 18
+    assert dec.counters.bad_checksums == 0 and dec.counters.records == 1
+    assert IMU400CC().encode("inertial", {k: v for k, v in r.items()
+                                          if k != "byte_end"}).data == VECTOR
+
+
+def test_level_unit_at_rest_reports_plus_one_g_on_z():
+    """Spec 2.1: the unit shows +1 g on Z (down) at rest; the stream shows (0, 0, -g)."""
+    inst = IMU400CC()
+    enc = inst.encode("inertial", {"accel_mps2": np.array([[0.0, 0.0, -9.80]]),
+                                   "timer_ticks": np.array([100], dtype=np.uint16)})
+    counts = np.frombuffer(enc.data[7:13], ">i2")
+    assert counts.tolist() == [0, 0, round(32768 / 3)]  # +1 g at GR = 2: 2^15 / 3 counts
+    recs, _ = decode_all(inst, enc.data)
+    np.testing.assert_allclose(recs["inertial"]["accel_mps2"][0], [0, 0, -9.80],
+                               atol=inst.accel_scale / 2)  # within half a count (0.45 mm/s^2)
+    flipped = IMU400CC(Options(negative_specific_force=False))
+    recs, _ = decode_all(flipped, enc.data)
+    assert recs["inertial"]["accel_mps2"][0, 2] > 9.79
+
+
+def _packets(counts: np.ndarray, ticks: np.ndarray) -> bytes:
+    """Independent encoder after research 1.5: struct '>6hHH' after 0xFF, sum mod 256."""
+    import struct
+
+    out = bytearray()
+    for c, t in zip(counts.tolist(), ticks.tolist(), strict=True):
+        body = struct.pack(">6hHH", *c[:6], c[6], t)
+        out += b"\xff" + body + bytes([sum(body) % 256])
+    return bytes(out)
+
+
+counts_st = st.integers(1, 60).flatmap(lambda n: st.tuples(
+    st.lists(st.tuples(*[st.integers(-32768, 32767)] * 6, st.integers(0, 4095)),
+             min_size=n, max_size=n),
+    st.lists(st.integers(0, 65535), min_size=n, max_size=n)))
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(data=counts_st, cuts=st.lists(st.integers(1, 50), max_size=40))
+def test_round_trip_any_chunking(data, cuts):
+    counts, ticks = np.array(data[0]), np.array(data[1])
+    raw = _packets(counts, ticks)
+    inst = IMU400CC()
+    recs, dec = decode_all(inst, raw, cuts)
+    r = recs["inertial"]
+    n = len(ticks)
+    assert len(r["byte_end"]) == n and dec.counters.bytes_skipped == 0
+    assert np.array_equal(r["byte_end"], 18 * np.arange(1, n + 1))
+    assert np.array_equal(r["gyro_counts"], counts[:, :3])
+    assert np.array_equal(r["accel_counts"], counts[:, 3:6])
+    assert np.array_equal(r["timer_ticks"], ticks)
+    np.testing.assert_allclose(r["gyro_radps"], counts[:, :3] * math.radians(150 / 32768),
+                               rtol=1e-12)
+    np.testing.assert_allclose(r["accel_mps2"], -counts[:, 3:6] * 3 / 32768 * 9.80, rtol=1e-12)
+    again = inst.encode("inertial", {k: v for k, v in r.items() if k != "byte_end"})
+    assert again.data == raw
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**32 - 1), cuts=st.lists(st.integers(1, 400), max_size=30))
+def test_one_percent_corruption(seed, cuts):
+    """1 % of the bytes damaged: every intact packet found, no damaged one accepted.
+
+    The device's checksum is one byte: two damaged bytes in one packet cancel once in 256, a
+    limit of the protocol, not of the decoder; so damaged bytes are kept at least a packet
+    apart (each packet has at most one), which the checksum always detects."""
+    rng = np.random.default_rng(seed)
+    inst = IMU400CC()
+    n = 300
+    enc = inst.encode("inertial", inst.example(rng, n)["inertial"])
+    data = bytearray(enc.data)
+    pos = np.sort(rng.choice(len(data), len(data) // 100, replace=False))
+    pos = pos[np.concatenate([[True], np.diff(pos) > 18])]
+    for p in pos:
+        data[p] ^= int(rng.integers(1, 256))
+    recs, dec = decode_all(inst, bytes(data), cuts)
+    got = recs.get("inertial", {"byte_end": np.zeros(0, np.int64)})["byte_end"]
+    hit = np.zeros(n, dtype=bool)
+    hit[np.searchsorted(enc.ends, pos, side="right")] = True  # packets with a damaged byte
+    assert set(got.tolist()) <= set(enc.ends.tolist()), "accepted an off-grid window"
+    assert set(got.tolist()) == set(enc.ends[~hit].tolist()), (
+        f"intact lost or damaged accepted; counters {dec.counters}")
+    assert dec.counters.bad_checksums >= 1 and dec.counters.bytes_skipped == 18 * hit.sum()
+
+
+def test_garbage_and_resync_counters():
+    inst = IMU400CC()
+    enc = inst.encode("inertial", inst.example(np.random.default_rng(3), 20)["inertial"])
+    junk = b"\x01\x02\xff\x03"
+    data = junk + enc.data[:18 * 10] + junk + enc.data[18 * 10:]
+    recs, dec = decode_all(inst, data, [7] * 200)
+    assert len(recs["inertial"]["byte_end"]) == 20
+    assert dec.counters.bytes_skipped == 8 and dec.counters.resyncs == 2
+    assert dec.counters.bad_checksums == 2  # the 0xFF inside each junk run
+
+
+def test_timer_wrap_and_dropped_packets():
+    """The timer counts down 0.79 us per tick, wrapping every 65536 ticks (51.8 ms)."""
+    inst = IMU400CC()
+    step = round(1 / (134 * 0.79e-6))  # 9447 ticks between packets at 134 Hz
+    k = np.arange(30)
+    ticks = (500 - step * k) % 65536        # wraps at once, then every ~7 packets
+    keep = np.ones(30, dtype=bool)
+    keep[[10, 20, 21, 22]] = False          # drop 1, then 3 consecutive packets
+    enc = inst.encode("inertial", {"timer_ticks": ticks[keep].astype(np.uint16)})
+    recs, dec = decode_all(inst, enc.data, [5] * 200)
+    r = recs["inertial"]
+    np.testing.assert_allclose(r["t_dev_s"], step * k[keep] * 0.79e-6, rtol=0, atol=1e-12)
+    assert dec.counters.gaps == 4
+    assert np.all(np.diff(r["t_dev_s"]) > 0)
+
+
+def test_example_covers_the_timer_at_the_nominal_rate():
+    inst = IMU400CC()
+    recs, dec = decode_all(inst, inst.encode("inertial", inst.example(
+        np.random.default_rng(0), 200)["inertial"]).data)
+    dt = np.diff(recs["inertial"]["t_dev_s"])
+    np.testing.assert_allclose(dt, 1 / 134, rtol=0.01)  # +-20 ticks of jitter: < 0.3 %
+    assert dec.counters.gaps == 0
+
+
+def test_emulator_commands():
+    inst = IMU400CC()
+    emu = inst.emulator()
+    assert emu.handle(b"R") == b"H" and emu.handle(b"c") == b"C" and emu.handle(b"r") == b"R"
+    assert emu.handle(b"P") == b""
+    assert emu.poll(1.0) == b""  # nothing before C
+    v = emu.handle(b"v")
+    assert v[0] == 0xFF and v[-1] == sum(v[1:-1]) % 256 and b"IMU400" in v
+    s = emu.handle(b"S")
+    assert len(s) == 6 and int.from_bytes(s[1:5], "big") == 1002 and s[5] == sum(s[1:5]) % 256
+    emu.handle(b"c")
+    one = emu.handle(b"G")
+    assert len(one) == 18
+    emu.handle(b"C")
+    out = emu.poll(2.0)
+    # records k / 134 s: 0..134 passed over before C, 135 sent by G, 136..268 due by t = 2 s
+    assert len(out) == 18 * (268 - 136 + 1)
+    assert emu.handle(b"G") and emu.poll(3.0) == b""  # G stops streaming
+
+
+def _pty_records(n=2000, rate=134.0):
+    inst = IMU400CC()
+    recs = inst.example(np.random.default_rng(7), n)["inertial"]
+    del recs["timer_ticks"]  # the emulator derives the timer from t_s
+    return inst, {"inertial": {**recs, "t_s": np.arange(n) / rate}}
+
+
+def test_emulator_through_a_pty():
+    serial = pytest.importorskip("serial")
+    del serial
+    inst, records = _pty_records()
+    with serve_pty(inst.emulator(records=records)) as port:
+        ser = open_port(port, inst.serial, timeout_s=0.05)
+        try:
+            replies = run_commands(ser, inst.commands("open"), instrument=inst.name)
+            assert replies == [b"H", b"C"]
+            run_commands(ser, inst.commands("start"), instrument=inst.name)
+            got = b""
+            t_end = time.monotonic() + 0.6
+            while time.monotonic() < t_end:
+                got += ser.read(4096)
+            run_commands(ser, inst.commands("stop"), instrument=inst.name)
+        finally:
+            ser.close()
+    recs, dec = decode_all(inst, got)
+    r = recs["inertial"]
+    # 0.6 s at 134 Hz is 80 packets; the pty and thread scheduling may trim the ends
+    assert 40 <= len(r["byte_end"]) <= 90, dec.counters
+    assert dec.counters.bad_checksums == 0 and dec.counters.gaps == 0
+    np.testing.assert_allclose(np.diff(r["t_dev_s"]), 1 / 134, rtol=1e-3)
+    np.testing.assert_allclose(r["accel_mps2"][:, 2].mean(), -9.80, atol=0.1)
+
+
+def test_silent_device_raises_device_error_naming_port_and_reply():
+    pytest.importorskip("serial")
+    inst = IMU400CC()
+    server = PtyServer(inst.emulator()).start()
+    server.silent.set()
+    try:
+        ser = open_port(server.port, inst.serial)
+        cmds = [attrs.evolve(c, timeout_s=0.1, retries=2) for c in inst.commands("open")]
+        with pytest.raises(DeviceError) as err:
+            run_commands(ser, cmds, instrument=inst.name)
+        ser.close()
+    finally:
+        server.close()
+    assert server.port in str(err.value) and "b'H'" in str(err.value)
