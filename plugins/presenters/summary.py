@@ -1,0 +1,178 @@
+"""Summary: a Markdown table (readable as plain text) of the evaluation figures per track.
+
+Errors are horizontal distances from the reference route: ``/truth`` for simulated sessions,
+else the RTK fixes (a ``gps_reference`` track), as the original evaluated its runs (spec
+section 10). When ``ns1002_core.evaluate`` is installed its per-track metrics are used, so
+``ns1002 evaluate`` and this table agree; otherwise :func:`track_metrics` computes them.
+Duration, distance and the final sigma are always given, with or without a reference.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import attrs
+import numpy as np
+from ns1002_plugins.presenters._common import (
+    RESULTS_SLOT,
+    horizontal_error_m,
+    out_dir,
+    path_length_m,
+    reference,
+    select_tracks,
+)
+
+from ns1002_core.interfaces import CalibrationResult, Context, Presenter, Slot
+from ns1002_core.options import option
+from ns1002_core.track import Track
+
+log = logging.getLogger(__name__)
+
+#: Mahalanobis squared distance of the 3-sigma ellipse. In 2 dof the squared distance is
+#: chi-square(2), so d^2 <= 9 holds with p = 1 - exp(-9/2) = 0.9889 for a consistent filter
+#: (Bar-Shalom, Estimation with Applications to Tracking and Navigation, sec. 5.4).
+D2_3SIGMA = 9.0
+
+
+def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5) -> dict[str, float]:
+    """Evaluation figures of one track (pure; NaN where a figure does not apply).
+
+    Keys: epochs, duration_s, distance_m (the reference's path length over the track's time
+    span when there is a reference, else the track's own), end/max/rms_error_m,
+    first_exceed_s (time after the track's start when the horizontal error first exceeds
+    ``threshold_m``; NaN if never), end_error_pct (of distance_m), inside_3sigma (fraction of
+    epochs with a non-degenerate covariance whose error lies inside the 3-sigma ellipse),
+    final_sigma_e_m, final_sigma_n_m.
+    """
+    n = len(track)
+    nan = math.nan
+    out = {"epochs": float(n), "duration_s": float(track.t_s[-1] - track.t_s[0]) if n else nan,
+           "distance_m": path_length_m(track), "end_error_m": nan, "max_error_m": nan,
+           "rms_error_m": nan, "first_exceed_s": nan, "end_error_pct": nan,
+           "inside_3sigma": nan,
+           "final_sigma_e_m": float(track.sigma_enu_m[-1, 0]) if n else nan,
+           "final_sigma_n_m": float(track.sigma_enu_m[-1, 1]) if n else nan}
+    if ref is None or n == 0:
+        return out
+    t_s, err_m = horizontal_error_m(track, ref)
+    if len(t_s) == 0:
+        return out
+    span = (ref.t_s >= t_s[0]) & (ref.t_s <= t_s[-1])
+    distance = path_length_m(Track(ref.t_s[span], ref.enu_m[span], ref.cov_enu_m2[span]))
+    over = np.flatnonzero(err_m > threshold_m)
+    out.update(distance_m=distance, end_error_m=float(err_m[-1]), max_error_m=float(err_m.max()),
+               rms_error_m=float(np.sqrt(np.mean(err_m ** 2))),
+               first_exceed_s=float(t_s[over[0]] - track.t_s[0]) if len(over) else nan,
+               end_error_pct=100.0 * float(err_m[-1]) / distance if distance > 0 else nan)
+    # consistency: d^2 = e^T P^-1 e with the horizontal 2x2 block, where P is invertible
+    inside = (track.t_s >= ref.t_s[0]) & (track.t_s <= ref.t_s[-1])
+    cov = track.cov_enu_m2[inside][:, :2, :2]
+    det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] ** 2
+    ok = det > 1e-24  # (1e-6 m)^4: anything smaller is an exact (zero-covariance) track
+    if ok.any():
+        de = track.enu_m[inside, 0] - np.interp(t_s, ref.t_s, ref.enu_m[:, 0])
+        dn = track.enu_m[inside, 1] - np.interp(t_s, ref.t_s, ref.enu_m[:, 1])
+        de, dn, c, d = de[ok], dn[ok], cov[ok], det[ok]
+        d2 = (c[:, 1, 1] * de ** 2 - 2 * c[:, 0, 1] * de * dn + c[:, 0, 0] * dn ** 2) / d
+        out["inside_3sigma"] = float(np.mean(d2 <= D2_3SIGMA))
+    return out
+
+
+def _evaluator() -> Callable[[Track, Track], Mapping[str, Any]] | None:
+    """The colleague's metric function when ``ns1002_core.evaluate`` provides one."""
+    try:
+        from ns1002_core import evaluate
+    except ImportError:
+        return None
+    return getattr(evaluate, "track_metrics", None)
+
+
+def _fmt(value: Any, digits: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{value:.{digits}f}"
+
+
+#: (heading, metric key, digits)
+COLUMNS = [("track", "", 0), ("epochs", "epochs", 0), ("duration s", "duration_s", 1),
+           ("distance m", "distance_m", 2), ("end error m", "end_error_m", 3),
+           ("end error %", "end_error_pct", 2), ("max error m", "max_error_m", 3),
+           ("RMS error m", "rms_error_m", 3), ("> {thr} m after s", "first_exceed_s", 1),
+           ("in 3σ %", "inside_3sigma", 1), ("final σE m", "final_sigma_e_m", 3),
+           ("final σN m", "final_sigma_n_m", 3)]
+
+
+def markdown_table(rows: Mapping[str, Mapping[str, float]], threshold_m: float = 0.5) -> str:
+    """A Markdown table of :func:`track_metrics` results, one row per track."""
+    head = [h.format(thr=f"{threshold_m:g}") for h, _, _ in COLUMNS]
+    lines = ["| " + " | ".join(head) + " |",
+             "|" + "|".join(["---"] + ["---:"] * (len(COLUMNS) - 1)) + "|"]
+    for name, m in rows.items():
+        cells = [name]
+        for _, key, digits in COLUMNS[1:]:
+            v = m.get(key, math.nan)
+            cells.append(_fmt(100.0 * v if key == "inside_3sigma" else v, digits))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def calibration_lines(calibration: Mapping[str, CalibrationResult]) -> list[str]:
+    """The scalar and small-vector calibration values, one bullet each (curves are plotted)."""
+    lines = []
+    for name, cal in calibration.items():
+        for key, (value, unit) in cal.values.items():
+            a = np.asarray(value)
+            if a.dtype.kind not in "fiu" or a.size > 6:
+                continue
+            shown = ", ".join(f"{x:.6g}" for x in a.ravel())
+            lines.append(f"- {name}.{key} = {'(' + shown + ')' if a.ndim else shown} {unit}")
+    return lines
+
+
+class Summary(Presenter):
+    """Evaluation figures per track as a Markdown table (summary.md)."""
+
+    name = "summary"
+    description = "Markdown table per track: end/max/RMS error vs the reference, sigma, distance"
+    inputs: ClassVar[tuple[Slot, ...]] = (RESULTS_SLOT,)
+
+    @attrs.frozen
+    class Options:
+        threshold_m: float = option(0.5, unit="m", doc="Report when the error first exceeds "
+                                    "this (the original's goal, spec section 10)",
+                                    validator=attrs.validators.gt(0))
+        filename: str = option("summary.md", doc="Name of the file written")
+
+    def present(self, ctx: Context) -> list[Path]:
+        tracks = select_tracks(ctx)
+        ref = reference(ctx, tracks)
+        evaluate = _evaluator()
+        rows = {}
+        for name, track in tracks.items():
+            if ref is not None and track is ref[1]:
+                continue
+            m = track_metrics(track, ref[1] if ref else None, self.options.threshold_m)
+            if evaluate is not None and ref is not None:
+                m.update({k: v for k, v in evaluate(track, ref[1]).items() if k in m})
+            rows[name] = m
+        title = ctx.session_path.stem if ctx.session_path else ctx.name or "session"
+        text = [f"# Summary: {title}", ""]
+        text.append(f"Reference: {ref[0]} ({len(ref[1])} epochs)." if ref else
+                    "Reference: none (no /truth and no gps_reference track): errors omitted.")
+        text += ["", markdown_table(rows, self.options.threshold_m), "",
+                 "Errors are horizontal distances (m) from the reference interpolated to the "
+                 "track's epochs; distance is the reference's path length over the track's "
+                 "span (the track's own without a reference); 'in 3σ' is the share of epochs "
+                 "inside the 3-sigma ellipse (expected 98.9 % for a consistent estimate); "
+                 "times are seconds after the track's first epoch."]
+        cal = calibration_lines(ctx.calibration)
+        if cal:
+            text += ["", "## Calibration", "", *cal]
+        path = out_dir(ctx) / self.options.filename
+        path.write_text("\n".join(text) + "\n", encoding="utf-8")
+        log.info("summary of %d tracks:\n%s", len(rows), markdown_table(rows))
+        return [path]

@@ -1,0 +1,92 @@
+"""Summary presenter: evaluation figures against hand-computed values, and the table."""
+
+from __future__ import annotations
+
+import math
+
+import attrs
+import numpy as np
+import pytest
+from ns1002_plugins.presenters.summary import Summary, markdown_table, track_metrics
+
+from ns1002_core.track import Track
+
+
+def _straight_truth():
+    t = np.arange(0.0, 10.0 + 1e-9, 0.01)  # 1 m/s north for 10 s
+    enu = np.column_stack([0 * t, t, 0 * t])
+    return Track(t, enu, np.zeros((len(t), 3, 3)))
+
+
+def test_metrics_of_a_track_with_a_known_error():
+    truth = _straight_truth()
+    t = np.arange(0.0, 10.0 + 1e-9, 1.0)
+    err = 0.1 * t  # east error growing 0.1 m/s: 0, 0.1, ..., 1.0 m
+    cov = np.zeros((len(t), 3, 3))
+    cov[:, 0, 0] = cov[:, 1, 1] = cov[:, 2, 2] = 0.2 ** 2
+    track = Track(t, np.column_stack([err, t, 0 * t]), cov)
+    m = track_metrics(track, truth, threshold_m=0.5)
+    assert m["end_error_m"] == pytest.approx(1.0)
+    assert m["max_error_m"] == pytest.approx(1.0)
+    assert m["rms_error_m"] == pytest.approx(math.sqrt(np.mean(err ** 2)))  # sqrt(0.35)
+    assert m["first_exceed_s"] == pytest.approx(6.0)  # 0.6 m is the first above 0.5 m
+    assert m["distance_m"] == pytest.approx(10.0)     # the truth's path over the span
+    assert m["end_error_pct"] == pytest.approx(10.0)
+    assert m["duration_s"] == 10.0 and m["epochs"] == 11
+    assert m["final_sigma_e_m"] == pytest.approx(0.2)
+    # inside the 3-sigma ellipse: d^2 = (err / 0.2)^2 <= 9  <=>  err <= 0.6 m -> 7 of 11
+    assert m["inside_3sigma"] == pytest.approx(7 / 11)
+
+
+def test_inside_3sigma_uses_the_full_covariance():
+    truth = _straight_truth()
+    rng = np.random.default_rng(3)
+    n = 200
+    t = np.linspace(0.0, 10.0, n)
+    a = rng.normal(size=(n, 2, 2))
+    cov2 = a @ a.transpose(0, 2, 1) + 0.01 * np.eye(2)  # random SPD, correlated
+    e = rng.normal(scale=2.0, size=(n, 2))
+    cov = np.zeros((n, 3, 3))
+    cov[:, :2, :2] = cov2
+    track = Track(t, np.column_stack([e[:, 0], t + e[:, 1], 0 * t]), cov)
+    d2 = np.einsum("ni,ni->n", e, np.linalg.solve(cov2, e[..., None])[..., 0])
+    assert track_metrics(track, truth)["inside_3sigma"] == pytest.approx(np.mean(d2 <= 9.0))
+
+
+def test_without_reference_duration_distance_and_sigma_remain():
+    t = np.arange(4.0)
+    track = Track(t, np.column_stack([3 * t, 4 * t, 0 * t]), np.tile(np.eye(3) * 0.25, (4, 1, 1)))
+    m = track_metrics(track, None)
+    assert m["distance_m"] == pytest.approx(15.0)  # 3 steps of 5 m (3-4-5)
+    assert m["duration_s"] == 3.0 and m["final_sigma_n_m"] == pytest.approx(0.5)
+    assert math.isnan(m["end_error_m"]) and math.isnan(m["inside_3sigma"])
+    table = markdown_table({"t": m})
+    assert "| t | 4 | 3.0 | 15.00 | – |" in table
+
+
+def test_present_writes_a_markdown_table(scene):
+    files = Summary().present(scene)
+    assert [f.name for f in files] == ["summary.md"]
+    text = files[0].read_text(encoding="utf-8")
+    assert "Reference: truth" in text
+    rows = [ln for ln in text.splitlines() if ln.startswith("| ")]
+    header, body = rows[0], rows[1:]
+    assert "end error m" in header and "final σE m" in header
+    assert [r.split(" | ")[0][2:] for r in body] == ["gps_reference", "dr_imu", "dr_ak",
+                                                     "kalman.filtered", "kalman.smoothed"]
+    assert len({r.count("|") for r in rows}) == 1  # every row has every column
+    # dr_ak is the route turned by 1 deg about the start (conftest): its end point, r =
+    # hypot(20, 30) m from the start, is off by the chord 2 r sin(0.5 deg); the table has mm
+    dr_ak = next(r for r in body if r.startswith("| dr_ak "))
+    end_error = float(dr_ak.split(" | ")[4])
+    assert end_error == pytest.approx(2 * math.hypot(20, 30) * math.sin(math.radians(0.5)),
+                                      abs=1e-3)
+    assert "## Calibration" in text and "imu_static.duration_s = 60 s" in text
+
+
+def test_reference_falls_back_to_rtk_and_inputs_select(scene, tmp_path):
+    ctx = attrs.evolve(scene, session_path=None, calibration={},
+                       inputs={"results": [scene.tracks["dr_imu"]]}, out_dir=tmp_path / "s")
+    text = Summary(Summary.Options(threshold_m=1.0)).present(ctx)[0].read_text()
+    assert "Reference: gps_reference" in text and "> 1 m after s" in text
+    assert [ln.split(" | ")[0] for ln in text.splitlines() if ln.startswith("| d")] == ["| dr_imu"]
