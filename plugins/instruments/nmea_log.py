@@ -1,0 +1,276 @@
+"""Recorded NMEA 0183 text files (gpsd-style logs) into heading, position, distance and
+attitude streams.
+
+The log is framed like a live stream (:mod:`._nmea`: comment lines starting with ``#``,
+binary junk and broken sentences are skipped and counted) and each sentence is routed:
+
+=================  =========================================  =====================
+stream (kind)      sentences                                  decoded as in
+=================  =========================================  =====================
+heading            HDM, HDG, HDT, THS                         azimuth1000
+grid               LLK, LLQ                                   gps500
+geodetic           GGA, RMC, GLL                              gps500
+distance           VLW                                        odometer
+attitude           PASHR (heading, roll, pitch), XDR angles   here
+=================  =========================================  =====================
+
+:meth:`NmeaLog.read_file` times every sentence from the receiver's own UTC: the sentences
+that carry a time (GGA, RMC, GLL, ZDA, LLK, LLQ; dates from RMC/ZDA/LLK) are anchors, and a
+sentence between two anchors gets the time linearly interpolated by byte position (the
+log was written at a constant baud rate, so bytes are a clock between fixes). ``t_s`` is
+seconds since the first anchor; before the first and after the last anchor the mean
+bytes-per-second of the log extrapolates. With no timed sentence at all the nominal
+``baudrate`` (10 bits per byte, 8N1) is the clock.
+
+XDR angle transducers (type ``A``, unit ``D``) named in ``xdr_roll_names`` /
+``xdr_pitch_names`` give roll / pitch (``yaw_rad`` NaN), with the sender's sign [?]: B&G's
+``HEEL`` is taken as roll, starboard down positive, ``TRIM`` as pitch, bow up positive.
+PASHR (``$PASHR,hhmmss.sss,hhh.hh,T,rrr.rr,ppp.pp,...``) gives true heading, roll and pitch.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import attrs
+import numpy as np
+
+from ns1002_core.interfaces import Emulator, Encoded, Instrument, SerialSettings
+from ns1002_core.options import option
+from ns1002_core.streams import Column, Records, StreamSpec, concat
+
+from . import _nmea
+from .azimuth1000 import HEADING_COLUMNS, StreamEmulator, heading_bodies, heading_records
+from .gps500 import (
+    GEODETIC_COLUMNS,
+    GRID_COLUMNS,
+    GnssParser,
+    geodetic_bodies,
+    grid_bodies,
+)
+from .odometer import DISTANCE_COLUMNS, NMI_M, VlwParser
+
+log = logging.getLogger(__name__)
+
+PASHR, XDR = 0, 1
+
+ATTITUDE_COLUMNS = (
+    Column("roll_rad", "float64", "rad", "roll, right side down positive (NaN: not sent)"),
+    Column("pitch_rad", "float64", "rad", "pitch, nose up positive (NaN: not sent)"),
+    Column("yaw_rad", "float64", "rad", "true heading (PASHR; NaN for XDR)"),
+    Column("t_dev_s", "float64", "s", "PASHR UTC time of day (NaN for XDR)"),
+    Column("sentence", "uint8", "", "0 PASHR, 1 XDR"),
+)
+
+
+@attrs.frozen
+class Options:
+    date_order: Literal["mmddyy", "ddmmyy"] = option(
+        "mmddyy", doc="LLK/LLQ date order (see gps500)")
+    detect_date_order: bool = option(True, doc="switch the LLK/LLQ date order when a date is "
+                                     "impossible in the configured one")
+    no_fix: Literal["keep", "drop"] = option("keep", doc="position sentences with empty "
+                                             "coordinates: keep as NaN records, or drop")
+    vlw_field: Literal["auto", "water_total", "water_trip", "ground_total", "ground_trip"] = \
+        option("auto", doc="which VLW distance is the distance stream (see odometer)")
+    xdr_roll_names: tuple[str, ...] = option(("HEEL", "ROLL"), doc="XDR angle names read as "
+                                             "roll")
+    xdr_pitch_names: tuple[str, ...] = option(("TRIM", "PTCH", "PITCH"), doc="XDR angle names "
+                                              "read as pitch")
+    baudrate: int = option(4800, unit="bit/s", doc="clock of last resort: a log without any "
+                           "timed sentence is timed at this rate", validator=attrs.validators.gt(0))
+    require_checksum: bool = option(True, doc="drop sentences without *hh")
+    max_length: int = option(0, unit="byte", doc="longest sentence accepted; 0 (default) "
+                             "for no limit, as real receivers exceed NMEA's 82 (e.g. "
+                             "high-precision GGA of 92)")
+
+
+def attitude_records(fr: _nmea.Frames, roll_names, pitch_names) -> tuple[Records, np.ndarray]:
+    parts, used = [], []
+    idx = fr.select(b"PASHR")
+    if len(idx):
+        f = fr.fields(idx, 5)
+        yaw, roll, pitch = (_nmea.to_float(f[:, k]) for k in (1, 3, 4))
+        keep = np.flatnonzero(np.isfinite(roll) & np.isfinite(pitch))
+        parts.append({"roll_rad": np.deg2rad(roll[keep]), "pitch_rad": np.deg2rad(pitch[keep]),
+                      "yaw_rad": np.deg2rad(yaw[keep]),
+                      "t_dev_s": _nmea.hms_to_s(f[keep, 0]),
+                      "sentence": np.full(len(keep), PASHR, np.uint8),
+                      "byte_end": fr.byte_end(idx[keep])})
+        used.append(idx[keep])
+    idx = fr.select(b"XDR")
+    if len(idx):
+        groups = 8
+        f = fr.fields(idx, 4 * groups).reshape(len(idx), groups, 4)  # type, value, unit, name
+        angle = (f[:, :, 0] == b"A") & (f[:, :, 2] == b"D")
+        value = _nmea.to_float(f[:, :, 1].reshape(-1)).reshape(len(idx), groups)
+        out = []
+        for names in (roll_names, pitch_names):
+            hit = angle & np.isin(f[:, :, 3], np.array([n.encode() for n in names], "S"))
+            hit &= np.isfinite(value)
+            first = np.argmax(hit, axis=1)
+            out.append(np.where(hit.any(axis=1), value[np.arange(len(idx)), first], np.nan))
+        roll, pitch = out
+        keep = np.flatnonzero(np.isfinite(roll) | np.isfinite(pitch))
+        n = len(keep)
+        parts.append({"roll_rad": np.deg2rad(roll[keep]), "pitch_rad": np.deg2rad(pitch[keep]),
+                      "yaw_rad": np.full(n, np.nan), "t_dev_s": np.full(n, np.nan),
+                      "sentence": np.full(n, XDR, np.uint8), "byte_end": fr.byte_end(idx[keep])})
+        used.append(idx[keep])
+    return _nmea.merge(parts), np.concatenate(used) if used else np.zeros(0, np.int64)
+
+
+class _Decoder(_nmea.NmeaDecoder):
+    def __init__(self, instrument, **kw):
+        super().__init__(instrument, **kw)
+        o = instrument.options
+        self.gnss = GnssParser(o)
+        self.vlw = VlwParser(o.vlw_field)
+
+    def records(self, fr):
+        o = self.instrument.options
+        heading, u1 = heading_records(fr)
+        grid, geo, u2 = self.gnss.parse(fr)
+        dist, u3 = self.vlw.parse(fr)
+        att, u4 = attitude_records(fr, o.xdr_roll_names, o.xdr_pitch_names)
+        out = {name: r for name, r in (("heading", heading), ("grid", grid), ("geodetic", geo),
+                                       ("distance", dist), ("attitude", att)) if r}
+        return out, np.unique(np.concatenate([u1, u2, u3, u4]))
+
+
+class NmeaLog(Instrument):
+    name: ClassVar[str] = "nmea_log"
+    description: ClassVar[str] = ("Recorded NMEA text log (gpsd style): heading, grid and "
+                                  "geodetic position, VLW distance, PASHR/XDR attitude, "
+                                  "timed from the receiver's UTC")
+    serial: ClassVar[SerialSettings] = SerialSettings(baudrate=4800)
+    streams: ClassVar[tuple[StreamSpec, ...]] = (
+        StreamSpec("heading", "heading", HEADING_COLUMNS, doc="HDM/HDG/HDT/THS",
+                   attrs={"reference": "per record (column reference)"}),
+        StreamSpec("grid", "grid_position", GRID_COLUMNS, doc="$--LLK / $--LLQ"),
+        StreamSpec("geodetic", "geodetic_position", GEODETIC_COLUMNS,
+                   doc="$--GGA / $--RMC / $--GLL"),
+        StreamSpec("distance", "distance", DISTANCE_COLUMNS, doc="$--VLW"),
+        StreamSpec("attitude", "attitude", ATTITUDE_COLUMNS, doc="$PASHR, $--XDR angles",
+                   frame="vessel: X forward, Y starboard, Z down"),
+    )
+    Options: ClassVar[type] = Options
+
+    def decoder(self) -> _Decoder:
+        return _Decoder(self, max_length=self.options.max_length,
+                        require_checksum=self.options.require_checksum)
+
+    def read_file(self, path: Path | str) -> dict[str, Records]:
+        """Decode a log file; every record gets ``t_s`` (see the module docstring)."""
+        data = Path(path).read_bytes()
+        dec = self.decoder()
+        parts: dict[str, list[Records]] = {}
+        for out in (dec.feed(data), dec.finish()):
+            for name, recs in out.items():
+                parts.setdefault(name, []).append(recs)
+        log.info("%s: %s; unused sentences %s", path, dec.counters, dec.ignored)
+        pos = [p for p, _ in dec.gnss.anchors]
+        t = [v for _, v in dec.gnss.anchors]
+        clock = _clock(np.concatenate(pos) if pos else np.zeros(0),
+                       np.concatenate(t) if t else np.zeros(0), self.options.baudrate, path)
+        result = {}
+        for name, p in parts.items():
+            recs = concat(p)
+            recs["t_s"] = clock(recs["byte_end"])
+            result[name] = recs
+        return result
+
+    def encode(self, stream: str, records: Records) -> Encoded:
+        """Sentences as a log holds them (HC heading, GP position, II VLW/XDR talkers)."""
+        self.stream(stream)
+        o = self.options
+        day0 = 733559  # 2009-06-01, the t_dev_s = 0 date of encoded logs
+        if stream == "heading":
+            bodies = heading_bodies(records, "HC")
+        elif stream == "grid":
+            bodies = grid_bodies(records, "GP", day0, o.date_order)
+        elif stream == "geodetic":
+            bodies = geodetic_bodies(records, "GP", day0)
+        elif stream == "distance":
+            bodies = [f"IIVLW,,N,,N,{d:.4f},N,{d:.4f},N"
+                      for d in np.asarray(records["distance_m"]) / NMI_M]
+        else:
+            bodies = _attitude_bodies(records, o)
+        return Encoded(*_nmea.sentences(bodies))
+
+    def example(self, rng: np.random.Generator, n: int = 50) -> dict[str, Records]:
+        from .azimuth1000 import Azimuth1000
+        from .gps500 import GPS500
+        from .odometer import Odometer
+
+        out = {**Azimuth1000().example(rng, n), **GPS500().example(rng, n)}
+        dist = Odometer().example(rng, n)["distance"]
+        dist["resolution_m"] = np.full(n, NMI_M * 1e-4)
+        out["distance"] = dist
+        t = 3600.0 + np.arange(n) * 0.04
+        pashr = rng.random(n) < 0.5
+        nan = np.full(n, np.nan)
+        out["attitude"] = {
+            "roll_rad": np.deg2rad(np.round(rng.normal(0, 3, n), 2)),
+            "pitch_rad": np.deg2rad(np.round(rng.normal(0, 2, n), 2)),
+            "yaw_rad": np.where(pashr, np.deg2rad(np.round(rng.uniform(0, 359, n), 2)), nan),
+            "t_dev_s": np.where(pashr, np.round(t, 3), nan),
+            "sentence": np.where(pashr, PASHR, XDR).astype(np.uint8), "t_s": t - t[0]}
+        # XDR carries one decimal
+        x = ~pashr
+        for k in ("roll_rad", "pitch_rad"):
+            out["attitude"][k][x] = np.deg2rad(np.round(np.rad2deg(out["attitude"][k][x]), 1))
+        return out
+
+    def emulator(self, records: Records | None = None, *, stream: str = "heading",
+                 loop: bool = False, **kwargs: Any) -> Emulator:
+        """Replays ``records`` of ``stream`` (default: generated) at their ``t_s``."""
+        if records is None:
+            records = self.example(np.random.default_rng(0), 200)[stream]
+        enc = self.encode(stream, records)
+        return StreamEmulator(enc.data, enc.ends, records.get("t_s", np.arange(len(enc.ends))),
+                              loop=loop)
+
+
+def _attitude_bodies(records: Records, o: Options) -> list[str]:
+    bodies = []
+    for i in range(len(records["roll_rad"])):
+        roll, pitch = (float(np.rad2deg(records[k][i])) for k in ("roll_rad", "pitch_rad"))
+        if int(records["sentence"][i]) == PASHR:
+            yaw = float(np.rad2deg(records["yaw_rad"][i]))
+            bodies.append(f"PASHR,{_nmea.s_to_hms(float(records['t_dev_s'][i]), 3)},"
+                          f"{yaw:06.2f},T,{roll:+06.2f},{pitch:+06.2f},,,,,1,0")
+        else:
+            groups = []
+            if np.isfinite(roll):
+                groups.append(f"A,{roll:.1f},D,{o.xdr_roll_names[0]}")
+            if np.isfinite(pitch):
+                groups.append(f"A,{pitch:.1f},D,{o.xdr_pitch_names[0]}")
+            bodies.append("IIXDR," + ",".join(groups))
+    return bodies
+
+
+def _clock(pos: np.ndarray, t_utc: np.ndarray, baudrate: int, path) -> Any:
+    """byte offset -> seconds since the first anchor (piecewise linear, see module doc)."""
+    if len(pos) == 0:
+        log.warning("%s: no timed sentence (GGA/RMC/ZDA/...); timing by the nominal %d "
+                    "baud instead", path, baudrate)
+        rate = baudrate / 10.0  # bytes per second at 8N1 (start + 8 data + stop bits)
+        return lambda b: (np.asarray(b, float) - 0.0) / rate
+    back = np.count_nonzero(np.diff(t_utc) < 0)
+    if back:
+        log.warning("%s: the receiver's time goes back %d times; those anchors are held at "
+                    "the latest time", path, back)
+    t = np.maximum.accumulate(t_utc) - t_utc[0]
+    span_b, span_t = float(pos[-1] - pos[0]), float(t[-1])
+    rate = span_b / span_t if span_t > 0 and span_b > 0 else baudrate / 10.0
+
+    def clock(b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, float)
+        out = np.interp(b, pos, t)
+        out = np.where(b < pos[0], (b - pos[0]) / rate, out)
+        return np.where(b > pos[-1], t[-1] + (b - pos[-1]) / rate, out)
+
+    return clock
