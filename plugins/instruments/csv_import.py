@@ -51,7 +51,7 @@ import numpy as np
 from ns1002_core.errors import UsageError
 from ns1002_core.interfaces import Decoder, Encoded, Instrument
 from ns1002_core.options import option
-from ns1002_core.streams import KINDS, Column, Records, StreamSpec
+from ns1002_core.streams import KINDS, Column, Records, StreamSpec, concat
 
 log = logging.getLogger(__name__)
 
@@ -455,7 +455,7 @@ class CsvImport(Instrument):
     def _join(self, items: list[str], width: int) -> bytes:
         d = " " if self.options.delimiter == "whitespace" else self.options.delimiter
         if not self.options.header:  # place each source at its index
-            cells = [""] * width
+            cells = ["nan" if self.options.delimiter == "whitespace" else ""] * width
             for s, v in zip(self.layout.sources, items, strict=True):
                 cells[int(s)] = v
             items = cells
@@ -484,7 +484,9 @@ class CsvImport(Instrument):
             cells[:, self.layout.positions(f)] = f.inverse(records[f.name])
         head = self.header_line()
         width = self._width()
-        lines = [self._join(["" if np.isnan(v) else repr(float(v)) for v in row], width)
+        # an empty cell is "" between delimiters, but "nan" where runs of blanks separate
+        empty = "nan" if self.options.delimiter == "whitespace" else ""
+        lines = [self._join([empty if np.isnan(v) else repr(float(v)) for v in row], width)
                  + b"\n" for row in cells]
         ends = len(head) + np.cumsum([len(x) for x in lines], dtype=np.int64)
         return Encoded(head + b"".join(lines), ends.astype(np.int64))
@@ -510,13 +512,11 @@ class CsvImport(Instrument):
             except OSError as exc:
                 raise UsageError(f"{path}: cannot read ({exc.strerror})") from None
             dec = self.decoder()
-            parts = [dec.feed(data), dec.finish()]
-            out = {}
-            for p in parts:
-                for k, v in p.items():
-                    out.setdefault(k, []).append(v)
-            out = {k: {c: np.concatenate([x[c] for x in v]) for c in v[0]}
-                   for k, v in out.items()}
+            parts: dict[str, list[Records]] = {}
+            for batch in (dec.feed(data), dec.finish()):
+                for k, v in batch.items():
+                    parts.setdefault(k, []).append(v)
+            out = {k: concat(v) for k, v in parts.items()}
             if dec.counters.bytes_skipped:
                 log.warning("%s: %d bytes in lines that did not parse were skipped",
                             path, dec.counters.bytes_skipped)
