@@ -96,24 +96,24 @@ def receive(ends: np.ndarray, t_emit_s: np.ndarray, byte_time_s: float,
     return np.maximum.accumulate(t_send + delay), chunk_end
 
 
-def _column(values: dict[str, np.ndarray], col, n: int, who: str) -> np.ndarray:
-    if col.name in values:
-        v = np.asarray(values[col.name])
-        if v.dtype.kind == "f" and np.dtype(col.dtype).kind in "iu":
-            v = np.round(v)
-        return v.astype(col.dtype).reshape((n, *col.shape))
-    kind = np.dtype(col.dtype).kind
-    log.debug("%s: column %s not simulated; filled with %s", who, col.name,
-              "NaN" if kind == "f" else "0")
-    return np.full((n, *col.shape), np.nan if kind == "f" else 0, dtype=col.dtype)
-
-
 def encode_stream(inst: Instrument, stream: str, out: sensors.StreamOut, who: str):
-    """Records in the driver's columns -> (bytes, ends)."""
+    """Records -> (bytes, ends). Only the simulated columns are handed to the encoder, cast
+    to the stream's declared dtypes; the driver chooses its own defaults for the rest (e.g.
+    the sentence type)."""
     spec = inst.stream(stream)
     n = len(out.t_sample_s)
-    recs = {c.name: _column(out.values, c, n, f"{who}.{stream}") for c in spec.columns}
-    enc = inst.encode(stream, recs)
+    recs = {}
+    for c in spec.columns:
+        if c.name in out.values:
+            v = np.asarray(out.values[c.name])
+            if v.dtype.kind == "f" and np.dtype(c.dtype).kind in "iu":
+                v = np.round(v)
+            recs[c.name] = v.astype(c.dtype).reshape((n, *c.shape))
+    try:
+        enc = inst.encode(stream, recs)
+    except KeyError as exc:
+        raise UsageError(f"{who}: the {inst.name} encoder needs column {exc} of stream "
+                         f"{stream!r}, which the error model does not simulate") from None
     ends = np.asarray(enc.ends, dtype=np.int64)
     if len(ends) != n:
         raise UsageError(f"{who}: {inst.name}.encode({stream!r}) returned {len(ends)} record "
@@ -169,9 +169,16 @@ def check_models(sc: Scenario, registry=None) -> dict[str, tuple[Any, Any, Any, 
         try:
             cls = registry.get("instruments", cfg.plugin)
         except PluginError as exc:
+            if cfg.optional:
+                log.warning("%s: %s; this optional instrument is left out", key, exc)
+                continue
             problems.append(_P(f"{key}.plugin", str(exc), "install the driver"))
             continue
-        dopts, p3 = build_options(cls.Options, cfg.options, f"{key}.options")
+        dvalues = dict(cfg.options)
+        if cls.Options is not None and "start_date" in attrs.fields_dict(cls.Options):
+            # drivers that date their records (UTC time of day) start on the scenario's day
+            dvalues.setdefault("start_date", sc.site.utc_start[:10])
+        dopts, p3 = build_options(cls.Options, dvalues, f"{key}.options")
         problems += p3
         if not (p1 or p2 or p3):
             out[name] = (errors, reception, cls(dopts), cls)
@@ -235,6 +242,8 @@ def simulate(scenario: Scenario, path: str | Path, *, seed: int | None = None,
     start = (site.start_e_m, site.start_n_m, site.start_u_m)
     raws, params = {}, {}
     for name, cfg in scenario.instruments.items():
+        if name not in models:  # an optional instrument without its driver
+            continue
         errors, reception, inst, _ = models[name]
         _, model = sensors.MODELS[cfg.plugin]
         out = model(traj, cfg, errors, _rng(seed, _crc(name)))

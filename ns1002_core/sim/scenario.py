@@ -11,7 +11,7 @@ A scenario is TOML (documented in ``docs/scenarios.md``)::
     route = [ {go = 20.0, speed_mps = 0.8}, {turn = 90.0}, {stop = 5.0},
               {go = 10.0, pushed = true}, {reverse = 10.0} ]
     [instruments.imu]   plugin = "imu400cc", mounting = {...}, options = {...},
-                        errors = {...}, reception = {...}
+                        errors = {...}, reception = {...}, optional, enabled
 
 Every problem of a file is reported at once, located by line
 (:class:`ns1002_core.errors.SpecError`). The domain objects here know nothing of TOML beyond
@@ -35,7 +35,7 @@ from ns1002_core.spec import MountingSection, key_lines
 
 TOP_KEYS = ("name", "description", "seed", "site", "ground", "motion", "route", "instruments",
             "reception")
-INSTRUMENT_KEYS = ("plugin", "mounting", "options", "errors", "reception", "enabled")
+INSTRUMENT_KEYS = ("plugin", "mounting", "options", "errors", "reception", "enabled", "optional")
 LEG_KINDS = ("go", "reverse", "turn", "stop")
 
 
@@ -113,6 +113,7 @@ class InstrumentConfig:
     options: Mapping[str, Any]        # driver options (plain values, built by the recorder)
     errors: Mapping[str, Any]         # error-model options (plain values)
     reception: Mapping[str, Any]      # host-reception options (plain values)
+    optional: bool = False            # left out (with a warning) when its driver is missing
 
 
 @attrs.frozen(eq=False)
@@ -262,9 +263,14 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
                 c.add(f"{key}.{sub}", "must be a table", f"write `{sub} = {{ ... }}`")
                 v = {}
             tables[sub] = dict(v)
+        optional = entry.get("optional", False)
+        if not isinstance(optional, bool):
+            c.add(f"{key}.optional", f"must be true or false, got {optional!r}", "")
+            optional = False
         instruments[iname] = InstrumentConfig(iname, plugin, mount.mounting(), tables["options"],
                                               tables["errors"],
-                                              {**dict(reception), **tables["reception"]})
+                                              {**dict(reception), **tables["reception"]},
+                                              optional)
     if c.problems:
         raise SpecError(c.problems)
     return Scenario(name, str(raw.get("description", "")), seed, site, ground, motion,

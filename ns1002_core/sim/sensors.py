@@ -286,8 +286,12 @@ def gps500(traj: Trajectory, cfg: InstrumentConfig, e: GPS500Errors,
     meas = enu + noise + extra * floating[:, None]
     quality = np.where(floating, 2, 3).astype(np.int64)
     sats = np.clip(e.n_sats + rng.integers(-1, 2, n), 4, 24)
+    # UTC seconds since midnight of the start day (the receiver's time of fix)
+    utc = traj.scenario.site.utc_start
+    h, m, s = (float(x) for x in utc[11:19].split(":")) if len(utc) >= 19 else (0.0, 0.0, 0.0)
     values = {"e_m": meas[:, 0], "n_m": meas[:, 1], "u_m": meas[:, 2], "quality": quality,
-              "n_sats": sats, "dop": np.full(n, e.dop), "t_dev_s": t_dev}
+              "n_sats": sats, "dop": np.full(n, e.dop),
+              "t_dev_s": 3600 * h + 60 * m + s + t_dev}
     return SensorOutput({"grid": StreamOut(values, t, t + e.output_delay_s)},
                         {"float_fraction": float(floating.mean()) if n else 0.0})
 
@@ -309,7 +313,7 @@ class OdometerErrors:
 
 def odometer(traj: Trajectory, cfg: InstrumentConfig, e: OdometerErrors,
              rng: np.random.Generator) -> SensorOutput:
-    t, _ = sample_times(e.rate_hz, e.clock_ppm, traj.t_end_s, rng)
+    t, t_dev = sample_times(e.rate_hz, e.clock_ppm, traj.t_end_s, rng)
     st = traj.state(t)
     step = np.diff(st["path_m"], prepend=0.0)
     k = rng.standard_normal() * e.scale_sigma
@@ -320,7 +324,8 @@ def odometer(traj: Trajectory, cfg: InstrumentConfig, e: OdometerErrors,
     dist = np.cumsum(meas)
     if e.resolution_m > 0:
         dist = np.floor(dist / e.resolution_m + 0.5) * e.resolution_m
-    return SensorOutput({"distance": StreamOut({"distance_m": dist}, t, t + e.output_delay_s)},
+    return SensorOutput({"distance": StreamOut({"distance_m": dist, "t_dev_s": t_dev}, t,
+                                               t + e.output_delay_s)},
                         {"scale_error": k, "n_slips": len(stops)})
 
 
