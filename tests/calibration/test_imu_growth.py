@@ -1,0 +1,119 @@
+"""imu_growth: Allan deviation and the interval method on synthetic white noise."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ns1002_plugins.calibration.imu_growth import (
+    ImuGrowth,
+    Options,
+    allan_deviation,
+    noise_parameters,
+)
+from ns1002_plugins.calibration.imu_static import expected_specific_force
+from ns1002_plugins.positioning.dr_imu import DrImu, Growth, normal_gravity
+from ns1002_plugins.positioning.dr_imu import Options as DrOptions
+
+from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
+
+LAT = math.radians(57.0)
+G = normal_gravity(LAT)
+SITE = Site(latitude_rad=LAT, start_heading_rad=0.0)
+INERTIAL = StreamSpec("inertial", "inertial", (Column("gyro_radps", "float64", "rad/s", shape=(3,)),
+                                               Column("accel_mps2", "float64", "m/s^2",
+                                                      shape=(3,))))
+ARW = 2.25 * math.pi / 180 / 60  # rad/sqrt(s), IMU400CC spec
+VRW = 0.1 / 60  # m/s/sqrt(s)
+
+
+def white_imu(rng, duration_s, rate_hz=50.0):
+    t = np.arange(0, duration_s, 1 / rate_hz)
+    n = len(t)
+    gyro = np.array([1e-4, -2e-4, 9e-4]) + rng.normal(0, ARW * math.sqrt(rate_hz), (n, 3))
+    accel = (expected_specific_force(0.01, -0.02, G) + np.array([1e-3, 2e-3, -1e-3])
+             + rng.normal(0, VRW * math.sqrt(rate_hz), (n, 3)))
+    return StreamInput("imu.inertial", INERTIAL, {"t_s": t, "gyro_radps": gyro,
+                                                   "accel_mps2": accel}, Mounting(), "imu400cc")
+
+
+def test_allan_slope_of_white_noise_is_minus_one_half():
+    rng = np.random.default_rng(21)
+    tau0, sigma = 0.01, 0.3
+    tau, adev = allan_deviation(rng.normal(0, sigma, (200_000, 2)), tau0)
+    keep = tau <= tau[-1] / 10  # the long taus have few clusters
+    slope = np.polyfit(np.log10(tau[keep]), np.log10(adev[keep]), 1)[0]
+    assert slope == pytest.approx(-0.5, rel=0.10)
+    # white noise of density N: sigma(tau) = N / sqrt(tau) with N = sigma sqrt(tau0)
+    n_coef, _ = noise_parameters(tau, adev)
+    np.testing.assert_allclose(n_coef, sigma * math.sqrt(tau0), rtol=0.10)
+
+
+def test_allan_of_a_random_walk_rises_with_slope_one_half():
+    # rate random walk K: sigma(tau) = K sqrt(tau / 3) (IEEE 952 table C.2)
+    rng = np.random.default_rng(22)
+    tau0, k = 0.01, 0.02
+    rate = np.cumsum(rng.normal(0, k * math.sqrt(tau0), 200_000))
+    tau, adev = allan_deviation(rate, tau0)
+    keep = (tau >= 1.0) & (tau <= tau[-1] / 10)
+    slope = np.polyfit(np.log10(tau[keep]), np.log10(adev[keep, 0]), 1)[0]
+    assert slope == pytest.approx(0.5, rel=0.15)
+
+
+def test_noise_parameters_recovered_from_a_static_recording():
+    res = ImuGrowth(Options(methods=("allan",))).calibrate(
+        Context(inputs={"imu": [white_imu(np.random.default_rng(23), 600.0)]}, site=SITE))
+    # 30 000 samples: over seeds 0-4 the estimates scatter by at most 3 %
+    np.testing.assert_allclose(res["arw_rad_per_sqrt_s"], ARW, rtol=0.05)
+    np.testing.assert_allclose(res["vrw_mps_per_sqrt_s"], VRW, rtol=0.05)
+    assert res["allan_gyro_radps"].shape == (len(res["allan_tau_s"]), 3)
+    # no flicker floor in white noise: the 'instability' is the smallest deviation reached
+    assert np.all(res["bias_instability_radps"] < ARW)
+
+
+def test_interval_method_matches_the_noise_model():
+    rng = np.random.default_rng(24)
+    imu = white_imu(rng, 1800.0, rate_hz=20.0)
+    res = ImuGrowth(Options(methods=("interval",), degree=4,
+                            interval_lengths_s=(5.0, 10.0, 20.0, 30.0, 60.0, 90.0, 120.0))
+                    ).calibrate(Context(inputs={"imu": [imu]}, site=SITE))
+    L, var_e, var_n, m = res["interval_s"], res["var_e_m2"], res["var_n_m2"], res["n_intervals"]
+    model = Growth(ARW, VRW, 0.0, 0.0, G).horizontal_m2(L)
+    # each variance from m intervals has a relative sd of sqrt(2/(m-1)) (15 % .. 50 %); the
+    # mean log-ratio over 7 lengths and two axes is good to about 15 %
+    ratio = np.log(np.r_[var_e, var_n] / np.r_[model, model])
+    assert abs(ratio.mean()) < 0.3
+    assert np.all(np.abs(ratio) < 3 * np.sqrt(2 / (np.r_[m, m] - 1)) + 0.1)
+    from numpy.polynomial import polynomial as P
+
+    fit = P.polyval(L, res["poly_e_m2"])
+    assert res["poly_e_m2"][0] == 0.0 and res["valid_until_s"] == pytest.approx(120.0, abs=0.1)
+    assert np.all(np.abs(np.log(fit / var_e)) < 1.0)
+
+
+def test_dr_imu_uses_the_interval_polynomials():
+    rng = np.random.default_rng(25)
+    cal = ImuGrowth(Options(methods=("interval",), degree=3,
+                            interval_lengths_s=(5.0, 10.0, 20.0, 40.0, 60.0))
+                    ).calibrate(Context(inputs={"imu": [white_imu(rng, 900.0, 20.0)]},
+                                        site=SITE))
+    imu = white_imu(rng, 100.0, 20.0)
+    ctx = Context(inputs={"imu": [imu]}, calibration={"growth": cal}, site=SITE)
+    track = DrImu(DrOptions(growth_model="interval")).compute(ctx)
+    from numpy.polynomial import polynomial as P
+
+    k = np.searchsorted(track.t_s, 30.0)
+    assert track.cov_enu_m2[k, 0, 0] == pytest.approx(P.polyval(track.t_s[k],
+                                                                cal["poly_e_m2"]), rel=1e-9)
+    # beyond valid_until_s the noise model continues the growth
+    assert np.all(np.diff(track.cov_enu_m2[track.t_s > 60.0, 0, 0]) >= 0)
+
+
+def test_too_short_for_the_degree_is_explained():
+    # 2 min hold 3 intervals of at most 40 s: 9 lengths, too few for the original's degree 17
+    imu = white_imu(np.random.default_rng(26), 120.0, 20.0)
+    with pytest.raises(ValueError, match="degree"):
+        ImuGrowth(Options(methods=("interval",), degree=17)).calibrate(
+            Context(inputs={"imu": [imu]}, site=SITE))
