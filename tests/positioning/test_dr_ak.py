@@ -1,0 +1,219 @@
+"""DR-AK (spec section 5): heading-correction chain, blind-traverse covariance, restarts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ns1002_plugins.calibration.compass_deviation import deviation_rad
+from ns1002_plugins.positioning.dr_ak import (
+    DrAk,
+    DrAkOptions,
+    accepted_steps,
+    dead_reckon,
+    step_covariance,
+)
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
+
+DEG = math.pi / 180
+HEADING = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),
+                     attrs={"reference": "magnetic"})
+GRID = StreamSpec("grid", "grid_position", (Column("e_m", "float64", "m"),
+                                            Column("n_m", "float64", "m"),
+                                            Column("u_m", "float64", "m")))
+ODO = StreamSpec("distance", "distance", (Column("distance_m", "float64", "m"),))
+START = (552000.0, 6320000.0, 10.0)
+DECL, CONV = 1.446 * DEG, 0.4 * DEG  # the original's site (spec 3)
+# a deviation of about 3.5 deg at an easterly heading, as the original's (spec 7.3)
+COEFFS = np.array([0.5, 2.8, -0.6, 0.4, -0.3]) * DEG
+
+
+def stream(spec: StreamSpec, **cols) -> StreamInput:
+    recs = {k: np.asarray(v, float) for k, v in cols.items()}
+    recs["byte_end"] = np.arange(len(recs["t_s"]), dtype=np.int64)
+    return StreamInput(f"x.{spec.name}", spec, recs, Mounting(), "x", dict(spec.attrs))
+
+
+def magnetic_for(grid_bearing: float, coeffs=COEFFS, decl=DECL, conv=CONV) -> float:
+    """The compass reading whose corrected bearing is ``grid_bearing`` (fixed point of the
+    correction chain; converges since |d deviation / dh| < 1)."""
+    h = grid_bearing
+    for _ in range(50):
+        h = grid_bearing - decl + conv - float(deviation_rad(h, coeffs))
+    return h % (2 * math.pi)
+
+
+def straight_run(rng, length_m=100.0, duration_s=82.0, bearing=90 * DEG, gps_sigma=0.007,
+                 compass_sigma=0.5 * DEG):
+    """KloakHoved2-like: 100 m in 82 s, GPS at 1 Hz, compass at 10 Hz (spec 9)."""
+    t_gps = np.arange(0.0, duration_s + 0.5, 1.0)
+    along = np.minimum(t_gps / duration_s, 1.0) * length_m
+    e = START[0] + along * math.sin(bearing) + rng.normal(0, gps_sigma, len(t_gps))
+    n = START[1] + along * math.cos(bearing) + rng.normal(0, gps_sigma, len(t_gps))
+    t_c = np.arange(0.05, duration_s + 0.5, 0.1)
+    h = magnetic_for(bearing) + rng.normal(0, compass_sigma, len(t_c))
+    end = np.array(START[:2]) + length_m * np.array([math.sin(bearing), math.cos(bearing)])
+    return (stream(HEADING, t_s=t_c, heading_rad=h),
+            stream(GRID, t_s=t_gps, e_m=e, n_m=n, u_m=np.zeros_like(e)), end)
+
+
+def context(heading, distance, calibration=None):
+    return Context(inputs={"heading": [heading], "distance": [distance]},
+                   calibration=calibration or {}, site=Site(crs="EPSG:25832", start_enu_m=START),
+                   name="ak")
+
+
+def compass_cal(coeffs=COEFFS, sigma=1.6 * DEG):
+    return CalibrationResult({"coeffs_rad": (coeffs, "rad"), "declination_rad": (DECL, "rad"),
+                              "convergence_rad": (CONV, "rad"),
+                              "sigma_heading_rad": (sigma, "rad")})
+
+
+def test_straight_line_end_error_with_and_without_deviation():
+    heading, gps, end = straight_run(np.random.default_rng(1))
+    with_cal = DrAk().compute(context(heading, gps, {"compass": compass_cal()}))
+    # heading noise 0.5 deg averaged over 10 readings per 1.22 m step, 82 steps: lateral
+    # error ~ sqrt(82) * 1.22 m * 0.16 deg = 0.03 m; GPS distances telescope along the line
+    # (~0.01 m): 0.1 m is > 3 sigma
+    assert np.hypot(*(with_cal.enu_m[-1, :2] - end)) < 0.1
+    # without the deviation (declination and convergence still applied) the whole run is
+    # rotated by the deviation at east: end error 2 L sin(delta / 2) (the original: 6.188 m)
+    plain = DrAk(DrAkOptions(declination_rad=DECL, convergence_rad=CONV)).compute(
+        context(heading, gps))
+    delta = float(deviation_rad(magnetic_for(90 * DEG), COEFFS))
+    assert delta == pytest.approx(3.5 * DEG, abs=0.3 * DEG)
+    expected = 2 * 100.0 * math.sin(delta / 2)
+    assert np.hypot(*(plain.enu_m[-1, :2] - end)) == pytest.approx(expected, abs=0.1)
+
+
+def test_track_is_absolute_and_starts_at_the_start_point():
+    heading, gps, _ = straight_run(np.random.default_rng(2))
+    track = DrAk().compute(context(heading, gps, {"compass": compass_cal()}))
+    assert track.crs == "EPSG:25832" and track.plugin == "dr_ak"
+    np.testing.assert_allclose(track.enu_m[0], START)
+    assert track.t_s[0] == 0.0 and len(track) == len(gps.records["t_s"])
+    assert np.all(track.enu_m[:, 2] == START[2])
+
+
+def test_step_covariance_is_the_spec_formula():
+    s, a, ss, sa = 3.0, 0.7, 0.01, 1.6 * DEG
+    q = step_covariance(np.array([s]), np.array([a]), ss, sa)[0]
+    spec = np.array([
+        [math.sin(a)**2 * ss**2 + s**2 * math.cos(a)**2 * sa**2,
+         0.5 * math.sin(2 * a) * (ss**2 - s**2 * sa**2)],
+        [0.5 * math.sin(2 * a) * (ss**2 - s**2 * sa**2),
+         math.cos(a)**2 * ss**2 + s**2 * math.sin(a)**2 * sa**2]])
+    np.testing.assert_allclose(q, spec, rtol=1e-12)
+
+
+def test_covariance_matches_monte_carlo():
+    rng = np.random.default_rng(3)
+    n, ss, sa = 60, 0.01, 1.6 * DEG
+    dist = np.full(n, 1.0)
+    bearing = np.linspace(0.0, math.pi / 2, n)  # a quarter turn: E and N errors correlate
+    cov0 = np.array([[0.02, 0.005], [0.005, 0.01]])
+    _, cov = dead_reckon(dist, bearing, ss, sa, cov0_m2=cov0)
+    trials = 4000
+    d = dist + rng.normal(0, ss, (trials, n))
+    a = bearing + rng.normal(0, sa, (trials, n))
+    start = rng.multivariate_normal([0, 0], cov0, trials)
+    end = start + np.stack([np.sum(d * np.sin(a), 1), np.sum(d * np.cos(a), 1)], axis=1)
+    sample = np.cov(end.T)
+    # sampling error of a covariance from 4000 draws ~ sqrt(2/4000) = 2.2 %; linearisation
+    # error ~ sa^2 / 2 = 0.04 %: 8 % is > 3 sampling sigmas
+    assert np.linalg.norm(sample - cov[-1]) / np.linalg.norm(cov[-1]) < 0.08
+
+
+def test_previous_covariance_is_carried():
+    _, cov = dead_reckon(np.ones(10), np.zeros(10), 0.01, 0.02)
+    np.testing.assert_allclose(cov[:, 0, 0], np.arange(1, 11) * 0.02**2, rtol=1e-12)
+    np.testing.assert_allclose(cov[:, 1, 1], np.arange(1, 11) * 0.01**2, rtol=1e-12)
+
+
+def test_min_distance_stops_standstill_drift():
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 61.0)
+    e = START[0] + rng.normal(0, 0.007, len(t))
+    n = START[1] + rng.normal(0, 0.007, len(t))
+    heading = stream(HEADING, t_s=np.arange(0.05, 61, 0.1), heading_rad=np.full(610, 1.0))
+    gps = stream(GRID, t_s=t, e_m=e, n_m=n, u_m=np.zeros_like(e))
+    raw = DrAk().compute(context(heading, gps))
+    # each false step is |difference of two fixes|: Rayleigh with sigma 0.007 sqrt 2, mean
+    # 0.0124 m; 60 of them along one heading drag the track ~0.74 m (spec 5, faults)
+    assert np.hypot(*(raw.enu_m[-1, :2] - START[:2])) > 0.5
+    kept = DrAk(DrAkOptions(min_distance_m=0.05)).compute(context(heading, gps))
+    # a step needs 0.05 m = 3.6 sigma of a fix difference: essentially none is taken
+    assert np.hypot(*(kept.enu_m[-1, :2] - START[:2])) < 0.06
+
+
+def test_accepted_steps_measure_from_the_last_kept_epoch():
+    p = np.array([[0.0, 0], [0.03, 0], [0.06, 0], [0.07, 0], [0.2, 0]])
+    idx, dist = accepted_steps(np.arange(5.0), p, 0.05)
+    assert idx.tolist() == [0, 2, 4]
+    np.testing.assert_allclose(dist, [0.06, 0.14])
+
+
+def test_odometer_distance_and_last_heading_mode():
+    t = np.arange(0.0, 11.0)
+    odo = stream(ODO, t_s=t, distance_m=t * 0.5)
+    t_c = np.arange(0.05, 11.0, 0.1)
+    heading = stream(HEADING, t_s=t_c, heading_rad=np.where(t_c < 5.0, 0.0, math.pi / 2))
+    track = DrAk(DrAkOptions(heading_mode="last")).compute(context(heading, odo))
+    # 5 steps of 0.5 m north (the last reading of step 5 is at 4.95 s), then 5 east
+    np.testing.assert_allclose(track.enu_m[-1, :2] - START[:2], [2.5, 2.5], atol=1e-12)
+
+
+def test_mean_heading_wraps_around_north():
+    t = np.arange(0.0, 3.0)
+    odo = stream(ODO, t_s=t, distance_m=t)
+    t_c = np.array([0.2, 0.4, 0.6, 0.8, 1.2, 1.4, 1.6, 1.8])
+    h = np.radians([359.0, 1.0, 359.0, 1.0, 359.0, 1.0, 359.0, 1.0])
+    track = DrAk().compute(context(stream(HEADING, t_s=t_c, heading_rad=h), odo))
+    # the circular mean is north, not 180 deg as an arithmetic mean would give
+    np.testing.assert_allclose(track.enu_m[-1, :2] - START[:2], [0.0, 2.0], atol=1e-12)
+
+
+def test_propagator_in_pieces_equals_compute_and_reset_shifts():
+    heading, gps, _ = straight_run(np.random.default_rng(5))
+    ctx = context(heading, gps, {"compass": compass_cal()})
+    full = DrAk().compute(ctx)
+    prop = DrAk().propagator(ctx)
+    parts = [prop.advance(t) for t in (10.0, 10.0, 40.5, math.inf)]
+    t = np.concatenate([p.t_s for p in parts])
+    np.testing.assert_array_equal(t, full.t_s)
+    np.testing.assert_allclose(np.concatenate([p.enu_m for p in parts]), full.enu_m)
+    np.testing.assert_allclose(np.concatenate([p.cov_enu_m2 for p in parts]), full.cov_enu_m2)
+
+    prop = DrAk().propagator(ctx)
+    prop.advance(20.0)
+    k = int(np.searchsorted(full.t_s, 20.0))
+    offset = np.array([1.0, -2.0, 0.0])
+    cov = np.diag([0.04, 0.09, 0.0])
+    prop.reset(20.0, full.enu_m[k] + offset, cov)
+    rest = prop.advance(math.inf)
+    np.testing.assert_allclose(rest.enu_m, full.enu_m[k + 1:] + offset, atol=1e-9)
+    # the covariance restarts from the given one and grows by the same steps
+    grow = full.cov_enu_m2[k + 1:] - full.cov_enu_m2[k]
+    np.testing.assert_allclose(rest.cov_enu_m2, cov + grow, atol=1e-15)
+
+
+def test_sigma_defaults_and_calibration():
+    heading, gps, _ = straight_run(np.random.default_rng(6))
+    prop = DrAk().propagator(context(heading, gps))
+    assert prop.facts["sigma_heading_rad"] == pytest.approx(1.6 * DEG)
+    assert prop.facts["sigma_distance_m"] == pytest.approx(0.010)
+    gps_cal = CalibrationResult({"sigma_e_m": (0.003, "m"), "sigma_n_m": (0.004, "m")})
+    prop = DrAk().propagator(context(heading, gps, {"c": compass_cal(sigma=0.9 * DEG),
+                                                    "g": gps_cal}))
+    assert prop.facts["sigma_heading_rad"] == pytest.approx(0.9 * DEG)
+    assert prop.facts["sigma_distance_m"] == pytest.approx(0.005)
+
+
+def test_unknown_calibration_name_is_explained():
+    heading, gps, _ = straight_run(np.random.default_rng(7))
+    with pytest.raises(ProcessingError, match="calibration 'nope' is not given"):
+        DrAk(DrAkOptions(compass_calibration="nope")).compute(context(heading, gps))
