@@ -325,3 +325,21 @@ def test_repoimu_csv():
     assert np.mean(r["accel_mps2"][first, 2]) == pytest.approx(-9.79, abs=0.1)
     assert np.linalg.norm(out["vicon"]["quat_wxyz"], axis=1) == pytest.approx(
         np.ones(8993), abs=1e-3)
+
+
+def test_the_documented_examples_build_and_read():
+    import tomllib
+
+    doc = Path(__file__).resolve().parents[2] / "docs" / "instruments" / "csv_import.md"
+    text = doc.read_text()
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    files = {"imu": "navego_canada/imu_planetary.mat", "gnss": "navego_canada/gnss_planetary.mat",
+             "truth": "navego_canada/posecov_gt_data.csv", "repoimu": "ahrs_repoimu/repoIMU.csv"}
+    entries = tomllib.loads(block)["instruments"]
+    assert set(entries) == set(files)
+    for name, entry in entries.items():
+        assert entry["plugin"] == "csv_import"
+        opts, problems = build_options(Options, entry["options"])
+        assert not problems, (name, [str(p.message) for p in problems])
+        out = CsvImport(opts).read_file(_file(files[name]))
+        assert all(len(r["t_s"]) > 700 for r in out.values()), name
