@@ -1,0 +1,220 @@
+"""Compass deviation (spec 7.3): Fourier fit with covariance, corrections, noise per direction."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import attrs
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from ns1002_plugins.calibration.compass_deviation import (
+    CompassDeviation,
+    CompassDeviationOptions,
+    deviation_rad,
+    fit_deviation,
+    grid_bearing_rad,
+    interval_circular_mean,
+    meridian_convergence_rad,
+    wrap_pi,
+)
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
+from ns1002_core.options import build_options
+from ns1002_core.streams import Column, StreamSpec
+from ns1002_core.track import Track
+
+DEG = math.pi / 180
+TRUE_COEFFS = np.array([0.5, 2.8, -0.6, 0.4, -0.3]) * DEG
+HEADING = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),
+                     attrs={"reference": "magnetic"})
+HAS_PYPROJ = importlib.util.find_spec("pyproj") is not None
+HAS_PYGEOMAG = importlib.util.find_spec("pygeomag") is not None
+AALBORG_UTM32 = (552000.0, 6322000.0)  # about 57.04 N 9.87 E
+
+
+def stream(spec: StreamSpec, **cols) -> StreamInput:
+    recs = {k: np.asarray(v, float) for k, v in cols.items()}
+    recs["byte_end"] = np.arange(len(recs["t_s"]), dtype=np.int64)
+    return StreamInput(f"x.{spec.name}", spec, recs, Mounting(), "x", dict(spec.attrs))
+
+
+def table(rng, sigma_ref=0.9 * DEG, decl=0.0, conv=0.0):
+    """The original's table: 36 compass headings in 10 deg steps, bearing sigma 0.9 deg."""
+    h = np.arange(0, 360, 10) * DEG
+    ref = h + decl + deviation_rad(h, TRUE_COEFFS) - conv + rng.normal(0, sigma_ref, len(h))
+    return [(float(a), float(b)) for a, b in zip(np.degrees(h), np.degrees(ref) % 360,
+                                                  strict=True)]
+
+
+def test_fit_recovers_the_series_within_its_covariance():
+    rng = np.random.default_rng(1)
+    h = np.arange(0, 360, 10) * DEG
+    obs = deviation_rad(h, TRUE_COEFFS) + rng.normal(0, 0.9 * DEG, len(h))
+    coeffs, cov, resid = fit_deviation(h, obs, order=2)
+    z = (coeffs - TRUE_COEFFS) / np.sqrt(np.diag(cov))
+    assert np.all(np.abs(z) < 4)  # 5 normal deviates, each within 4 sigma
+    # 36 evenly spread pairs: X^T X = diag(36, 18, 18, 18, 18), so sigma_A = s0 / 6
+    assert math.sqrt(cov[0, 0]) == pytest.approx(np.std(resid, ddof=5) / 6, rel=1e-9)
+    assert np.std(resid, ddof=5) == pytest.approx(0.9 * DEG, rel=0.3)  # chi2(31): 13 % rel sd
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-5, 5), min_size=5, max_size=5), st.floats(0, 2 * math.pi))
+def test_noiseless_fit_is_exact_and_wrap_safe(coeffs_deg, phase):
+    coeffs = np.radians(coeffs_deg)
+    h = (np.arange(12) * 30 * DEG + phase) % (2 * math.pi)
+    # observed as (reference - compass) with both wrapped to [0, 2 pi): crosses 0/360
+    ref = (h + deviation_rad(h, coeffs)) % (2 * math.pi)
+    got, _, resid = fit_deviation(h, wrap_pi(ref - h), order=2)
+    np.testing.assert_allclose(got, coeffs, atol=1e-12)
+    assert np.max(np.abs(resid)) < 1e-12
+
+
+def test_order_one_leaves_second_harmonics_zero():
+    h = np.arange(0, 360, 20) * DEG
+    coeffs, cov, _ = fit_deviation(h, deviation_rad(h, TRUE_COEFFS[:3]), order=1)
+    np.testing.assert_allclose(coeffs, [*TRUE_COEFFS[:3], 0, 0], atol=1e-12)
+    assert np.all(cov[3:] == 0) and np.all(cov[:, 3:] == 0)
+
+
+def test_too_few_pairs_is_explained():
+    with pytest.raises(ProcessingError, match="needs more than 5 pairs"):
+        fit_deviation(np.array([0.0, 1.0, 2.0]), np.zeros(3), order=2)
+
+
+def test_order_option_is_validated():
+    _, problems = build_options(CompassDeviationOptions, {"order": 3})
+    assert problems and problems[0].key == "options.order"
+
+
+def test_plugin_from_table_with_declination_and_convergence():
+    decl, conv = 1.446 * DEG, 0.4 * DEG
+    opts = CompassDeviationOptions(pairs_deg=table(np.random.default_rng(2), decl=decl,
+                                                   conv=conv),
+                                   declination_rad=decl, convergence_source="option",
+                                   convergence_rad=conv)
+    cal = CompassDeviation(opts).calibrate(Context(name="compass"))
+    z = (cal["coeffs_rad"] - TRUE_COEFFS) / np.sqrt(np.diag(cal["cov_coeffs_rad2"]))
+    assert np.all(np.abs(z) < 4)
+    assert cal["declination_rad"] == decl and cal["convergence_rad"] == conv
+    # one pair per 10 deg: no sector has 10 readings, so sigma is the fit's residual RMS
+    assert cal["sigma_heading_rad"] == pytest.approx(cal["residual_rms_rad"])
+    # the chain applied to a compass reading gives the reference bearing back
+    h = np.array([90.0 * DEG])
+    expected = h + decl + deviation_rad(h, TRUE_COEFFS) - conv
+    got = grid_bearing_rad(h, cal["coeffs_rad"], decl, conv)
+    assert abs(wrap_pi(got - expected)[0]) < 0.6 * DEG  # 0.9 deg / sqrt(36 / 5) ~ 0.34 deg
+
+
+def straight_legs(rng, compass_sigma_deg):
+    """A vehicle driving 8 straight 30 m legs at 1 m/s, one per sector; RTK fixes at 1 Hz and a
+    10 Hz compass with a sector-dependent spread (table 6.1 style)."""
+    t_fix, e, n, t_c, h = [], [], [], [], []
+    pos, t0 = np.zeros(2), 0.0
+    for k, bearing in enumerate(np.arange(8) * 45 * DEG):
+        ts = t0 + np.arange(31.0)
+        legs = pos + np.outer(ts - t0, [math.sin(bearing), math.cos(bearing)])
+        t_fix.append(ts)
+        e.append(legs[:, 0] + rng.normal(0, 0.007, 31))
+        n.append(legs[:, 1] + rng.normal(0, 0.007, 31))
+        tc = t0 + np.arange(0.05, 30.0, 0.1)
+        mag = bearing - deviation_rad(bearing, TRUE_COEFFS)  # decl = conv = 0 here
+        t_c.append(tc)
+        h.append(mag + rng.normal(0, compass_sigma_deg[k] * DEG, len(tc)))
+        pos, t0 = legs[-1], t0 + 40.0  # 10 s to turn on the spot (no fixes then)
+    return (np.concatenate(t_fix), np.concatenate(e), np.concatenate(n), np.concatenate(t_c),
+            np.concatenate(h))
+
+
+def test_plugin_from_compass_and_reference_track_gives_noise_per_direction():
+    sig = [0.8, 0.4, 1.1, 1.6, 1.0, 0.7, 1.6, 0.7]  # table 6.1's spreads, deg
+    t_fix, e, n, t_c, h = straight_legs(np.random.default_rng(3), sig)
+    ref = Track(t_fix, np.stack([e, n, np.zeros_like(e)], 1), np.zeros((len(e), 3, 3)))
+    ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
+                          "reference": [ref]}, name="compass")
+    opts = CompassDeviationOptions(min_step_m=0.9, max_spread_rad=10 * DEG, min_per_sector=5)
+    cal = CompassDeviation(opts).calibrate(ctx)
+    z = (cal["coeffs_rad"] - TRUE_COEFFS) / np.sqrt(np.diag(cal["cov_coeffs_rad2"]))
+    assert np.all(np.abs(z) < 4)
+    assert len(cal["sigma_by_direction_rad"]) == 8
+    # each pair: mean of 10 readings (sigma / sqrt 10) against a 1 m RTK bearing (0.57 deg);
+    # the largest sector (1.6 deg) gives sqrt(0.51^2 + 0.57^2) = 0.76 deg, with 30 pairs a
+    # 13 % standard error: 0.55-1.0 deg
+    assert math.degrees(cal["sigma_heading_rad"]) == pytest.approx(0.76, abs=0.22)
+    assert cal["sigma_heading_rad"] == max(cal["sigma_by_direction_rad"])
+    mean = CompassDeviation(attrs.evolve(opts, sigma_statistic="mean")).calibrate(ctx)
+    assert mean["sigma_heading_rad"] == pytest.approx(np.mean(cal["sigma_by_direction_rad"]))
+
+
+def test_plugin_from_reference_heading_stream():
+    rng = np.random.default_rng(4)
+    t_ref = np.arange(0.0, 36.0) * 10.0  # a total station bearing every 10 s, turning 10 deg
+    bearing = (np.arange(36) * 10 * DEG)
+    t_c = np.arange(0.0, 360.0, 0.1)
+    true_b = np.floor(t_c / 10.0) * 10 * DEG
+    h = true_b - deviation_rad(true_b, TRUE_COEFFS) + rng.normal(0, 0.3 * DEG, len(t_c))
+    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
+                          attrs={"reference": "grid"})
+    ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
+                          "reference": [stream(ref_spec, t_s=t_ref + 0.02, heading_rad=bearing)]})
+    cal = CompassDeviation().calibrate(ctx)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=4 * 0.3 * DEG / 3)
+
+
+def test_no_pairs_is_explained():
+    with pytest.raises(ProcessingError, match="give pairs_deg"):
+        CompassDeviation().calibrate(Context(name="compass"))
+
+
+def test_interval_circular_mean_counts_and_wraps():
+    t = np.array([0.1, 0.2, 0.3, 1.5, 1.6])
+    a = np.radians([350.0, 10.0, 0.0, 90.0, 90.0])
+    mean, count, res = interval_circular_mean(t, a, np.array([0.0, 1.0, 2.0, 3.0]))
+    assert count.tolist() == [0, 3, 2, 0]
+    assert abs(wrap_pi(mean[1])) < 1e-12 and mean[2] == pytest.approx(math.pi / 2)
+    assert mean[3] == pytest.approx(math.pi / 2)  # no reading: the last one
+    assert res[1] == pytest.approx((1 + 2 * math.cos(10 * DEG)) / 3)
+
+
+@pytest.mark.skipif(not HAS_PYPROJ, reason="pyproj not installed (extra `geo`)")
+def test_convergence_from_pyproj_sign_and_size():
+    import pyproj
+
+    gamma = meridian_convergence_rad("EPSG:25832", *AALBORG_UTM32)
+    lon, lat = pyproj.Transformer.from_crs("EPSG:25832", "EPSG:4326",
+                                           always_xy=True).transform(*AALBORG_UTM32)
+    # east of the central meridian (9 E) in the north, grid north lies east of true north:
+    # gamma ~ (lon - 9 deg) sin(lat) (Snyder eq. 8-17, first term)
+    assert gamma == pytest.approx(math.radians((lon - 9.0) * math.sin(math.radians(lat))),
+                                  rel=0.01)
+    factors = pyproj.Proj("EPSG:25832").get_factors(lon, lat)
+    assert abs(gamma) == pytest.approx(math.radians(abs(factors.meridian_convergence)),
+                                       rel=1e-4)
+    site = Site(crs="EPSG:25832", start_enu_m=(*AALBORG_UTM32, 0.0))
+    cal = CompassDeviation(CompassDeviationOptions(pairs_deg=table(np.random.default_rng(5))))
+    assert cal.calibrate(Context(site=site))["convergence_rad"] == pytest.approx(gamma)
+    # a local grid has no meridians: its north is true north
+    assert cal.calibrate(Context())["convergence_rad"] == 0.0
+
+
+@pytest.mark.skipif(not (HAS_PYPROJ and HAS_PYGEOMAG), reason="pyproj/pygeomag not installed "
+                    "(extra `geo`)")
+def test_declination_from_the_world_magnetic_model():
+    site = Site(crs="EPSG:25832", start_enu_m=(*AALBORG_UTM32, 0.0))
+    opts = CompassDeviationOptions(pairs_deg=table(np.random.default_rng(6)),
+                                   declination_source="wmm", decimal_year=2026.0)
+    cal = CompassDeviation(opts).calibrate(Context(site=site))
+    # Aalborg: 1.45 deg E in 2009 (spec 3), rising about 0.15 deg a year since: 4-5 deg E in 2026
+    assert 3.5 < math.degrees(cal["declination_rad"]) < 5.5
+    assert "WMM" in cal.attrs["declination"]
+
+
+def test_wmm_without_a_location_is_explained():
+    opts = CompassDeviationOptions(pairs_deg=table(np.random.default_rng(7)),
+                                   declination_source="wmm")
+    with pytest.raises(ProcessingError, match="needs the site's location"):
+        CompassDeviation(opts).calibrate(Context())
