@@ -187,3 +187,90 @@ def test_rotations():
     # matrices are orthonormal even from an unnormalised quaternion
     c = quat_to_matrix(np.array([[1.0, 2.0, 3.0, 4.0]]))
     assert c[0] @ c[0].T == pytest.approx(np.eye(3), abs=1e-12)
+
+
+# --- a synthetic ROS2 bag: every conversion against hand-computed values ----------------------
+
+def _write_ros2_bag(path: Path) -> None:
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+
+    def header(t_s):
+        return Header(stamp=Time(sec=int(t_s), nanosec=round(t_s % 1 * 1e9)), frame_id="imu")
+
+    h = np.radians(30) / 2  # ROS yaw +30 deg: counter-clockwise from east
+    cov = np.array([0.04, 0.01, 0.0, 0.01, 0.04, 0.0, 0.0, 0.0, 0.09])
+    unknown = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])
+    imu = [T["sensor_msgs/msg/Imu"](
+        header=header(t), orientation=Q(x=0.0, y=0.0, z=np.sin(h), w=np.cos(h)),
+        orientation_covariance=cov if k != 1 else unknown,
+        angular_velocity=V3(x=0.1, y=0.2, z=0.3), angular_velocity_covariance=cov,
+        linear_acceleration=V3(x=0.0, y=0.0, z=9.81), linear_acceleration_covariance=unknown)
+        for k, t in enumerate([100.2, 100.1, 100.3])]  # stamps out of order
+    Point, Pose = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Pose"]
+    Twist = T["geometry_msgs/msg/Twist"]
+    odom = [T["nav_msgs/msg/Odometry"](
+        header=header(100.0 + 0.1 * k), child_frame_id="base_link",
+        pose=T["geometry_msgs/msg/PoseWithCovariance"](
+            pose=Pose(position=Point(x=x, y=y, z=0.0), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)),
+            covariance=np.eye(6).ravel()),
+        twist=T["geometry_msgs/msg/TwistWithCovariance"](
+            twist=Twist(linear=V3(x=1.0, y=0.5, z=0.0), angular=V3(x=0.0, y=0.0, z=0.2)),
+            covariance=np.eye(6).ravel()))
+        for k, (x, y) in enumerate([(0.0, 0.0), (3.0, 4.0), (3.0, 4.0)])]
+    Status = T["sensor_msgs/msg/NavSatStatus"]
+    fix = [T["sensor_msgs/msg/NavSatFix"](
+        header=header(100.05 + k), status=Status(status=s, service=1), latitude=56.0,
+        longitude=10.0, altitude=50.0, position_covariance=np.eye(3).ravel(),
+        position_covariance_type=2) for k, s in enumerate([0, -1])]
+    try:
+        writer = Writer(path, version=8)
+    except TypeError:  # rosbags < 0.10 has no version argument
+        writer = Writer(path)
+    with writer as w:
+        for topic, msgs in (("/imu/data", imu), ("/wheels/odom", odom), ("/fix", fix)):
+            conn = w.add_connection(topic, msgs[0].__msgtype__, typestore=ts)
+            for k, m in enumerate(msgs):
+                w.write(conn, 101_000_000_000 + 10_000_000 * k,
+                        ts.serialize_cdr(m, m.__msgtype__))
+
+
+@pytest.fixture(scope="module")
+def ros2(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ros2") / "bag"
+    _write_ros2_bag(path)
+    return RosBag().read_file(path)
+
+
+def test_ros2_imu_conversions(ros2):
+    r = ros2["inertial"]
+    # the session starts at the earliest stamp of all topics: the odometry's 100.0 s
+    assert r["t_s"] == pytest.approx([0.1, 0.2, 0.3], abs=1e-9)  # sorted by stamp
+    assert r["gyro_radps"][0] == pytest.approx([0.1, -0.2, -0.3])
+    assert r["accel_mps2"][0] == pytest.approx([0.0, 0.0, -9.81])  # +g up -> (0, 0, -g)
+    # T C T flips the xy term's sign; "unknown" (-1) becomes NaN
+    assert r["cov_gyro_rad2ps2"][0] == pytest.approx(
+        np.array([[0.04, -0.01, 0.0], [-0.01, 0.04, 0.0], [0.0, 0.0, 0.09]]))
+    assert np.isnan(r["cov_accel_m2ps4"]).all()
+    a = ros2["attitude"]
+    assert len(a["t_s"]) == 2  # the message without an orientation is left out
+    assert np.degrees(a["yaw_rad"]) == pytest.approx([60.0, 60.0])
+    assert a["roll_rad"] == pytest.approx([0.0, 0.0]) and a["pitch_rad"] == pytest.approx([0, 0])
+
+
+def test_ros2_odometry_and_fix(ros2):
+    o, d = ros2["odometry"], ros2["distance"]
+    assert d["distance_m"] == pytest.approx([0.0, 5.0, 5.0])  # |(3, 4)| then standing
+    assert o["vel_body_mps"][0] == pytest.approx([1.0, -0.5, 0.0])
+    assert o["rate_body_radps"][0] == pytest.approx([0.0, 0.0, -0.2])  # left turn: yaw rate < 0
+    assert np.degrees(o["yaw_rad"]) == pytest.approx([90.0] * 3)  # ROS x axis = east
+    g = ros2["geodetic"]
+    assert len(g["t_s"]) == 1 and g["status"][0] == 0  # the NO_FIX message is dropped
+    assert np.degrees(g["lat_rad"][0]) == pytest.approx(56.0)
+    assert g["t_s"][0] == pytest.approx(0.05, abs=1e-9)
+    assert g["stamp_ns"][0] == 100_050_000_000
