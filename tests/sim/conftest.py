@@ -119,3 +119,32 @@ def tiny_registry() -> Registry:
     for plugin in STREAMS:
         reg.register(tiny_driver(plugin), kind="instruments", name=plugin)
     return reg
+
+
+@pytest.fixture(scope="session")
+def decode_session():
+    """``decode_session(path, registry)``, see :func:`_decode_session`."""
+    return _decode_session
+
+
+def _decode_session(path, registry: Registry):
+    """Decode every /raw instrument of a session with its driver and recorded options:
+    ``({instrument: {stream: records}}, {instrument: counters})``."""
+    import json
+
+    from ns1002_core.options import build_options
+    from ns1002_core.pipeline import decode_bytes
+    from ns1002_core.session import Session
+
+    out, counters = {}, {}
+    with Session.open(path) as s:
+        for name in s.raw_instruments():
+            data, t, end, a = s.raw(name)
+            cls = registry.get("instruments", a["plugin"])
+            opts = None
+            if cls.Options is not None:
+                opts, problems = build_options(cls.Options, json.loads(a["options"]))
+                assert not problems, problems
+            recs, cnt, _ = decode_bytes(cls(opts), data, t, end)
+            out[name], counters[name] = recs, cnt
+    return out, counters
