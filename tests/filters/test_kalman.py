@@ -1,0 +1,342 @@
+"""Kalman filter (spec 6): consistency, FilterPy agreement, methods 1/2/3, numerical guards."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+from ns1002_plugins.filters import kalman as kmod
+from ns1002_plugins.filters.kalman import (
+    Kalman,
+    KalmanOptions,
+    kalman_forward,
+    process_noise,
+    stack_observations,
+)
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import Context, PositionSource, Site
+from ns1002_core.track import Track
+
+SW = process_noise(kmod.SIGMA_W_MPS2)
+R_IMU = np.diag([0.3**2, 0.4**2])
+R_AK = np.array([[0.010, 0.004], [0.004, 0.020]])  # correlated, as DR-AK's (spec 5)
+P0 = np.diag([0.01**2, 0.01**2, 0.5**2, 0.5**2])
+
+
+def simulate(rng, n=200, dt=0.1, every=10):
+    """Constant-velocity truth driven by the model's own white acceleration (spec 6), seen
+    at every epoch by an IMU-like source and at every 10th by a DR-AK-like one."""
+    t = np.arange(n) * dt
+    x = np.empty((n, 4))
+    x[0] = rng.multivariate_normal([0, 0, 0, 0], P0)
+    g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    w = rng.multivariate_normal([0, 0], SW, n)
+    for k in range(1, n):
+        x[k] = f @ x[k - 1] + g @ w[k]
+    z = np.empty((n, 2, 2))
+    z[:, 0] = x[:, :2] + rng.multivariate_normal([0, 0], R_IMU, n)
+    z[:, 1] = x[:, :2] + rng.multivariate_normal([0, 0], R_AK, n)
+    r = np.empty((n, 2, 2, 2))
+    r[:, 0], r[:, 1] = R_IMU, R_AK
+    present = np.ones((n, 2), dtype=bool)
+    present[:, 1] = np.arange(n) % every == 0
+    return t, x, z, r, present
+
+
+def nees(x_true, x_est, cov):
+    e = x_true - x_est
+    return np.einsum("ni,ni->n", e, np.linalg.solve(cov, e[..., None])[..., 0])
+
+
+def test_nees_is_chi_square_consistent():
+    from scipy.stats import chi2
+
+    rng = np.random.default_rng(1)
+    runs, n = 100, 200
+    values = np.empty((runs, n))
+    for i in range(runs):
+        t, x, z, r, present = simulate(rng, n)
+        fp = kalman_forward(t, z, r, present, np.zeros(4), P0, SW)
+        values[i] = nees(x, fp.x_filt, fp.cov_filt)
+    anees = values.mean(axis=0)
+    # per epoch, the average of 100 NEES of a consistent 4-state filter is chi2(400) / 100
+    lo, hi = chi2.ppf([0.005, 0.995], 4 * runs) / runs
+    assert np.mean((anees > lo) & (anees < hi)) > 0.95  # 99 % expected inside
+    # all 20 000 values: mean 4; time correlation leaves ~2000 independent ones (sd ~0.06)
+    assert values.mean() == pytest.approx(4.0, abs=0.25)
+
+
+def test_python_loop_equals_compiled_loop():
+    rng = np.random.default_rng(2)
+    t, _, z, r, present = simulate(rng, 100)
+    fast = kalman_forward(t, z, r, present, np.zeros(4), P0, SW)
+    out = [np.empty((100, 4)), np.empty((100, 4, 4)), np.empty((100, 4)), np.empty((100, 4, 4))]
+    info = np.zeros(3, dtype=np.int64)
+    kmod._forward_loop(t, z, r, present, np.zeros(4), P0.copy(), 0.0, SW, *out, info)
+    assert info[1] == 0
+    for got, want in zip(out, (fast.x_pred, fast.cov_pred, fast.x_filt, fast.cov_filt),
+                         strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+
+
+def filterpy_run(t, z, r, present, x0, p0):
+    """The same problem through FilterPy's KalmanFilter, batch update per epoch."""
+    from filterpy.kalman import KalmanFilter, rts_smoother
+
+    n, m = present.shape
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.x, kf.P = x0.copy(), p0.copy()
+    xs, ps, fs, qs = [], [], [], []
+    t_prev = t[0]
+    for k in range(n):
+        dt = t[k] - t_prev
+        t_prev = t[k]
+        f = np.eye(4)
+        f[0, 2] = f[1, 3] = dt
+        g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+        kf.predict(F=f, Q=g @ SW @ g.T)
+        obs = [j for j in range(m) if present[k, j]]
+        h = np.zeros((2 * len(obs), 4))
+        rr = np.zeros((2 * len(obs), 2 * len(obs)))
+        for a, j in enumerate(obs):
+            h[2 * a, 0] = h[2 * a + 1, 1] = 1.0
+            rr[2 * a:2 * a + 2, 2 * a:2 * a + 2] = r[k, j]
+        kf.update(z[k, obs].reshape(-1), R=rr, H=h)
+        xs.append(kf.x.copy())
+        ps.append(kf.P.copy())
+        fs.append(f)
+        qs.append(g @ SW @ g.T)
+    # FilterPy's rts_smoother takes Fs[k], Qs[k] as the step from k to k+1
+    fs, qs = np.array(fs[1:] + fs[:1]), np.array(qs[1:] + qs[:1])
+    x_s, p_s, _, _ = rts_smoother(np.array(xs), np.array(ps), fs, qs)
+    return np.array(xs), np.array(ps), x_s, p_s
+
+
+@pytest.mark.skipif(importlib.util.find_spec("filterpy") is None,
+                    reason="filterpy not installed (extras `test` or `bench`)")
+def test_matches_filterpy_to_rounding():
+    from ns1002_plugins.filters.rts import rts_backward
+
+    rng = np.random.default_rng(3)
+    t, _, z, r, present = simulate(rng, 300)
+    fp = kalman_forward(t, z, r, present, np.zeros(4), P0, SW)
+    x_s, p_s = rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt)
+    xf, pf, xs2, ps2 = filterpy_run(t, z, r, present, np.zeros(4), P0)
+    # sequential vs batch update and Cholesky vs inverse differ only by rounding
+    np.testing.assert_allclose(fp.x_filt, xf, atol=1e-12)
+    np.testing.assert_allclose(fp.cov_filt, pf, atol=1e-12)
+    np.testing.assert_allclose(x_s, xs2, atol=1e-10)
+    np.testing.assert_allclose(p_s, ps2, atol=1e-10)
+
+
+def test_nan_observation_names_the_epoch():
+    rng = np.random.default_rng(4)
+    t, _, z, r, present = simulate(rng, 50)
+    z[17, 0, 1] = np.nan
+    with pytest.raises(ProcessingError, match=r"epoch 17 \(t = 1\.700 s\).*observation imu"):
+        kalman_forward(t, z, r, present, np.zeros(4), P0, SW, names=("imu", "ak"))
+
+
+def test_nan_where_absent_is_ignored():
+    rng = np.random.default_rng(5)
+    t, _, z, r, present = simulate(rng, 50)
+    z[3, 1] = np.nan  # epoch 3 has no DR-AK observation
+    fp = kalman_forward(t, z, r, present, np.zeros(4), P0, SW)
+    assert np.all(np.isfinite(fp.x_filt))
+
+
+def test_negative_covariance_names_the_epoch():
+    rng = np.random.default_rng(6)
+    t, _, z, r, present = simulate(rng, 50)
+    r[20, 0] = -np.eye(2)
+    with pytest.raises(ProcessingError, match=r"epoch 20 .*not positive definite"):
+        kalman_forward(t, z, r, present, np.zeros(4), P0, SW)
+
+
+def test_time_going_back_names_the_epoch():
+    t = np.array([0.0, 1.0, 0.5])
+    z = np.zeros((3, 1, 2))
+    r = np.tile(np.eye(2), (3, 1, 1, 1))
+    with pytest.raises(ProcessingError, match=r"epoch 2 .*not after"):
+        kalman_forward(t, z, r, np.ones((3, 1), bool), np.zeros(4), P0, SW)
+
+
+def test_bad_shapes_name_the_argument():
+    with pytest.raises(ValueError, match="cov_z_m2 must have shape"):
+        kalman_forward(np.zeros(3), np.zeros((3, 1, 2)), np.zeros((3, 2, 2)),
+                       np.ones((3, 1), bool), np.zeros(4), P0, SW)
+
+
+def test_exact_observation_keeps_covariance_semidefinite():
+    # a start point known exactly (zero covariance) zeroes the position variance; that is
+    # semi-definite, not an error
+    t = np.array([0.0, 0.1])
+    z = np.zeros((2, 1, 2))
+    r = np.zeros((2, 1, 2, 2))
+    fp = kalman_forward(t, z, r, np.ones((2, 1), bool), np.zeros(4), P0, SW)
+    assert fp.cov_filt[0, 0, 0] == pytest.approx(0.0, abs=1e-20)
+
+
+# --- the plugin and its methods ---------------------------------------------------------------
+
+START = (552000.0, 6320000.0, 10.0)
+
+
+def track(t, en, var, name, plugin):
+    n = len(t)
+    enu = np.column_stack([en + np.array(START[:2]), np.full(n, START[2])])
+    cov = np.zeros((n, 3, 3))
+    cov[:, 0, 0] = cov[:, 1, 1] = var
+    return Track(t, enu, cov, vel_enu_mps=np.zeros((n, 3)), producer=name, plugin=plugin,
+                 crs="EPSG:25832")
+
+
+class FakeProp:
+    """Serves a fixed track shifted by the offsets of its resets; records them."""
+
+    def __init__(self, base: Track):
+        self.base, self.offset, self.resets, self.served = base, np.zeros(3), [], []
+        self.t_s, self.first = float(base.t_s[0]), True
+
+    def advance(self, t_end_s):
+        k = (self.base.t_s <= t_end_s) & ((self.base.t_s > self.t_s) | self.first)
+        self.first = False
+        out = Track(self.base.t_s[k], self.base.enu_m[k] + self.offset,
+                    self.base.cov_enu_m2[k], vel_enu_mps=self.base.vel_enu_mps[k],
+                    producer=self.base.producer, plugin=self.base.plugin)
+        if len(out):
+            self.t_s = float(out.t_s[-1])
+        self.served.append(out)
+        return out
+
+    def reset(self, t_s, enu_m, cov_enu_m2, vel_enu_mps=None):
+        k = int(np.searchsorted(self.base.t_s, t_s, side="right")) - 1
+        self.offset = np.asarray(enu_m) - self.base.enu_m[k]
+        self.resets.append((t_s, np.array(enu_m), np.array(cov_enu_m2), vel_enu_mps))
+
+
+class FakeSource(PositionSource):
+    name = "fake"
+
+    def __init__(self, base: Track, props: list):
+        super().__init__()
+        self.base, self.props = base, props
+
+    def compute(self, ctx):
+        return self.base
+
+    def propagator(self, ctx):
+        p = FakeProp(self.base)
+        self.props.append(p)
+        return p
+
+
+def scene(rng):
+    """1 m/s east; an IMU-like track at 10 Hz drifting north as t^2, a DR-AK-like one at 1 Hz."""
+    t_imu = np.round(np.arange(0.0, 20.0001, 0.1), 10)
+    t_ak = np.arange(0.0, 21.0)
+    truth_imu = np.column_stack([t_imu, np.zeros_like(t_imu)])
+    imu = track(t_imu, truth_imu + np.column_stack([0 * t_imu, 0.02 * t_imu**2]),
+                0.01 + (0.02 * t_imu**2) ** 2, "imu", "dr_imu")
+    ak_en = np.column_stack([t_ak, np.zeros_like(t_ak)]) + rng.normal(0, 0.02, (len(t_ak), 2))
+    ak = track(t_ak, ak_en, 0.02**2 * (1 + t_ak), "ak", "dr_ak")
+    return imu, ak
+
+
+def run_method(method, smooth=False):
+    imu, ak = scene(np.random.default_rng(7))
+    props = {"imu": [], "ak": []}
+    sources = {"imu": (FakeSource(imu, props["imu"]), Context()),
+               "ak": (FakeSource(ak, props["ak"]), Context())}
+    ctx = Context(inputs={"tracks": [imu, ak]}, site=Site(crs="EPSG:25832", start_enu_m=START),
+                  sources=sources, name="kf")
+    fused = Kalman(KalmanOptions(method=method, smooth=smooth)).fuse(ctx)
+    return fused, props, imu, ak
+
+
+def test_method_1_fuses_the_finished_tracks():
+    fused, props, imu, ak = run_method(1, smooth=True)
+    assert props == {"imu": [], "ak": []}  # nothing restarted
+    f = fused.filtered
+    np.testing.assert_array_equal(f.t_s, np.union1d(imu.t_s, ak.t_s))
+    assert f.crs == "EPSG:25832" and f.producer == "kf" and f.plugin == "kalman"
+    ex = fused.extras
+    assert ex["x_filt"][0].shape == (len(f), 4) and ex["cov_pred"][0].shape == (len(f), 4, 4)
+    np.testing.assert_allclose(ex["x_filt"][0][:, :2], f.enu_m[:, :2])
+    assert ex["anchor_epoch"][0].sum() == len(ak.t_s)
+    assert fused.smoothed is not None and "x_smooth" in ex
+    # the DR-AK epochs pin the track: end within a few DR-AK sigmas of the truth (20 m east)
+    assert np.hypot(*(f.enu_m[-1, :2] - START[:2] - [20.0, 0.0])) < 0.3
+
+
+def test_method_2_restarts_dr_imu_from_each_filtered_dr_ak_point():
+    fused, props, _, _ = run_method(2)
+    assert len(props["imu"]) == 1 and props["ak"] == []
+    resets = props["imu"][0].resets
+    x_filt, anchor = fused.extras["x_filt"][0], fused.extras["anchor_epoch"][0]
+    t = fused.filtered.t_s
+    assert [r[0] for r in resets] == list(t[anchor])
+    for (_, enu, cov, vel), k in zip(resets, np.flatnonzero(anchor), strict=True):
+        np.testing.assert_allclose(enu[:2], x_filt[k, :2])
+        np.testing.assert_allclose(cov[:2, :2], fused.extras["cov_filt"][0][k, :2, :2])
+        np.testing.assert_allclose(vel[:2], x_filt[k, 2:])
+        assert enu[2] == START[2]
+    # after a restart the IMU observations continue from the filtered point: the drift seen
+    # by the filter is only that since the last DR-AK epoch, so method 2 ends closer
+    one, _, _, _ = run_method(1)
+    err = lambda f: np.abs(f.filtered.enu_m[:, 1] - START[1])  # noqa: E731 - truth is N = 0
+    assert err(fused).max() < err(one).max()
+
+
+def test_method_3_restarts_both():
+    fused, props, _, ak = run_method(3)
+    assert len(props["imu"]) == 1 and len(props["ak"]) == 1
+    n_anchor = int(fused.extras["anchor_epoch"][0].sum())
+    assert len(props["imu"][0].resets) == len(props["ak"][0].resets) == n_anchor
+    # the DR-AK source was restarted from the filtered point: what it served next starts there
+    served = [s for s in props["ak"][0].served if len(s)]
+    x_filt = fused.extras["x_filt"][0]
+    k = np.flatnonzero(fused.extras["anchor_epoch"][0])
+    steps = np.diff(ak.enu_m[:, :2], axis=0)
+    for i in range(1, len(served)):
+        np.testing.assert_allclose(served[i].enu_m[0, :2], x_filt[k[i - 1], :2] + steps[i - 1],
+                                   atol=1e-9)
+
+
+def test_methods_2_and_3_need_a_dr_ak_track():
+    imu, _ = scene(np.random.default_rng(8))
+    ctx = Context(inputs={"tracks": [imu]}, sources={"imu": (FakeSource(imu, []), Context())})
+    with pytest.raises(ProcessingError, match="no input is a dr_ak track"):
+        Kalman(KalmanOptions(method=2)).fuse(ctx)
+
+
+def test_method_2_without_the_source_is_explained():
+    imu, ak = scene(np.random.default_rng(9))
+    ctx = Context(inputs={"tracks": [imu, ak]}, name="kf")
+    with pytest.raises(ProcessingError, match="restarts 'imu', but that source is not"):
+        Kalman(KalmanOptions(method=2)).fuse(ctx)
+
+
+def test_stack_observations_union_of_times():
+    a = track(np.array([0.0, 1.0, 2.0]), np.zeros((3, 2)), 1.0, "a", "dr_imu")
+    b = track(np.array([1.0, 1.5]), np.ones((2, 2)), 2.0, "b", "dr_ak")
+    t, z, r, present = stack_observations([a, b], np.array(START[:2]))
+    assert t.tolist() == [0.0, 1.0, 1.5, 2.0]
+    assert present.tolist() == [[True, False], [True, True], [False, True], [True, False]]
+    np.testing.assert_allclose(z[1, 1], [1.0, 1.0])
+    assert r[2, 1, 0, 0] == 2.0
+
+
+def test_nan_in_a_track_names_epoch_and_source():
+    imu, ak = scene(np.random.default_rng(10))
+    enu = ak.enu_m.copy()
+    enu[5, 0] = math.nan
+    bad = Track(ak.t_s, enu, ak.cov_enu_m2, producer="ak", plugin="dr_ak")
+    ctx = Context(inputs={"tracks": [imu, bad]}, site=Site(start_enu_m=START), name="kf")
+    with pytest.raises(ProcessingError, match=r"epoch 50 \(t = 5\.000 s\).*observation ak"):
+        Kalman().fuse(ctx)
