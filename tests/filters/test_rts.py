@@ -1,0 +1,126 @@
+"""RTS smoother (spec 6) over a stored forward pass: smaller errors and covariances, the plugin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ns1002_plugins.filters.kalman import Kalman, KalmanOptions, kalman_forward, process_noise
+from ns1002_plugins.filters.rts import Rts, _rts_loop, rts_backward
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import Context, Site
+from ns1002_core.track import Track
+
+SW = process_noise((0.469, 0.596))
+P0 = np.diag([0.01**2, 0.01**2, 0.5**2, 0.5**2])
+R = np.diag([0.2**2, 0.3**2])
+
+
+def simulate(rng, n=300, dt=0.1):
+    t = np.arange(n) * dt
+    x = np.empty((n, 4))
+    x[0] = rng.multivariate_normal(np.zeros(4), P0)
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+    w = rng.multivariate_normal([0, 0], SW, n)
+    for k in range(1, n):
+        x[k] = f @ x[k - 1] + g @ w[k]
+    z = (x[:, :2] + rng.multivariate_normal([0, 0], R, n))[:, None]
+    return t, x, z, np.tile(R, (n, 1, 1, 1)), np.ones((n, 1), dtype=bool)
+
+
+def forward(rng, n=300):
+    t, x, z, r, present = simulate(rng, n)
+    return t, x, kalman_forward(t, z, r, present, np.zeros(4), P0, SW)
+
+
+def test_smoother_reduces_error_and_covariance():
+    rng = np.random.default_rng(1)
+    err_f, err_s, nees = [], [], []
+    for _ in range(40):
+        t, x, fp = forward(rng)
+        x_s, p_s = rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt)
+        # P_k|n <= P_k|k: the smoother only adds information (spec 6 formula, A (.) A^T with
+        # P_k+1|n - P_k+1|k negative semi-definite)
+        tr_f = np.trace(fp.cov_filt[:, :2, :2], axis1=1, axis2=2)
+        tr_s = np.trace(p_s[:, :2, :2], axis1=1, axis2=2)
+        assert np.all(tr_s <= tr_f + 1e-15)
+        np.testing.assert_allclose(x_s[-1], fp.x_filt[-1])  # the last epoch is unchanged
+        err_f.append(np.sum((fp.x_filt[:, :2] - x[:, :2]) ** 2, axis=1))
+        err_s.append(np.sum((x_s[:, :2] - x[:, :2]) ** 2, axis=1))
+        e = x_s - x
+        nees.append(np.einsum("ni,ni->n", e, np.linalg.solve(p_s, e[..., None])[..., 0]))
+    rms_f, rms_s = np.sqrt(np.mean(err_f)), np.sqrt(np.mean(err_s))
+    # with 10 Hz observations of 0.2-0.3 m and this process noise the smoother roughly
+    # halves the position variance away from the ends; ask for 15 % less RMS error
+    assert rms_s < 0.85 * rms_f
+    assert np.mean(nees) == pytest.approx(4.0, abs=0.3)  # consistent as well (12 000 values)
+
+
+def test_python_loop_equals_compiled_loop():
+    t, _, fp = forward(np.random.default_rng(2), 80)
+    x_s, p_s = rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt)
+    x2, p2, info = np.empty_like(x_s), np.empty_like(p_s), np.zeros(1, dtype=np.int64)
+    _rts_loop(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt, x2, p2, info)
+    assert info[0] == -1
+    np.testing.assert_allclose(x2, x_s, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(p2, p_s, rtol=1e-12, atol=1e-14)
+
+
+def test_indefinite_prediction_names_the_epoch():
+    t, _, fp = forward(np.random.default_rng(3), 30)
+    cov_pred = fp.cov_pred.copy()
+    cov_pred[12] = -np.eye(4)
+    with pytest.raises(ProcessingError, match=r"epoch 12 \(t = 1\.200 s\)"):
+        rts_backward(t, fp.x_pred, cov_pred, fp.x_filt, fp.cov_filt)
+
+
+def test_bad_shapes_name_the_argument():
+    t, _, fp = forward(np.random.default_rng(4), 10)
+    with pytest.raises(ValueError, match="cov_filt must have shape"):
+        rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt[:, :2])
+
+
+def kalman_result(rng):
+    t, _, z, _, _ = simulate(rng, 100)
+    n = len(t)
+    enu = np.column_stack([z[:, 0], np.zeros(n)])
+    cov = np.zeros((n, 3, 3))
+    cov[:, :2, :2] = R
+    tr = Track(t, enu, cov, producer="imu", plugin="dr_imu")
+    ctx = Context(inputs={"tracks": [tr]}, site=Site(), name="kf")
+    return Kalman().fuse(ctx)
+
+
+def test_plugin_smooths_a_kalman_filters_stored_pass():
+    fused = kalman_result(np.random.default_rng(5))
+    ctx = Context(inputs={"forward": [fused.filtered]}, fused={"kf": fused}, name="smooth")
+    out = Rts().fuse(ctx)
+    ex = fused.extras
+    x_s, p_s = rts_backward(fused.filtered.t_s, ex["x_pred"][0], ex["cov_pred"][0],
+                            ex["x_filt"][0], ex["cov_filt"][0])
+    np.testing.assert_allclose(out.smoothed.enu_m[:, :2], x_s[:, :2])
+    np.testing.assert_allclose(out.smoothed.cov_enu_m2[:, :2, :2], p_s[:, :2, :2])
+    np.testing.assert_allclose(out.smoothed.vel_enu_mps[:, :2], x_s[:, 2:])
+    assert out.filtered is fused.filtered and out.smoothed.producer == "smooth"
+    assert out.extras["x_smooth"][0].shape == (100, 4)
+
+
+def test_plugin_explains_a_wrong_input():
+    fused = kalman_result(np.random.default_rng(6))
+    other = Track(np.zeros(1), np.zeros((1, 3)), np.zeros((1, 3, 3)), producer="dr")
+    ctx = Context(inputs={"forward": [other]}, fused={"kf": fused}, name="smooth")
+    with pytest.raises(ProcessingError, match="give one of: kf"):
+        Rts().fuse(ctx)
+
+
+def test_kalman_smooth_option_equals_the_rts_plugin():
+    rng = np.random.default_rng(7)
+    t, _, z, _, _ = simulate(rng, 60)
+    cov = np.zeros((60, 3, 3))
+    cov[:, :2, :2] = R
+    tr = Track(t, np.column_stack([z[:, 0], np.zeros(60)]), cov, producer="imu")
+    fused = Kalman(KalmanOptions(smooth=True)).fuse(Context(inputs={"tracks": [tr]}, name="kf"))
+    out = Rts().fuse(Context(inputs={"forward": [fused.filtered]}, fused={"kf": fused}))
+    np.testing.assert_allclose(fused.smoothed.enu_m, out.smoothed.enu_m)
