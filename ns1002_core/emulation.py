@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -22,8 +23,10 @@ from ns1002_core.interfaces import Emulator
 class PtyServer:
     """Serves one emulator on a pty; ``port`` is the device path for pyserial."""
 
-    def __init__(self, emulator: Emulator, *, speed: float = 1.0, period_s: float = 0.002):
+    def __init__(self, emulator: Emulator, *, speed: float = 1.0, period_s: float = 0.002,
+                 baudrate: int | None = None):
         self.emulator = emulator
+        self.baudrate = baudrate  # the device's rate: a host port set otherwise reads garbage
         self.speed = speed
         self.period_s = period_s
         self.master, self.slave = os.openpty()
@@ -43,7 +46,27 @@ class PtyServer:
     def now(self) -> float:
         return (time.monotonic() - self.t0) * self.speed
 
+    def _host_baud(self) -> int | None:
+        try:
+            speed = termios.tcgetattr(self.slave)[5]
+        except termios.error:
+            return None
+        return next((int(k[1:]) for k in dir(termios)
+                     if k.startswith("B") and k[1:].isdigit() and getattr(termios, k) == speed),
+                    None)
+
+    def _garble(self, data: bytes) -> bytes:
+        """What a UART set to the wrong rate makes of the device's bytes: framing errors,
+        so every byte is sampled wrong (a fixed scramble keeps the emulation repeatable)."""
+        host = self._host_baud()
+        if not self.baudrate or host is None or host == self.baudrate:
+            return data
+        n = max(1, round(len(data) * host / self.baudrate))
+        scrambled = bytes(((b * 131 + 17) ^ 0x5A) & 0xFF for b in data)
+        return (scrambled * (n // max(1, len(scrambled)) + 1))[:n]
+
     def _write(self, data: bytes) -> None:
+        data = self._garble(data)
         view = memoryview(data)
         while view and not self._stop.is_set():
             try:
@@ -64,7 +87,7 @@ class PtyServer:
                     data = os.read(self.master, 4096)
                 except OSError:
                     return
-                reply = self.emulator.handle(data)
+                reply = self.emulator.handle(self._garble(data))
                 if reply and not self.silent.is_set():
                     self._write(reply)
             out = self.emulator.poll(self.now())
@@ -81,9 +104,10 @@ class PtyServer:
 
 
 @contextlib.contextmanager
-def serve_pty(emulator: Emulator, *, speed: float = 1.0) -> Iterator[str]:
+def serve_pty(emulator: Emulator, *, speed: float = 1.0,
+              baudrate: int | None = None) -> Iterator[str]:
     """Context manager: the pty device path of a running emulator."""
-    server = PtyServer(emulator, speed=speed).start()
+    server = PtyServer(emulator, speed=speed, baudrate=baudrate).start()
     try:
         yield server.port
     finally:

@@ -51,6 +51,41 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def _writer_alive(path: Path) -> bool:
+    """Does another process hold the file open for writing (HDF5 locks it with flock)?"""
+    import fcntl
+
+    with open(path, "rb") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
+
+
+def recover(path: str | Path) -> None:
+    """Make a session whose recorder was killed writable again.
+
+    The file still says "open for write"; everything flushed before the kill is intact and
+    is copied, group by group, into a fresh file that replaces it.
+    """
+    h5py = _h5py()
+    path = Path(path)
+    if _writer_alive(path):
+        raise SessionError(f"{path}: is being recorded by another process; wait for it to "
+                           f"stop, or open it read-only")
+    tmp = path.with_name(path.name + ".recovering")
+    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        for name in src:
+            src.copy(src[name], dst, name=name)
+    tmp.replace(path)
+    log.warning("%s: recovered a session whose recorder did not close it (killed?); the data "
+                "up to its last flush are kept", path)
+
+
 class RawWriter:
     """Appends received chunks to ``/raw/<instrument>``; safe to use while the file grows."""
 
@@ -145,8 +180,15 @@ class Session:
         try:
             f = h5py.File(path, mode, swmr=swmr) if mode == "r" else h5py.File(path, mode)
         except OSError as exc:
-            raise SessionError(f"{path}: not a readable HDF5 session ({exc}); if a recording "
-                               f"was killed, try `h5clear -s {path}` and open it again") from None
+            if "already open for write" not in str(exc):
+                raise SessionError(f"{path}: not a readable HDF5 session ({exc})") from None
+            # a recording is running, or was killed: its data up to the last flush are
+            # readable in SWMR mode
+            if mode == "r":
+                f = h5py.File(path, "r", swmr=True)
+            else:
+                recover(path)
+                f = h5py.File(path, mode)
         version = f.attrs.get("schema_version")
         if version is not None and int(version) > SCHEMA_VERSION:
             f.close()

@@ -1,0 +1,187 @@
+"""Command-line front of live acquisition: ``ns1002 record`` and ``ns1002 emulate``."""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import sys
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any
+
+from ns1002_core.errors import UsageError
+
+log = logging.getLogger(__name__)
+
+
+# --- emulated instruments --------------------------------------------------------------------
+
+def emulators_from_session(path: str | Path, instruments: list[str] | None = None,
+                           registry=None) -> dict[str, tuple[Any, int]]:
+    """An emulator per instrument of a session, replaying what it recorded.
+
+    Each instrument's raw bytes are decoded with its driver and handed back to the driver's
+    emulator, which answers commands like the device and re-encodes the records byte for
+    byte at their times (seconds from the start of the recording). Returns
+    ``name -> (emulator, device baud rate)``.
+    """
+    from ns1002_core.options import build_options
+    from ns1002_core.pipeline import decode_bytes
+    from ns1002_core.registry import default_registry
+    from ns1002_core.session import Session
+
+    registry = registry or default_registry()
+    out = {}
+    with Session.open(path) as s:
+        names = s.raw_instruments()
+        wanted = instruments or names
+        for w in wanted:
+            if w not in names and not any(s.raw(n)[3].get("plugin") == w for n in names):
+                raise UsageError(f"{path}: no instrument {w!r}; it has "
+                                 f"{', '.join(names) or 'none'}")
+        firsts = [s.raw(n)[1][0] for n in names if len(s.raw(n)[1])]
+        t0 = min(firsts) if firsts else 0.0
+        for name in names:
+            data, t, end, attrs = s.raw(name)
+            plugin = str(attrs.get("plugin", ""))
+            if name not in wanted and plugin not in wanted:
+                continue
+            cls = registry.get("instruments", plugin)
+            opts, problems = build_options(cls.Options, json.loads(attrs.get("options", "{}")))
+            inst = cls(opts if not problems else None)
+            baud = int(attrs.get("serial_baudrate", cls.serial.baudrate))
+            streams, _, _ = decode_bytes(inst, data, t, end, baudrate=baud)
+            records = {k: {**v, "t_s": v["t_s"] - t0} for k, v in streams.items()
+                       if len(v["t_s"])}
+            out[name] = (inst.emulator(records=records), baud)
+    return out
+
+
+def cmd_emulate(args) -> int:
+    from ns1002_core.emulation import PtyServer
+
+    source = Path(args.source)
+    tmp = None
+    if source.suffix == ".h5":
+        session = source
+    else:
+        from ns1002_core.sim import simulate_builtin
+        from ns1002_core.sim.record import simulate
+        from ns1002_core.sim.scenario import load_scenario
+
+        tmp = tempfile.TemporaryDirectory()
+        session = Path(tmp.name) / "emulated.h5"
+        if source.exists():
+            simulate(load_scenario(source), session, seed=args.seed)
+        else:
+            simulate_builtin(args.source, args.seed, session)
+    wanted = [s for s in (args.instruments or "").split(",") if s] or None
+    servers = {n: PtyServer(em, speed=args.speed, baudrate=baud).start()
+               for n, (em, baud) in emulators_from_session(session, wanted).items()}
+    for name, srv in servers.items():
+        print(f"[instruments.{name}]\nport = \"{srv.port}\"", flush=True)
+    print("# emulating; Ctrl-C to stop", flush=True)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    try:
+        done.wait(args.duration) if args.duration else done.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for srv in servers.values():
+            srv.close()
+        if tmp is not None:
+            tmp.cleanup()
+    return 0
+
+
+# --- recording -----------------------------------------------------------------------------
+
+def cmd_record(args) -> int:
+    from ns1002_core.record import Recorder, format_status
+    from ns1002_core.spec import load_spec
+
+    spec = load_spec(args.spec)
+    tty = sys.stderr.isatty()
+
+    def show(status, now):
+        line = format_status(status, now)
+        if tty:
+            print("\r" + line[:200], end="", file=sys.stderr, flush=True)
+        elif int(now) % 10 == 0:
+            log.info("%s", line)
+        for st in status.values():
+            if st.hint:
+                print(f"\nns1002: warning: {st.name}: {st.hint}", file=sys.stderr)
+                st.hint = ""
+
+    rec = Recorder(spec, args.output, overwrite=args.force, on_status=show)
+    signal.signal(signal.SIGTERM, lambda *_: rec.stop())
+    duration = args.duration
+    if args.calibration and duration is None:
+        duration = 60.0
+    try:
+        report = rec.record(duration)
+    except KeyboardInterrupt:
+        rec.stop()
+        raise
+    if tty:
+        print(file=sys.stderr)
+    for st in report.status.values():
+        gaps = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in st.gaps)
+        print(f"{st.name} ({st.port}): {st.bytes} bytes, {st.records} records, "
+              f"{st.bad_checksums} bad checksums"
+              + (f", gaps {gaps}, {st.reconnects} reconnects" if st.gaps else ""))
+    print(f"{report.path}: recorded {report.duration_s:.1f} s")
+    if args.calibration:
+        _calibrate(spec, report.path)
+    return 0
+
+
+def _calibrate(spec, path: Path) -> None:
+    import attrs
+
+    from ns1002_core.pipeline import run
+
+    if not spec.calibration:
+        raise UsageError(f"{spec.path}: --calibration needs [calibration.*] entries")
+    only = attrs.evolve(spec, sources={}, filters={}, presenters={}, order=())
+    result = run(only, path, progress=False)
+    for name, cal in result.calibration.items():
+        values = ", ".join(f"{k}={_short(v)} {u}" for k, (v, u) in cal.values.items()
+                           if _is_small(v))
+        print(f"calibration {name}: {values}")
+
+
+def _is_small(v) -> bool:
+    import numpy as np
+
+    return np.size(v) <= 3
+
+
+def _short(v) -> str:
+    import numpy as np
+
+    a = np.atleast_1d(np.asarray(v, dtype=float))
+    return "[" + ", ".join(f"{x:.6g}" for x in a) + "]" if a.size > 1 else f"{a[0]:.6g}"
+
+
+def add_commands(sub) -> None:
+    q = sub.add_parser("record", help="record from the spec's serial instruments")
+    q.add_argument("spec")
+    q.add_argument("-o", "--output", required=True, help="session file to create")
+    q.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    q.add_argument("--calibration", action="store_true",
+                   help="static calibration: record 60 s (or --duration) and compute it")
+    q.add_argument("--force", action="store_true", help="overwrite an existing session")
+    q.set_defaults(func=cmd_record)
+
+    q = sub.add_parser("emulate", help="emulated instruments on pseudo-terminals")
+    q.add_argument("source", help="a scenario file, a built-in scenario name or a session .h5")
+    q.add_argument("--instruments", help="comma-separated instrument or plugin names")
+    q.add_argument("--speed", type=float, default=1.0, help="time factor (2 = twice as fast)")
+    q.add_argument("--seed", type=int, default=1)
+    q.add_argument("--duration", type=float, help="stop after S seconds")
+    q.set_defaults(func=cmd_emulate)

@@ -1,0 +1,334 @@
+"""Recording from serial instruments: every port read concurrently, crash-safe storage.
+
+One reader thread per instrument opens its port (device path or pyserial URL), runs the
+driver's "open" and "start" command sequences with their reply checks, and hands each chunk
+it reads, stamped on one monotonic host clock, to the writer (the calling thread). The writer
+appends chunks to ``/raw/<instrument>`` and flushes at least once a second; the file is in
+HDF5 SWMR mode, so a ``kill -9`` leaves everything up to the last flush readable (see
+:func:`ns1002_core.session.recover`). SWMR was chosen over an append-only journal because the
+file stays one self-describing session at all times and readers can follow it live.
+
+A cable pulled or a device that stops talking is a *gap*: it is recorded (in ``/events/gaps``
+when the recording ends) and reported, the other instruments go on, and the port is reopened
+and its start sequence re-run until the device answers again.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import shutil
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from ns1002_core.errors import DeviceError, SessionError, UsageError
+from ns1002_core.pipeline import LivePipeline
+from ns1002_core.serialio import open_port, run_commands
+from ns1002_core.spec import InstrumentEntry, Spec
+
+log = logging.getLogger(__name__)
+
+MIN_FREE_BYTES = 200 * 1024 * 1024  # a day of all three instruments is about 60 MB
+
+
+@attrs.define
+class InstrumentStatus:
+    """Live health of one instrument."""
+
+    name: str
+    port: str
+    connected: bool = False
+    bytes: int = 0
+    records: int = 0
+    bad_checksums: int = 0
+    last_data_t: float | None = None
+    last_record_t: float | None = None
+    reconnects: int = 0
+    gaps: list[tuple[float, float]] = attrs.field(factory=list)
+    gap_start: float | None = None
+    rate_bytes: float = 0.0
+    rate_records: float = 0.0
+    hint: str = ""
+
+
+@attrs.define
+class RecordReport:
+    path: Path
+    duration_s: float
+    status: dict[str, InstrumentStatus]
+
+
+class _Reader(threading.Thread):
+    """Reads one port until stopped; reconnects after a gap."""
+
+    def __init__(self, name: str, entry: InstrumentEntry, inst, out: queue.Queue,
+                 clock: Callable[[], float], stop: threading.Event, *, ser=None,
+                 silence_s: float, reconnect_s: float, status: InstrumentStatus):
+        super().__init__(name=f"read {name}", daemon=True)
+        self.iname, self.entry, self.inst, self.out = name, entry, inst, out
+        self.clock, self.stop_event = clock, stop
+        self.ser = ser
+        self.silence_s, self.reconnect_s = silence_s, reconnect_s
+        self.status = status
+
+    def _connect(self) -> bool:
+        try:
+            self.ser = open_port(self.entry.port, self.entry.serial)
+            run_commands(self.ser, [*self.inst.commands("open"), *self.inst.commands("start")],
+                         instrument=self.iname)
+            return True
+        except DeviceError as exc:
+            log.info("%s: not back yet: %s", self.iname, exc)
+            self._close()
+            return False
+
+    def _close(self) -> None:
+        if self.ser is not None:
+            try:
+                self.ser.close()
+            except Exception:  # a vanished device may fail in many ways while closing
+                log.debug("%s: close failed", self.iname, exc_info=True)
+            self.ser = None
+
+    def _gap_begins(self, t: float, why: str) -> None:
+        if self.status.gap_start is None:
+            self.status.gap_start = self.status.last_data_t if self.status.last_data_t else t
+            self.status.connected = False
+            log.warning("%s (%s): %s at t=%.1f s; recording the others, reconnecting",
+                        self.iname, self.entry.port, why, t)
+
+    def _gap_ends(self, t: float) -> None:
+        if self.status.gap_start is not None:
+            self.status.gaps.append((self.status.gap_start, t))
+            log.warning("%s: back after a %.1f s gap", self.iname, t - self.status.gap_start)
+            self.status.gap_start = None
+            self.status.reconnects += 1
+        self.status.connected = True
+
+    def run(self) -> None:
+        import collections
+
+        import serial
+
+        last = self.clock()
+        # "silent" is relative to how often this device talks (a 1 Hz GPS is not silent
+        # after 0.6 s): three times its longest pause of the last 30 s, at least silence_s;
+        # until its rhythm is known (two pauses between bursts) a device gets 5 s
+        pauses: collections.deque[tuple[float, float]] = collections.deque()
+        started = False
+        bursts = 0
+        while not self.stop_event.is_set():
+            if self.ser is None:
+                if not self._connect():
+                    self.stop_event.wait(self.reconnect_s)
+                    continue
+                last = self.clock()
+            try:
+                data = self.ser.read(max(1, self.ser.in_waiting))
+            except (serial.SerialException, OSError, TypeError) as exc:
+                self._gap_begins(self.clock(), f"port failed ({exc})")
+                self._close()
+                continue
+            t = self.clock()
+            if data:
+                if self.status.gap_start is None and started:
+                    pauses.append((t, t - last))
+                    bursts += t - last > 0.05
+                    while pauses[0][0] < t - 30.0:
+                        pauses.popleft()
+                started = True
+                self._gap_ends(t)
+                self.out.put((self.iname, t, data))
+                last = t
+            elif t - last > max(self.silence_s if bursts >= 2 else max(self.silence_s, 5.0),
+                                3 * max((p for _, p in pauses), default=0.0)):
+                self._gap_begins(t, f"silent for {t - last:.1f} s")
+                self._close()  # reopen and re-run the start sequence
+        if self.ser is not None:
+            try:
+                run_commands(self.ser, self.inst.commands("stop"), instrument=self.iname)
+            except (DeviceError, serial.SerialException, OSError):
+                log.warning("%s: stop sequence not acknowledged", self.iname)
+            self._close()
+        if self.status.gap_start is not None:
+            self.status.gaps.append((self.status.gap_start, self.clock()))
+
+
+class Recorder:
+    """Record every instrument of ``spec`` into a new session file.
+
+    >>> Recorder(spec, "run.h5").record(duration_s=60)     # doctest: +SKIP
+    """
+
+    def __init__(self, spec: Spec, path: str | Path, *, overwrite: bool = False,
+                 flush_s: float = 1.0, silence_s: float = 2.0, reconnect_s: float = 0.5,
+                 on_status: Callable[[dict[str, InstrumentStatus], float], None] | None = None):
+        if not spec.instruments:
+            raise UsageError(f"{spec.path}: no [instruments.*] to record from")
+        for name, e in spec.instruments.items():
+            if not e.port:
+                raise UsageError(f"{spec.path}: instruments.{name}: no port; add `port = "
+                                 f"\"/dev/ttyUSB0\"` (or a pyserial URL)")
+        self.spec, self.path, self.overwrite = spec, Path(path), overwrite
+        self.flush_s, self.silence_s, self.reconnect_s = flush_s, silence_s, reconnect_s
+        self.on_status = on_status
+        self.stop_event = threading.Event()
+        self.status = {n: InstrumentStatus(n, e.port) for n, e in spec.instruments.items()}
+
+    def preflight(self) -> None:
+        """Fail now, not after an hour: the folder must exist, be writable and have room."""
+        folder = self.path.resolve().parent
+        if not folder.is_dir():
+            raise SessionError(f"{self.path}: the folder {folder} does not exist; create it")
+        free = shutil.disk_usage(folder).free
+        if free < MIN_FREE_BYTES:
+            raise SessionError(f"{self.path}: only {free / 1e6:.0f} MB free on {folder}; a "
+                               f"recording needs at least {MIN_FREE_BYTES / 1e6:.0f} MB")
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def record(self, duration_s: float | None = None) -> RecordReport:
+        from ns1002_core.session import Session
+
+        self.preflight()
+        insts = {n: e.create() for n, e in self.spec.instruments.items()}
+        # open every port and run its start sequence first: a device that does not answer
+        # is an error before anything is recorded
+        ports = {}
+        try:
+            for name, entry in self.spec.instruments.items():
+                ser = open_port(entry.port, entry.serial)
+                ports[name] = ser
+                run_commands(ser, [*insts[name].commands("open"),
+                                   *insts[name].commands("start")], instrument=name)
+        except DeviceError:
+            for ser in ports.values():
+                ser.close()
+            raise
+        session = Session.create(self.path, name=self.spec.session.name or self.path.stem,
+                                 operator=self.spec.session.operator, crs=self.spec.site.crs,
+                                 start_enu_m=self.spec.site.start_enu_m,
+                                 spec_text=self.spec.text, overwrite=self.overwrite,
+                                 extra={"clock": "host monotonic, s since recording start"})
+        writers = {n: session.add_raw(n, plugin=e.plugin, serial=e.serial, mounting=e.mounting,
+                                      options=e.options, port=e.port)
+                   for n, e in self.spec.instruments.items()}
+        session.start_swmr()
+        live = LivePipeline(self.spec)
+        t0 = time.monotonic()
+
+        def clock() -> float:
+            return time.monotonic() - t0
+
+        chunks: queue.Queue = queue.Queue()
+        readers = [_Reader(n, self.spec.instruments[n], insts[n], chunks, clock,
+                           self.stop_event, ser=ports[n], silence_s=self.silence_s,
+                           reconnect_s=self.reconnect_s, status=self.status[n])
+                   for n in self.spec.instruments]
+        for n in self.status:
+            self.status[n].connected = True
+        for r in readers:
+            r.start()
+        last_flush = last_status = 0.0
+        window: dict[str, list[tuple[float, int, int]]] = {n: [] for n in self.status}
+        try:
+            while not self.stop_event.is_set():
+                now = clock()
+                if duration_s is not None and now >= duration_s:
+                    break
+                try:
+                    name, t, data = chunks.get(timeout=0.05)
+                except queue.Empty:
+                    name = None
+                if name is not None:
+                    writers[name].append(data, t)
+                    self._account(name, t, data, live.feed(name, data, t), live, window)
+                if now - last_flush >= self.flush_s:
+                    for w in writers.values():
+                        w.flush()
+                    session.flush()
+                    last_flush = now
+                if now - last_status >= 1.0:
+                    self._rates(window, now)
+                    if self.on_status is not None:
+                        self.on_status(self.status, now)
+                    last_status = now
+        finally:
+            self.stop_event.set()
+            for r in readers:
+                r.join(timeout=3)
+            while not chunks.empty():  # what the readers delivered while stopping
+                name, t, data = chunks.get_nowait()
+                writers[name].append(data, t)
+            for w in writers.values():
+                w.flush()
+            duration = clock()
+            session.close()
+            self._store_events()
+        return RecordReport(self.path, duration, self.status)
+
+    def _account(self, name, t, data, out, live, window) -> None:
+        st = self.status[name]
+        st.bytes += len(data)
+        st.last_data_t = t
+        n = sum(len(r["byte_end"]) for r in out.values())
+        if n:
+            st.last_record_t = t
+        st.records += n
+        c = live.counters[name]
+        st.bad_checksums = c["bad_checksums"]
+        window[name].append((t, len(data), n))
+        total = c["records"] + c["bad_checksums"]
+        if not st.hint and c["bytes_in"] > 500 and (
+                c["bytes_skipped"] > 0.5 * c["bytes_in"] or c["bad_checksums"] > 0.2 * total):
+            baud = self.spec.instruments[name].serial.baudrate
+            st.hint = (f"{c['bad_checksums']} bad checksums, {c['bytes_skipped']} of "
+                       f"{c['bytes_in']} bytes unreadable, {c['records']} records: check the "
+                       f"baud rate (set {baud}) and the instrument type")
+
+    def _rates(self, window, now) -> None:
+        for name, items in window.items():
+            items[:] = [x for x in items if x[0] > now - 5.0]
+            span = min(5.0, max(now, 1e-9))
+            self.status[name].rate_bytes = sum(x[1] for x in items) / span
+            self.status[name].rate_records = sum(x[2] for x in items) / span
+
+    def _store_events(self) -> None:
+        from ns1002_core.session import Session
+
+        rows = [(n, a, b) for n, st in self.status.items() for a, b in st.gaps]
+        with Session.open(self.path, "a") as s:
+            g = s.h5.require_group("events")
+            if "gaps" in g:
+                del g["gaps"]
+            gg = g.create_group("gaps")
+            gg.create_dataset("instrument", data=np.array([r[0] for r in rows], dtype="S"))
+            gg.create_dataset("t_start_s", data=np.array([r[1] for r in rows], float)
+                              ).attrs["unit"] = "s"
+            gg.create_dataset("t_end_s", data=np.array([r[2] for r in rows], float)
+                              ).attrs["unit"] = "s"
+            for n, st in self.status.items():
+                if st.hint:
+                    g.attrs[f"hint_{n}"] = st.hint
+
+
+def format_status(status: dict[str, InstrumentStatus], now: float) -> str:
+    """One line: per instrument bytes/s, records/s, checksum failures, last record age."""
+    parts = []
+    for st in status.values():
+        age = "-" if st.last_record_t is None else f"{now - st.last_record_t:.1f}s"
+        state = "" if st.connected else " GAP"
+        parts.append(f"{st.name}: {st.rate_bytes:.0f} B/s {st.rate_records:.0f} rec/s "
+                     f"{st.bad_checksums} bad, last {age}{state}")
+    return f"t={now:6.1f}s | " + " | ".join(parts)
+
+
+def status_dict(status: dict[str, InstrumentStatus]) -> dict[str, Any]:
+    return {n: attrs.asdict(s) for n, s in status.items()}

@@ -1,0 +1,162 @@
+"""Recording through real pseudo-terminals from the drivers' emulators (no serial mocks)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from ns1002_core.emulation import PtyServer
+from ns1002_core.errors import DeviceError
+from ns1002_core.interfaces import Emulator
+from ns1002_core.pipeline import decode_bytes
+from ns1002_core.record import Recorder
+from ns1002_core.registry import default_registry
+from ns1002_core.session import Session
+from ns1002_core.spec import load_spec
+
+
+def spec_for(tmp_path, ports: dict[str, tuple[str, str]], extra: str = "") -> object:
+    text = "version = 1\n[session]\nname = \"rec\"\nlive = true\n"
+    for name, (plugin, port) in ports.items():
+        text += f"[instruments.{name}]\nplugin = \"{plugin}\"\nport = \"{port}\"\n"
+    text += extra
+    path = tmp_path / "rec.toml"
+    path.write_text(text)
+    return load_spec(path)
+
+
+def emulator(plugin: str, **kw) -> Emulator:
+    return default_registry().get("instruments", plugin)().emulator(**kw)
+
+
+@pytest.fixture
+def servers():
+    started: list[PtyServer] = []
+
+    def start(em, **kw) -> PtyServer:
+        srv = PtyServer(em, **kw).start()
+        started.append(srv)
+        return srv
+
+    yield start
+    for srv in started:
+        srv.close()
+
+
+def test_three_instruments_recorded_concurrently(tmp_path, servers):
+    imu = servers(emulator("imu400cc"))
+    hdg = servers(emulator("azimuth1000"))
+    gps = servers(emulator("gps500"))
+    spec = spec_for(tmp_path, {"imu": ("imu400cc", imu.port), "compass": ("azimuth1000", hdg.port),
+                               "gps": ("gps500", gps.port)})
+    seen = []
+    report = Recorder(spec, tmp_path / "s.h5", on_status=lambda st, now: seen.append(now)
+                      ).record(duration_s=2.5)
+    assert report.duration_s >= 2.5 and seen
+    with Session.open(tmp_path / "s.h5") as s:
+        assert set(s.raw_instruments()) == {"imu", "compass", "gps"}
+        for name, entry in spec.instruments.items():
+            data, t, end, attrs = s.raw(name)
+            assert attrs["plugin"] == entry.plugin and attrs["port"] == entry.port
+            assert np.all(np.diff(t) >= 0) and end[-1] == len(data)
+            streams, counters, _ = decode_bytes(entry.create(), data, t, end,
+                                                baudrate=entry.serial.baudrate)
+            assert counters["bad_checksums"] == 0, name
+            n = sum(len(r["t_s"]) for r in streams.values())
+            # IMU ~134 Hz, compass 10 Hz, GPS 1 Hz for about 2.5 s
+            low = {"imu": 250, "compass": 18, "gps": 2}[name]
+            assert n >= low, (name, n)
+    st = report.status["imu"]
+    assert st.records >= 250 and st.rate_records > 50 and not st.gaps
+
+
+def test_device_that_never_answers_its_start_command(tmp_path, servers):
+    class Mute(Emulator):
+        def handle(self, data):
+            return b""
+
+        def poll(self, t_s):
+            return b""
+
+    srv = servers(Mute())
+    spec = spec_for(tmp_path, {"imu": ("imu400cc", srv.port)})
+    with pytest.raises(DeviceError) as err:
+        Recorder(spec, tmp_path / "s.h5").record(duration_s=1)
+    msg = str(err.value)
+    assert srv.port in msg and "did not answer" in msg and "check power, cable and baud" in msg
+    assert not (tmp_path / "s.h5").exists()  # nothing recorded, nothing half-written
+
+
+def test_silent_device_is_a_gap_and_reconnects(tmp_path, servers):
+    hdg = servers(emulator("azimuth1000"))
+    gps = servers(emulator("gps500"))
+    spec = spec_for(tmp_path, {"compass": ("azimuth1000", hdg.port), "gps": ("gps500", gps.port)})
+    rec = Recorder(spec, tmp_path / "s.h5", silence_s=0.6, reconnect_s=0.2)
+
+    def cut_cable():
+        time.sleep(1.0)
+        hdg.silent.set()
+        time.sleep(1.5)
+        hdg.silent.clear()
+
+    import threading
+
+    threading.Thread(target=cut_cable, daemon=True).start()
+    report = rec.record(duration_s=4.5)
+    st = report.status["compass"]
+    assert len(st.gaps) == 1 and st.reconnects == 1
+    a, b = st.gaps[0]
+    assert 0.8 < a < 1.4 and 2.3 < b < 3.2, st.gaps
+    assert not report.status["gps"].gaps  # the others went on
+    with h5py.File(tmp_path / "s.h5") as f:
+        assert f["events/gaps/instrument"][()].tolist() == [b"compass"]
+        t = f["raw/compass/chunk_t_s"][()]
+        assert t.max() > 3.5  # data after the gap were recorded
+        assert np.max(np.diff(t)) > 1.0
+
+
+def test_wrong_baud_rate_reports_checksum_failures_with_a_hint(tmp_path, servers):
+    hdg = servers(emulator("azimuth1000"), baudrate=4800)
+    spec = spec_for(tmp_path, {"compass": ("azimuth1000", hdg.port)})
+    path = spec.path
+    path.write_text(path.read_text().replace('port = ', 'serial = { baudrate = 9600 }\nport = '))
+    spec = load_spec(path)
+    assert spec.instruments["compass"].serial.baudrate == 9600
+    report = Recorder(spec, tmp_path / "s.h5").record(duration_s=3.0)
+    st = report.status["compass"]
+    assert st.records == 0
+    assert "check the baud rate (set 9600)" in st.hint
+    with h5py.File(tmp_path / "s.h5") as f:
+        assert "check the baud rate" in f["events"].attrs["hint_compass"]
+
+
+def test_kill_9_mid_recording_keeps_everything_up_to_the_last_flush(tmp_path, servers):
+    hdg = servers(emulator("azimuth1000"))
+    spec = spec_for(tmp_path, {"compass": ("azimuth1000", hdg.port)})
+    code = textwrap.dedent(f"""
+        from ns1002_core.record import Recorder
+        from ns1002_core.spec import load_spec
+        Recorder(load_spec({str(spec.path)!r}), {str(tmp_path / 's.h5')!r},
+                 flush_s=0.5).record(duration_s=60)
+        """)
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    time.sleep(4.0)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with Session.open(tmp_path / "s.h5") as s:  # read-only: SWMR view of the flushed data
+        data, t, end, _ = s.raw("compass")
+    assert len(t) > 0 and end[-1] == len(data)
+    # recorded for ~3 s after start-up, flushed every 0.5 s: at least 1.5 s of 10 Hz
+    streams, counters, _ = decode_bytes(spec.instruments["compass"].create(), data, t, end)
+    assert len(streams["heading"]["t_s"]) >= 15
+    assert counters["bad_checksums"] == 0
+    with Session.open(tmp_path / "s.h5", "a") as s:  # recovered for processing
+        assert s.raw("compass")[0] == data
