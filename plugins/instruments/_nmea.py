@@ -402,5 +402,6 @@ def merge(parts: Sequence[Records]) -> Records:
     return {k: v[order] for k, v in joined.items()}
 
 
-def mask_rows(recs: Records, keep: np.ndarray) -> Records:
-    return {k: v[keep] for k, v in recs.items()}
+def nonempty(**streams: Records) -> dict[str, Records]:
+    """The streams that have at least one record."""
+    return {name: r for name, r in streams.items() if r and len(r["byte_end"])}

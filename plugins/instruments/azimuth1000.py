@@ -110,7 +110,7 @@ def heading_bodies(records: Records, talker: str) -> list[str]:
 class _Decoder(_nmea.NmeaDecoder):
     def records(self, fr):
         recs, used = heading_records(fr)
-        return ({"heading": recs} if recs else {}), used
+        return _nmea.nonempty(heading=recs), used
 
 
 class StreamEmulator(Emulator):

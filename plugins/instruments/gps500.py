@@ -222,8 +222,7 @@ class _Decoder(_nmea.NmeaDecoder):
 
     def records(self, fr):
         grid, geo, used = self.gnss.parse(fr)
-        out = {name: r for name, r in (("grid", grid), ("geodetic", geo)) if r}
-        return out, used
+        return _nmea.nonempty(grid=grid, geodetic=geo), used
 
 
 def grid_bodies(records: Records, talker: str, day0: int, date_order: str) -> list[str]:

@@ -135,8 +135,8 @@ class _Decoder(_nmea.NmeaDecoder):
         grid, geo, u2 = self.gnss.parse(fr)
         dist, u3 = self.vlw.parse(fr)
         att, u4 = attitude_records(fr, o.xdr_roll_names, o.xdr_pitch_names)
-        out = {name: r for name, r in (("heading", heading), ("grid", grid), ("geodetic", geo),
-                                       ("distance", dist), ("attitude", att)) if r}
+        out = _nmea.nonempty(heading=heading, grid=grid, geodetic=geo, distance=dist,
+                             attitude=att)
         return out, np.unique(np.concatenate([u1, u2, u3, u4]))
 
 

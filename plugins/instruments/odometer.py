@@ -130,7 +130,7 @@ class _VlwDecoder(_nmea.NmeaDecoder):
 
     def records(self, fr):
         recs, used = self.vlw.parse(fr)
-        return ({"distance": recs} if recs else {}), used
+        return _nmea.nonempty(distance=recs), used
 
 
 class _LineDecoder(Decoder):

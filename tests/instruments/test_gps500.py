@@ -1,0 +1,134 @@
+"""gps500: Leica LLK/LLQ test vectors, date order, no-fix records, GGA/RMC, the pty emulator."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from ns1002_plugins.instruments import _nmea
+from ns1002_plugins.instruments.gps500 import GPS500, LLK, LLQ, Options
+
+from ns1002_core.emulation import serve_pty
+from ns1002_core.serialio import open_port
+from ns1002_core.testing import check_instrument, decode_all
+
+# protocols-research.md 4.2 (checksums verified there)
+LICON_LLK = b"$GPLLK,153254.00,111414,546628.909,M,5250781.888,M,1,09,1.8,366.582,M*15\r\n"
+LICON_LLQ = b"$GPLLQ,154324.00,111414,546629.232,M,5250781.577,M,1,09,3.876,366.549,M*05\r\n"
+LICON_GN = b"$GNLLQ,154119.00,111414,546629.181,M,5250782.747,M,1,20,3.890,367.393,M*1D\r\n"
+LICON_EMPTY = b"$GPLLQ,154119.00,111414,,,,,,09,,,*44\r\n"
+TRIMBLE = b"$GPLLQ,034137.00,210712,,M,,M,3,15,0.011,,M*15\r\n"
+DTU_WRONG = (b"$GPLLK,113616.00,041006,764413.024,M,252946.774,M,3,08,0.010,1171.279,M*12"
+             b"\r\n")  # the research notes its checksum is wrong (0x1D)
+
+
+def test_contract():
+    check_instrument(GPS500)
+
+
+def test_leica_vectors():
+    recs, dec = decode_all(GPS500(), LICON_LLK + LICON_LLQ + LICON_GN)
+    g = recs["grid"]
+    np.testing.assert_array_equal(g["e_m"], [546628.909, 546629.232, 546629.181])
+    np.testing.assert_array_equal(g["n_m"], [5250781.888, 5250781.577, 5250782.747])
+    np.testing.assert_array_equal(g["u_m"], [366.582, 366.549, 367.393])
+    assert g["quality"].tolist() == [1, 1, 1] and g["n_sats"].tolist() == [9, 9, 20]
+    np.testing.assert_array_equal(g["dop"], [1.8, 3.876, 3.890])  # GDOP, then CQ (m)
+    assert g["sentence"].tolist() == [LLK, LLQ, LLQ]
+    # Nov 14 2014 (mmddyy): seconds since its midnight
+    assert g["t_dev_s"].tolist() == [15 * 3600 + 32 * 60 + 54.0, 15 * 3600 + 43 * 60 + 24.0,
+                                     15 * 3600 + 41 * 60 + 19.0]
+    assert dec.counters.bad_checksums == 0 and dec.counters.bytes_skipped == 0
+
+
+def test_wrong_checksum_vector_is_rejected():
+    recs, dec = decode_all(GPS500(), DTU_WRONG + LICON_LLK)
+    assert len(recs["grid"]["byte_end"]) == 1
+    assert dec.counters.bad_checksums == 1 and dec.counters.bytes_skipped == len(DTU_WRONG)
+
+
+def test_empty_fields_are_no_fix_kept_or_dropped():
+    recs, dec = decode_all(GPS500(), LICON_EMPTY)
+    g = recs["grid"]
+    assert np.isnan(g["e_m"]).all() and np.isnan(g["u_m"]).all()
+    assert g["quality"].tolist() == [0] and g["n_sats"].tolist() == [9]
+    assert dec.no_fix == 1
+    recs, dec = decode_all(GPS500(Options(no_fix="drop")), LICON_EMPTY)
+    assert "grid" not in recs and dec.no_fix == 1
+    assert dec.counters.bytes_skipped == len(LICON_EMPTY)
+
+
+def test_date_order_detection_and_option(caplog):
+    with caplog.at_level(logging.WARNING):
+        recs, dec = decode_all(GPS500(), TRIMBLE)
+    assert "210712" in caplog.text and dec.gnss.date_order == "ddmmyy"
+    assert recs["grid"]["t_dev_s"].tolist() == [3 * 3600 + 41 * 60 + 37.0]
+    # without detection, an impossible date leaves the time of day on day 0
+    recs, dec = decode_all(GPS500(Options(detect_date_order=False)), TRIMBLE)
+    assert dec.gnss.date_order == "mmddyy"
+    assert recs["grid"]["t_dev_s"].tolist() == [3 * 3600 + 41 * 60 + 37.0]
+    # the date decides the day: 111414 then 111514 in mmddyy is one day later
+    nxt = _nmea.sentence("GPLLK,000001.00,111514,1.000,M,2.000,M,3,09,1.8,3.000,M")
+    recs, _ = decode_all(GPS500(), LICON_LLK + nxt)
+    assert recs["grid"]["t_dev_s"].tolist()[1] == 86401.0
+
+
+def test_midnight_without_dates_unwraps():
+    gga = [_nmea.sentence(f"GPGGA,{t},5530.00000,N,01218.00000,E,4,09,0.9,10.000,M,40.000,M,,")
+           for t in ("235959.00", "000000.00", "000001.00")]
+    recs, _ = decode_all(GPS500(), b"".join(gga))
+    geo = recs["geodetic"]
+    assert geo["t_dev_s"].tolist() == [86399.0, 86400.0, 86401.0]
+    np.testing.assert_allclose(np.rad2deg(geo["lat_rad"]), 55.5, atol=1e-12)
+    np.testing.assert_allclose(np.rad2deg(geo["lon_rad"]), 12.3, atol=1e-12)
+    np.testing.assert_array_equal(geo["h_m"], 50.0)  # altitude 10 + geoid separation 40
+
+
+def test_rmc_void_and_south_west():
+    s = _nmea.sentence("GPRMC,120000.00,V,3345.00000,S,07030.00000,W,10.00,90.0,200818,,,N")
+    recs, _ = decode_all(GPS500(), s)
+    geo = recs["geodetic"]
+    assert geo["quality"].tolist() == [0]
+    np.testing.assert_allclose(np.rad2deg(geo["lat_rad"]), -33.75, atol=1e-12)
+    np.testing.assert_allclose(np.rad2deg(geo["lon_rad"]), -70.5, atol=1e-12)
+    np.testing.assert_allclose(geo["speed_mps"], 10 * 1852 / 3600)  # knots
+    np.testing.assert_allclose(geo["course_rad"], np.pi / 2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.lists(st.integers(1, 90), max_size=40))
+def test_round_trip_any_chunking(seed, cuts):
+    inst = GPS500()
+    for stream, recs in inst.example(np.random.default_rng(seed), 30).items():
+        recs = {k: v for k, v in recs.items() if k != "t_s"}
+        enc = inst.encode(stream, recs)
+        got, _ = decode_all(inst, enc.data, cuts)
+        r = got[stream]
+        assert r["byte_end"].tolist() == enc.ends.tolist()
+        for k, v in recs.items():
+            # metres with 3 decimals, minutes with 5: equal to double rounding
+            np.testing.assert_allclose(r[k], v, rtol=0, atol=1e-9, equal_nan=True, err_msg=k)
+
+
+def test_emulator_through_a_pty():
+    pytest.importorskip("serial")
+    inst = GPS500()
+    records = inst.example(np.random.default_rng(5), 100)["grid"]
+    with serve_pty(inst.emulator(records=records, loop=False), speed=40.0) as port:
+        ser = open_port(port, inst.serial)
+        try:
+            got, t_end = b"", time.monotonic() + 0.5
+            while time.monotonic() < t_end:
+                got += ser.read(4096)
+        finally:
+            ser.close()
+    recs, dec = decode_all(inst, got)
+    g = recs["grid"]
+    n = len(g["byte_end"])
+    assert 8 <= n <= 25, dec.counters  # 0.5 s x 40 at 1 Hz = 20 fixes, less start-up
+    np.testing.assert_array_equal(g["e_m"], records["e_m"][:n])
+    np.testing.assert_array_equal(g["t_dev_s"], records["t_dev_s"][:n])  # across midnight

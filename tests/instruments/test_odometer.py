@@ -1,0 +1,123 @@
+"""odometer: VLW (2- and 4-distance forms, nmi -> m), the configurable line parser, wrap-around."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from ns1002_plugins.instruments import _nmea
+from ns1002_plugins.instruments.odometer import NMI_M, Odometer, Options
+
+from ns1002_core.emulation import serve_pty
+from ns1002_core.options import build_options
+from ns1002_core.serialio import open_port
+from ns1002_core.testing import check_instrument, decode_all
+
+NOAA = b"$VDVLW,47702.775,N,46487.665,N*50\r\n"  # 2-distance form, research 5.2
+BUNDG = b"$SDVLW,,N,545.6,N,1109.4,N,393.6,N*44\r\n"  # 4-distance form, gpsd bundg_zeus_9.log
+
+
+def test_contract_vlw():
+    check_instrument(Odometer)
+    check_instrument(Odometer, Options(vlw_form=2, vlw_decimals=2))
+
+
+def test_contract_line_format():
+    check_instrument(Odometer, Options(format="line", counter_modulus=65536), checksummed=False)
+
+
+def test_vlw_forms_and_fields():
+    recs, _ = decode_all(Odometer(), NOAA)
+    d = recs["distance"]
+    assert d["distance_m"].tolist() == [pytest.approx(47702.775 * 1852)]  # water total
+    assert d["resolution_m"].tolist() == [pytest.approx(1.852)]  # 3 decimals of nmi
+    recs, _ = decode_all(Odometer(), BUNDG)  # auto: the ground total
+    assert recs["distance"]["distance_m"].tolist() == [pytest.approx(1109.4 * NMI_M)]
+    assert recs["distance"]["resolution_m"].tolist() == [pytest.approx(185.2)]
+    recs, _ = decode_all(Odometer(Options(vlw_field="water_trip")), BUNDG)
+    assert recs["distance"]["distance_m"].tolist() == [pytest.approx(545.6 * NMI_M)]
+    recs, dec = decode_all(Odometer(Options(vlw_field="water_total")), BUNDG)
+    assert "distance" not in recs and dec.counters.bytes_skipped == len(BUNDG)
+
+
+def test_auto_field_is_kept_once_chosen():
+    data = BUNDG + NOAA  # the second has no ground distance: skipped, not mixed in
+    recs, _ = decode_all(Odometer(), data)
+    assert len(recs["distance"]["byte_end"]) == 1
+
+
+def test_line_parser_wraps_the_counter():
+    o = Options(format="line", counts_per_m=100.0, counter_modulus=65536)
+    # forward through two wraps, then 106 counts back through one: any step shorter than
+    # half the modulus is read unambiguously
+    raw = [65500, 65530, 10, 20000, 50000, 100, 65530]
+    data = b"".join(b"%d 0.%d\r\n" % (c, i) for i, c in enumerate(raw))
+    recs, _ = decode_all(Odometer(o), data, [3] * 40)
+    d = recs["distance"]
+    assert d["count"].tolist() == [65500, 65530, 65546, 85536, 115536, 131172, 131066]
+    np.testing.assert_allclose(d["distance_m"], d["count"] / 100.0)
+    np.testing.assert_allclose(d["t_dev_s"], [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    np.testing.assert_array_equal(d["resolution_m"], 0.01)
+
+
+def test_line_parser_custom_regex_distance_and_time_unit():
+    o = Options(format="line", line_regex=r"^ODO t=(?P<time>\d+) d=(?P<distance>[\d.]+)$",
+                time_unit_s=1e-3)
+    data = b"ODO t=1500 d=12.25\r\nhello\r\nODO t=1600 d=x\r\nODO t=1700 d=12.50\n"
+    recs, dec = decode_all(Odometer(o), data)
+    d = recs["distance"]
+    assert d["distance_m"].tolist() == [12.25, 12.5]
+    assert d["t_dev_s"].tolist() == [1.5, 1.7]
+    assert d["count"].tolist() == [-1, -1]
+    assert dec.counters.bytes_skipped == len(b"hello\r\nODO t=1600 d=x\r\n")
+
+
+def test_bad_regex_option_says_what_is_wrong():
+    _, problems = build_options(Options, {"line_regex": "(?P<count>[0-9"})
+    assert "not a regular expression" in problems[0].message
+    _, problems = build_options(Options, {"line_regex": r"(?P<speed>\d+)"})
+    assert "(?P<count>" in problems[0].message
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.integers(0, 10**6), min_size=1, max_size=40),
+       st.lists(st.integers(1, 50), max_size=30))
+def test_vlw_round_trip_any_chunking(steps, cuts):
+    inst = Odometer()
+    d = np.cumsum(steps) * 1e-4 * NMI_M  # the encoder's 4 decimals of nmi
+    enc = inst.encode("distance", {"distance_m": d})
+    got, _ = decode_all(inst, enc.data, cuts)
+    r = got["distance"]
+    assert r["byte_end"].tolist() == enc.ends.tolist()
+    np.testing.assert_allclose(r["distance_m"], d, rtol=1e-12)
+
+
+def test_random_lines_never_raise():
+    rng = np.random.default_rng(1)
+    dec = Odometer(Options(format="line", counter_modulus=256)).decoder()
+    for _ in range(20):
+        dec.feed(bytes(rng.integers(0, 256, 500, dtype=np.uint8)) + b"\n12\n")
+    dec.finish()
+
+
+def test_emulator_through_a_pty():
+    pytest.importorskip("serial")
+    inst = Odometer()
+    records = inst.example(np.random.default_rng(2), 300)["distance"]
+    with serve_pty(inst.emulator(records=records), speed=20.0) as port:
+        ser = open_port(port, inst.serial)
+        try:
+            got, t_end = b"", time.monotonic() + 0.4
+            while time.monotonic() < t_end:
+                got += ser.read(4096)
+        finally:
+            ser.close()
+    recs, dec = decode_all(inst, got)
+    d = recs["distance"]
+    n = len(d["byte_end"])
+    assert 40 <= n <= 100, dec.counters  # 8 s of odometer at 10 Hz
+    np.testing.assert_allclose(d["distance_m"], records["distance_m"][:n], rtol=1e-12)
+    assert len(_nmea.frame(got, 0, True).start) == n
