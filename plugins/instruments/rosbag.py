@@ -14,8 +14,8 @@ and an orientation by C_ned_frd = M C_enu_flu T with M the ENU->NED axis swap.
 Time. ``t_s`` is seconds since the earliest imported message (option ``time_source``: the
 message's ``header.stamp`` or the bag's log time); the absolute times stay in the int64
 columns ``stamp_ns`` and ``log_ns`` (ns since the ROS epoch, usually Unix time; sim time in
-simulated bags). ``byte_end`` is the message's index in the bag's log order, not a byte
-offset: a bag has no single byte stream.
+simulated bags). ``byte_end`` is the message's index among the imported messages in the
+bag's log order, not a byte offset: a bag has no single byte stream.
 """
 
 from __future__ import annotations
@@ -170,10 +170,10 @@ class RosBag(Instrument):
         try:
             chosen = {key: _pick(reader.connections, pattern, msgtype, path)
                       for key, (pattern, msgtype) in wanted.items() if pattern}
-            chosen = {k: c for k, c in chosen.items() if c is not None}
+            chosen = {k: c for k, c in chosen.items() if c}
             raw: dict[str, list[tuple[int, int, Any]]] = {k: [] for k in chosen}
-            by_id = {c.id: k for k, c in chosen.items()}
-            conns = list(chosen.values())
+            by_id = {c.id: k for k, cs in chosen.items() for c in cs}
+            conns = [c for cs in chosen.values() for c in cs]
             for k, (conn, t_log, data) in enumerate(reader.messages(connections=conns)):
                 raw[by_id[conn.id]].append((k, t_log, reader.deserialize(data, conn.msgtype)))
         finally:
@@ -189,18 +189,19 @@ class RosBag(Instrument):
         return _session_time(out, o.time_source)
 
 
-def _pick(connections, pattern: str, msgtype: str, path: Path):
-    """The one connection whose topic matches ``pattern`` and carries ``msgtype``."""
+def _pick(connections, pattern: str, msgtype: str, path: Path) -> list:
+    """The connections (a ROS1 topic has one per publisher) of the one topic that matches
+    ``pattern`` and carries ``msgtype``; [] when none does."""
     typed = sorted({c.topic for c in connections if c.msgtype == msgtype})
     match = [t for t in typed if fnmatch.fnmatchcase(t, pattern)]
     if not match:
         log.info("%s: no %s topic matches %r (the bag has %s); skipped", path, msgtype,
                  pattern, ", ".join(typed) or "none")
-        return None
+        return []
     if len(match) > 1:
         raise UsageError(f"{path}: {pattern!r} matches several {msgtype} topics "
                          f"({', '.join(match)}); set the topic option to one of them")
-    return next(c for c in connections if c.topic == match[0] and c.msgtype == msgtype)
+    return [c for c in connections if c.topic == match[0] and c.msgtype == msgtype]
 
 
 def _stamps(msgs) -> dict[str, np.ndarray]:

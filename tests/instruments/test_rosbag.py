@@ -49,8 +49,11 @@ def bags():
 def _bag_counts(path: Path) -> dict[str, int]:
     from rosbags.highlevel import AnyReader
 
+    counts: dict[str, int] = {}
     with AnyReader([path]) as r:
-        return {c.topic: c.msgcount for c in r.connections}
+        for c in r.connections:  # a topic may have several connections (publishers)
+            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+    return counts
 
 
 @pytest.mark.parametrize("name, topics, span_s", [
@@ -156,7 +159,8 @@ def test_topic_options(bags):
     conns = [SimpleNamespace(topic=t, msgtype=IMU) for t in ("/a/imu", "/b/imu")]
     with pytest.raises(UsageError, match="matches several"):
         _pick(conns, "*/imu", IMU, path)
-    assert _pick(conns, "/b/*", IMU, path).topic == "/b/imu"
+    assert [c.topic for c in _pick(conns, "/b/*", IMU, path)] == ["/b/imu"]
+    assert _pick(conns, "/c/*", IMU, path) == []
 
 
 def test_errors(tmp_path):
