@@ -24,7 +24,8 @@ from collections.abc import Callable, Mapping
 import attrs
 import numpy as np
 
-#: check(arr, starts, length) -> bool array: do the packets of ``length`` at ``starts`` pass?
+#: check(arr, starts, lengths) -> bool array: do the packets of ``lengths`` (array) at
+#: ``starts`` (ascending) pass their checksum?
 Check = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
 
 
@@ -145,19 +146,20 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
     """
     n = len(arr)
     lmax = max(lengths.values())
-    pos_ok, len_ok, pos_bad, len_bad = [], [], [], []
-    for header, length in lengths.items():
+    if len(lengths) == 1:
+        ((header, length),) = lengths.items()
         pos = np.flatnonzero(arr[:max(n - length + 1, 0)] == header)
-        ok = check(arr, pos, length) if len(pos) else np.zeros(0, dtype=bool)
-        pos_ok.append(pos[ok])
-        pos_bad.append(pos[~ok])
-        len_ok.append(np.full(int(ok.sum()), length, dtype=np.int64))
-        len_bad.append(np.full(int((~ok).sum()), length, dtype=np.int64))
-    p = np.concatenate(pos_ok).astype(np.int64)
-    lp = np.concatenate(len_ok)
-    if len(lengths) > 1:
-        o = np.argsort(p, kind="stable")
-        p, lp = p[o], lp[o]
+        lc = np.full(len(pos), length, dtype=np.int64)
+    else:
+        table = np.zeros(256, dtype=np.int64)
+        table[list(lengths)] = list(lengths.values())
+        pos = np.flatnonzero(np.isin(arr, list(lengths)))
+        lc = table[arr[pos]]
+        fits = pos + lc <= n
+        pos, lc = pos[fits], lc[fits]
+    pos = pos.astype(np.int64)
+    ok = check(arr, pos, lc) if len(pos) else np.zeros(0, dtype=bool)
+    p, lp = pos[ok], lc[ok]
     e = p + lp
 
     # strong: chained to another passing candidate (or to the previous call's last packet)
@@ -187,12 +189,9 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
     skipped = int(sizes.sum())
     stretches = int((sizes > 0).sum())
 
-    fb = np.concatenate(pos_bad).astype(np.int64)
-    fl = np.concatenate(len_bad)
+    fb, fl = pos[~ok], lc[~ok]
     bad = 0
     if len(fb) and skipped:
-        o = np.argsort(fb, kind="stable")
-        fb, fl = fb[o], fl[o]
         inside = (fb < consumed) & ~_overlaps(fb, fb + 1, starts, starts + lens)
         fb, fl = fb[inside], fl[inside]
         bad = int(greedy(fb, fb + fl).sum())

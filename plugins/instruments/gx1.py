@@ -71,9 +71,9 @@ def checksum16(cmd: int, words: np.ndarray) -> np.ndarray:
     return (cmd + words.astype(np.int64).sum(axis=-1)) % TIMER_MODULUS
 
 
-def _check(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
-    """Vectorised research 2.3 checksum for candidates of one reply type (uint16 sums wrap)."""
-    stop = int(starts[-1]) + length
+def _check(arr: np.ndarray, starts: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Vectorised research 2.3 checksum for candidates of any reply type (uint16 sums wrap)."""
+    stop = int((starts + length).max())
     a = arr[:stop].astype(np.uint16)
     w = (a[:-1] << 8) | a[1:]                        # the big-endian word starting at each byte
     c = np.zeros(len(w) + 2, dtype=np.uint16)        # per-parity running sums, 2 leading zeros
@@ -113,7 +113,7 @@ class Options:
 
 
 _T = Column("timer_ticks", "uint16", "tick", "raw timer word, counts up [I]")
-_TD = Column("t_dev_s", "float64", "s", "device time from the unwrapped timer, 0 at the first reply")
+_TD = Column("t_dev_s", "float64", "s", "unwrapped device time, 0 at the first reply")
 
 
 class GX1(Instrument):

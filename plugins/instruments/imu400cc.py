@@ -65,9 +65,9 @@ def _word_slices(layout: tuple[str, ...]) -> dict[str, slice]:
     return out
 
 
-def _check_sum8(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
+def _check_sum8(arr: np.ndarray, starts: np.ndarray, length: np.ndarray) -> np.ndarray:
     """Research 1.4: checksum = sum of bytes 1 .. length-2 mod 256 (uint8 cumsum wraps mod 256)."""
-    cs = np.cumsum(arr[:int(starts[-1]) + length], dtype=np.uint8)
+    cs = np.cumsum(arr[:int(starts[-1] + length[-1])], dtype=np.uint8)
     return (cs[starts + length - 2] - cs[starts]) == arr[starts + length - 1]
 
 
