@@ -135,8 +135,9 @@ def _sources(value: Any, where: str) -> list[Source]:
     items = value if isinstance(value, list | tuple) else [value]
     out: list[Source] = []
     for s in items:
-        if isinstance(s, bool) or not isinstance(s, str | int):
-            raise ValueError(f"{where}: a source is a column name or index, got {s!r}")
+        if isinstance(s, bool) or not isinstance(s, str | int) or (isinstance(s, int) and s < 0):
+            raise ValueError(f"{where}: a source is a column name or a 0-based index, "
+                             f"got {s!r}")
         m = _SLICE.match(s) if isinstance(s, str) else None
         if m:
             out += [f"{m[1]}[{k}]" for k in range(int(m[2]), int(m[3]))]
@@ -147,7 +148,7 @@ def _sources(value: Any, where: str) -> list[Source]:
     return out
 
 
-@attrs.frozen
+@attrs.frozen(eq=False)
 class Field:
     """One output column: its sources (one per component) and the conversion
     value = (a * raw + b) * scale."""
@@ -168,13 +169,13 @@ class Field:
         return (v / self.scale - self.b) / self.a
 
 
-@attrs.frozen
+@attrs.frozen(eq=False)
 class StreamLayout:
     spec: StreamSpec
     fields: tuple[Field, ...]
 
 
-@attrs.frozen
+@attrs.frozen(eq=False)
 class Layout:
     time: tuple[Field, ...]         # one scalar field per time source, converted to s
     streams: tuple[StreamLayout, ...]
@@ -197,7 +198,9 @@ class Layout:
                    for name, entry in o.streams.items()]
         sources: list[Source] = []
         for f in (*time, *(f for s in streams for f in s.fields)):
-            sources += [s for s in f.sources if s not in sources]
+            for src in f.sources:
+                if src not in sources:
+                    sources.append(src)
         return cls(tuple(time), tuple(streams), tuple(sources))
 
     def positions(self, f: Field) -> list[int]:
@@ -237,7 +240,7 @@ class Layout:
 
 
 def _index(src: Any) -> int:
-    if isinstance(src, int) and not isinstance(src, bool):
+    if isinstance(src, int) and not isinstance(src, bool) and src >= 0:
         return src
     if isinstance(src, str) and src.strip().isdigit():
         return int(src)
@@ -285,10 +288,13 @@ def _stream_layout(name: str, entry: Any, header: bool) -> StreamLayout:
                              f"one of {', '.join(SUFFIX_UNITS)} or drop `unit`")
         else:
             a, b = unit_map(str(unit), dst)
-        scale = np.broadcast_to(np.asarray(scale, dtype=np.float64).ravel(),
-                                (len(sources),)).copy() if np.size(scale) in (1, len(sources)) \
-            else None
-        if scale is None or not np.all(np.isfinite(scale)) or np.any(scale == 0):
+        try:
+            scale = np.asarray(scale, dtype=np.float64).ravel()
+        except (TypeError, ValueError):
+            scale = np.empty(0)
+        if scale.size == 1:
+            scale = np.full(len(sources), scale[0])
+        if scale.size != len(sources) or not np.all(np.isfinite(scale)) or np.any(scale == 0):
             raise ValueError(f"{fw}.scale: give one non-zero number or one per source "
                              f"({len(sources)})")
         fields.append(Field(col, tuple(sources), a, b, scale, vector))
