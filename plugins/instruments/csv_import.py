@@ -345,6 +345,7 @@ class LineDecoder(Decoder):
     def _header(self, line: bytes) -> bool:
         """Take ``line`` as the header if it names every mapped source."""
         names = [n.strip().strip(b'"').decode("utf-8", "replace") for n in self._split(line)]
+        names[0] = names[0].lstrip("\ufeff")  # the byte-order mark spreadsheets write
         try:
             index = [names.index(s) if isinstance(s, str) else s for s in self._layout.sources]
         except ValueError:
@@ -405,7 +406,8 @@ class LineDecoder(Decoder):
 
 
 def _to_float(rows: list[tuple[bytes, ...]], width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Raw numbers (m, width) and which rows parsed; empty fields become NaN."""
+    """The numbers of the rows that parse, (k, width), and which of the m rows did (m,);
+    empty fields become NaN."""
     if not rows:
         return np.empty((0, width)), np.zeros(0, bool)
     text = np.array(rows, dtype=np.bytes_).reshape(len(rows), width)

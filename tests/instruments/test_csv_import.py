@@ -163,6 +163,11 @@ def test_comments_skip_lines_quotes_crlf_and_garbage():
     assert dec.counters.resyncs == 1  # one run of bad lines
 
 
+def test_byte_order_mark_before_the_header():
+    data = "\ufefft,gx,gy,gz,ax,ay,az\n1,0,0,0,0,0,0\n".encode()
+    assert len(decode_all(CsvImport(), data)[0]["inertial"]["byte_end"]) == 1
+
+
 def test_header_is_the_first_line_naming_every_source():
     data = b"junk,line\nt,gx,gy,gz,ax,ay,az\n1,0,0,0,0,0,0\n"
     out, dec = decode_all(CsvImport(), data)
