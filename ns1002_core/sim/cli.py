@@ -1,0 +1,96 @@
+"""``ns1002 simulate`` and ``ns1002 evaluate`` (wired into the main CLI by ns1002_core.cli).
+
+Imports are inside the commands so building the parser stays cheap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def add_commands(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="simulate a scenario into a session file (byte-level, with /truth)",
+        description="Simulate a scenario file or a built-in scenario: the instruments' bytes "
+                    "as the recorder would have stored them, plus /truth.")
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO|BUILTIN",
+                   help="a scenario TOML file or a built-in name (see --list)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="random seed (default: the scenario's own)")
+    p.add_argument("-o", "--output", metavar="SESSION",
+                   help="session file to write (default: <scenario name>.h5)")
+    p.add_argument("--list", action="store_true", help="list the built-in scenarios")
+    p.add_argument("--force", action="store_true", help="overwrite an existing session file")
+    p.set_defaults(func=cmd_simulate)
+
+    q = subparsers.add_parser(
+        "evaluate", help="errors of a simulated session's tracks against its /truth",
+        description="For every track and fused result: max, RMS and end horizontal error, "
+                    "first time over the threshold, distance, end error %%, consistency "
+                    "(fraction inside the 3-sigma ellipse, mean NEES). See docs/evaluate.md.")
+    q.add_argument("session", metavar="SESSION")
+    q.add_argument("--json", action="store_true", help="print JSON (keys in docs/evaluate.md)")
+    q.add_argument("--threshold", type=float, default=0.5, metavar="M",
+                   help="error threshold for the first-exceed time (default 0.5 m)")
+    q.set_defaults(func=cmd_evaluate)
+
+
+def _scenario(arg: str):
+    from ns1002_core.errors import UsageError
+    from ns1002_core.options import closest
+    from ns1002_core.sim.builtin import builtin_names, builtin_scenario
+    from ns1002_core.sim.scenario import load_scenario
+
+    path = Path(arg)
+    if path.is_file():
+        return load_scenario(path)
+    if arg in builtin_names():
+        return builtin_scenario(arg)
+    raise UsageError(f"{arg!r} is neither a scenario file nor a built-in scenario; "
+                     f"{closest(arg, builtin_names())} (`ns1002 simulate --list`)")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from ns1002_core.errors import UsageError
+
+    if args.list:
+        from ns1002_core.sim.builtin import builtin_scenario, builtin_texts
+
+        for name in builtin_texts():
+            print(f"{name:<16} {builtin_scenario(name).description}")
+        return 0
+    if not args.scenario:
+        raise UsageError("simulate needs a SCENARIO file or a built-in name; "
+                         "`ns1002 simulate --list` shows the built-in ones")
+    from ns1002_core.sim.record import simulate
+    from ns1002_core.sim.trajectory import lay_out
+
+    sc = _scenario(args.scenario)
+    out = Path(args.output) if args.output else Path(f"{sc.name}.h5")
+    t0 = time.perf_counter()
+    simulate(sc, out, seed=args.seed, overwrite=args.force)
+    seed = sc.seed if args.seed is None else args.seed
+    print(f"{sc.name}: {lay_out(sc).t_end_s:.1f} s, {len(sc.instruments)} instruments, "
+          f"seed {seed} -> {out} ({time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from ns1002_core.errors import SessionError
+    from ns1002_core.evaluate import evaluate_session, format_table
+
+    metrics = evaluate_session(args.session, threshold_m=args.threshold)
+    if args.json:
+        json.dump({"session": str(args.session), "threshold_m": args.threshold,
+                   "results": [m.as_dict() for m in metrics]}, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    if not metrics:
+        raise SessionError(f"{args.session}: holds no tracks or fused results yet; process it "
+                           f"first (`ns1002 run SPEC {args.session}`)")
+    print(format_table(metrics, args.threshold))
+    return 0
