@@ -92,10 +92,23 @@ def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p (x) q``; shapes (..., 4), broadcast."""
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz,
-                     pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[..., 0] = pw * qw - px * qx - py * qy - pz * qz
+    out[..., 1] = pw * qx + px * qw + py * qz - pz * qy
+    out[..., 2] = pw * qy - px * qz + py * qw + pz * qx
+    out[..., 3] = pw * qz + px * qy - py * qx + pz * qw
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` for (..., 3) arrays (np.cross is several times slower on large stacks)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = ay * bz - az * by
+    out[..., 1] = az * bx - ax * bz
+    out[..., 2] = ax * by - ay * bx
+    return out
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
@@ -140,8 +153,8 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``q v q*`` for unit quaternions (..., 4) and vectors (..., 3):
     v + 2w (u x v) + 2 u x (u x v) (Groves eq. 2.41)."""
     u, w = q[..., 1:], q[..., :1]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
 
 
 def dcm_rotate(c: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -222,17 +235,79 @@ def mechanise(state: NavState, t_s: np.ndarray, gyro_radps: np.ndarray, fb_mps2:
         att = np.matmul(state.att[None], att)
         a_n = dcm_rotate(att, fb_mps2)
     else:
-        att = prefix_products(quat_from_rotvec(theta), quat_mul, np.array([1.0, 0, 0, 0]))
-        att = quat_mul(state.att[None], att)
-        att /= np.sqrt(np.einsum("...i,...i->...", att, att))[..., None]  # renormalise
-        a_n = quat_rotate(att, fb_mps2)
+        q = _exact_attitude(state.att, theta)
+        a_n = _rotate_soa(q, fb_mps2)
+        att = np.moveaxis(q, 0, -1)  # (n, ..., 4) view
     a_n[..., 2] += gravity_mps2  # specific force + gravity (spec 4 step 4, NED down)
     a = np.concatenate([state.accel_ned_mps2[None], a_n])
     vel = state.vel_ned_mps + np.cumsum(0.5 * (a[1:] + a[:-1]) * dt[..., None], axis=0)
     v = np.concatenate([state.vel_ned_mps[None], vel])
     pos = state.pos_ned_m + np.cumsum(0.5 * (v[1:] + v[:-1]) * dt[..., None], axis=0)
-    new = NavState(t_s[-1], att[-1], vel[-1], pos[-1], gyro_radps[-1], a_n[-1])
+    new = NavState(t_s[-1], att[-1].copy(), vel[-1], pos[-1], gyro_radps[-1], a_n[-1])
     return att, vel, pos, new
+
+
+# The exact update in structure-of-arrays form: quaternions as (4, n, ...) so that every
+# component is contiguous; several times faster than (n, 4) on large stacks.
+
+def _qmul_soa(p, q) -> np.ndarray:
+    """Hamilton product of component-first quaternions (4, ...), broadcast."""
+    pw, px, py, pz = p[0], p[1], p[2], p[3]
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    out = np.empty((4, *np.broadcast_shapes(pw.shape, qw.shape)))
+    out[0] = pw * qw - px * qx - py * qy - pz * qz
+    out[1] = pw * qx + px * qw + py * qz - pz * qy
+    out[2] = pw * qy - px * qz + py * qw + pz * qx
+    out[3] = pw * qz + px * qy - py * qx + pz * qw
+    return out
+
+
+def _prefix_soa(x: np.ndarray) -> np.ndarray:
+    """:func:`prefix_products` of quaternions (4, n, ...) along axis 1."""
+    n = x.shape[1]
+    if n <= 64:
+        out = x.copy()
+        for k in range(1, n):
+            out[:, k] = _qmul_soa(out[:, k - 1], out[:, k])
+        return out
+    b = math.isqrt(n - 1) + 1
+    m = -(-n // b)
+    if m * b > n:
+        pad = np.zeros((4, m * b - n, *x.shape[2:]))
+        pad[0] = 1.0
+        x = np.concatenate([x, pad], axis=1)
+    y = np.ascontiguousarray(x.reshape(4, m, b, *x.shape[2:]).swapaxes(1, 2))  # (4, b, m, ...)
+    for j in range(1, b):
+        y[:, j] = _qmul_soa(y[:, j - 1], y[:, j])
+    totals = _prefix_soa(y[:, -1])  # (4, m, ...): blocks 0..i
+    y[:, :, 1:] = _qmul_soa(totals[:, None, :-1], y[:, :, 1:])
+    return y.swapaxes(1, 2).reshape(4, m * b, *x.shape[2:])[:, :n]
+
+
+def _exact_attitude(q0: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Unit quaternions (4, n, ...) of ``q0 (x) dq_1 (x) ... (x) dq_k``, dq from the rotation
+    vectors ``theta`` (n, ..., 3) (Groves eq. 2.37), renormalised."""
+    th = np.moveaxis(theta, -1, 0)
+    angle = np.sqrt(th[0] * th[0] + th[1] * th[1] + th[2] * th[2])
+    dq = np.empty((4, *angle.shape))
+    dq[0] = np.cos(0.5 * angle)
+    dq[1:] = th * (0.5 * np.sinc(angle / (2 * np.pi)))  # sin(angle/2)/angle, 1/2 at 0
+    q = _qmul_soa(np.moveaxis(q0, -1, 0)[:, None], _prefix_soa(dq))
+    q /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return q
+
+
+def _rotate_soa(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``C_nb(q) v`` for quaternions (4, n, ...) and vectors (n, ..., 3) (Groves eq. 2.34)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    out = np.empty(v.shape)
+    out[..., 0] = (ww + xx - yy - zz) * v0 + 2 * ((xy - wz) * v1 + (xz + wy) * v2)
+    out[..., 1] = 2 * ((xy + wz) * v0 + (yz - wx) * v2) + (ww - xx + yy - zz) * v1
+    out[..., 2] = 2 * ((xz - wy) * v0 + (yz + wx) * v1) + (ww - xx - yy + zz) * v2
+    return out
 
 
 def start_state(t0_s, att0_rpy_rad: np.ndarray, gyro0_radps: np.ndarray, fb0_mps2: np.ndarray,
@@ -272,24 +347,27 @@ class Growth:
 
     def horizontal_m2(self, t: np.ndarray, tilt_rad: float | None = None) -> np.ndarray:
         g2, tilt = self.gravity_mps2 ** 2, self.tilt_rad if tilt_rad is None else tilt_rad
-        return (g2 * tilt ** 2 * t ** 4 / 4 + self.vrw_mps_per_sqrt_s ** 2 * t ** 3 / 3
-                + g2 * self.arw_rad_per_sqrt_s ** 2 * t ** 5 / 20
-                + self.accel_bias_mps2 ** 2 * t ** 4 / 4
-                + g2 * self.gyro_bias_radps ** 2 * t ** 6 / 36)
+        c3 = self.vrw_mps_per_sqrt_s ** 2 / 3
+        c4 = (g2 * tilt ** 2 + self.accel_bias_mps2 ** 2) / 4
+        c5 = g2 * self.arw_rad_per_sqrt_s ** 2 / 20
+        c6 = g2 * self.gyro_bias_radps ** 2 / 36
+        return t * t * t * (c3 + t * (c4 + t * (c5 + t * c6)))  # Horner: no float powers
 
     def vertical_m2(self, t: np.ndarray) -> np.ndarray:
-        return self.vrw_mps_per_sqrt_s ** 2 * t ** 3 / 3 + self.accel_bias_mps2 ** 2 * t ** 4 / 4
+        return t * t * t * (self.vrw_mps_per_sqrt_s ** 2 / 3 + t * self.accel_bias_mps2 ** 2 / 4)
 
     def velocity_m2ps2(self, t: np.ndarray, tilt_rad: float | None = None) -> np.ndarray:
         """Horizontal velocity variance: the time derivative terms of the same model."""
         g2, tilt = self.gravity_mps2 ** 2, self.tilt_rad if tilt_rad is None else tilt_rad
-        return (g2 * tilt ** 2 * t ** 2 + self.vrw_mps_per_sqrt_s ** 2 * t
-                + g2 * self.arw_rad_per_sqrt_s ** 2 * t ** 3 / 3
-                + self.accel_bias_mps2 ** 2 * t ** 2 + g2 * self.gyro_bias_radps ** 2 * t ** 4 / 4)
+        c1 = self.vrw_mps_per_sqrt_s ** 2
+        c2 = g2 * tilt ** 2 + self.accel_bias_mps2 ** 2
+        c3 = g2 * self.arw_rad_per_sqrt_s ** 2 / 3
+        c4 = g2 * self.gyro_bias_radps ** 2 / 4
+        return t * (c1 + t * (c2 + t * (c3 + t * c4)))
 
     def tilt_m2(self, t: np.ndarray) -> np.ndarray:
         """Attitude error variance grown from the gyro noise and bias (rad^2)."""
-        return self.arw_rad_per_sqrt_s ** 2 * t + self.gyro_bias_radps ** 2 * t ** 2
+        return t * (self.arw_rad_per_sqrt_s ** 2 + self.gyro_bias_radps ** 2 * t)
 
     def enu_m2(self, t: np.ndarray, tilt_rad: float | None = None) -> tuple[np.ndarray, ...]:
         """Variances (E, N, U) after ``t`` s of free inertial navigation."""
@@ -358,6 +436,9 @@ class Options:
         "none (spec 4: thousandths of a degree are needed)")
     sigma_heading_deg: float = option(
         1.6, unit="deg", doc="Initial heading uncertainty (compass, spec 7.3)")
+    covariances: Literal["all", "position"] = option(
+        "position", doc="Track covariances: position only (enough for the filters, a third "
+        "of the memory at 134 Hz), or also velocity and attitude")
     output_every: int = option(1, doc="Keep every n-th epoch in the track",
                                validator=attrs.validators.ge(1))
 
@@ -492,21 +573,21 @@ class DrImuPropagator:
     def advance(self, t_end_s: float) -> Track:
         """Integrate the records with ``t_s <= t_end_s``; the first call includes the start."""
         k1 = int(np.searchsorted(self._t, t_end_s, side="right"))
-        parts, times = [], []
+        ks = self._k - (0 if self._emitted_first else 1)  # first sample to output
+        out = self._allocate(max(k1 - ks, 0))
         if not self._emitted_first:
             s = self._state
-            parts.append((s.att[None], s.vel_ned_mps[None], s.pos_ned_m[None]))
-            times.append(self._t[:1])
+            self._fill(out, 0, self._t[:1], s.att[None], s.vel_ned_mps[None], s.pos_ned_m[None])
             self._emitted_first = True
+        # chunks keep the temporaries small (cache, and no page faults of huge temporaries)
         for a in range(self._k, k1, CHUNK):
             b = min(a + CHUNK, k1)
             att, vel, pos, self._state = mechanise(self._state, self._t[a:b], self._gyro[a:b],
                                                    self._fb[a:b], self.gravity, self._first)
-            parts.append((att, vel, pos))
-            times.append(self._t[a:b])
+            self._fill(out, a - ks, self._t[a:b], att, vel, pos)
         self._k = max(self._k, k1)
         self.t_s = float(self._state.t_s)
-        return self._track(times, parts)
+        return self._track(out)
 
     def reset(self, t_s: float, enu_m: np.ndarray, cov_enu_m2: np.ndarray,
               vel_enu_mps: np.ndarray | None = None) -> None:
@@ -525,45 +606,47 @@ class DrImuPropagator:
         self._tilt_at_ref = float(np.sqrt(self._tilt_at_ref ** 2 + self.growth.tilt_m2(dt)))
         self._t_ref, self._cov0 = float(t_s), np.asarray(cov_enu_m2, float)
 
-    def _track(self, times, parts) -> Track:
-        o = self.options
-        every = slice(None, None, o.output_every)
-        if not times:
-            return _empty_track(self)
-        t = np.concatenate(times)[every]
-        att = np.concatenate([p[0] for p in parts])[every]
-        vel = np.concatenate([p[1] for p in parts])[every]
-        pos = np.concatenate([p[2] for p in parts])[every]
-        n = len(t)
-        start = np.asarray(self.site.start_enu_m, float)
-        enu = np.empty((n, 3))
+    def _allocate(self, n: int) -> dict[str, np.ndarray]:
+        out = {"t_s": np.empty(n), "enu_m": np.empty((n, 3)), "vel_enu_mps": np.empty((n, 3)),
+               "att_rpy_rad": np.empty((n, 3)), "cov_enu_m2": np.zeros((n, 3, 3))}
+        if self.options.covariances == "all":
+            out["cov_vel_m2ps2"] = np.zeros((n, 3, 3))
+            out["cov_att_rad2"] = np.zeros((n, 3, 3))
+        return out
+
+    def _fill(self, out: dict[str, np.ndarray], i0: int, t: np.ndarray, att: np.ndarray,
+              vel: np.ndarray, pos: np.ndarray) -> None:
+        """Write one chunk of epochs, converted to absolute grid E/N/U, into ``out``."""
+        rows = slice(i0, i0 + len(t))
+        start = self.site.start_enu_m
+        out["t_s"][rows] = t
+        enu, v = out["enu_m"][rows], out["vel_enu_mps"][rows]
         enu[:, 0], enu[:, 1], enu[:, 2] = pos[:, 1] + start[0], pos[:, 0] + start[1], \
-            start[2] - pos[:, 2]
-        vel_enu = np.stack([vel[:, 1], vel[:, 0], -vel[:, 2]], axis=1)
+            start[2] - pos[:, 2]  # NED -> ENU
+        v[:, 0], v[:, 1], v[:, 2] = vel[:, 1], vel[:, 0], -vel[:, 2]
+        out["att_rpy_rad"][rows] = euler_from_dcm(att) if self._first else euler_from_quat(att)
+        g = self.growth
         tau = t - self._t_ref
         tilt = self._tilt_at_ref if self._t_ref > self._t[0] else None
-        cov = np.zeros((n, 3, 3))
-        for i, var in enumerate(self.growth.enu_m2(tau, tilt)):
+        cov = out["cov_enu_m2"][rows]
+        for i, var in enumerate(g.enu_m2(tau, tilt)):
             cov[:, i, i] = var
-        cov[:, 0, 0] += self._var_v0 * tau ** 2
-        cov[:, 1, 1] += self._var_v0 * tau ** 2
-        cov += self._cov0
-        vh = self.growth.velocity_m2ps2(tau, tilt) + self._var_v0
-        cov_v = np.zeros((n, 3, 3))
-        cov_v[:, 0, 0] = cov_v[:, 1, 1] = vh
-        cov_v[:, 2, 2] = self.growth.vrw_mps_per_sqrt_s ** 2 * tau
-        dtilt = self.growth.tilt_m2(t - self._t[0])
-        cov_a = np.zeros((n, 3, 3))
-        cov_a[:, 0, 0] = cov_a[:, 1, 1] = self.growth.tilt_rad ** 2 + dtilt
-        cov_a[:, 2, 2] = self.growth.heading_rad ** 2 + dtilt
-        rpy = euler_from_dcm(att) if self._first else euler_from_quat(att)
-        return Track(t, enu, cov, vel_enu_mps=vel_enu, cov_vel_m2ps2=cov_v, att_rpy_rad=rpy,
-                     cov_att_rad2=cov_a, producer=self.name, plugin=DrImu.name,
-                     options=attrs.asdict(o), crs=self.site.crs)
+        if self._var_v0:
+            cov[:, 0, 0] += self._var_v0 * tau * tau
+            cov[:, 1, 1] += self._var_v0 * tau * tau
+        if self._cov0.any():
+            cov += self._cov0
+        if "cov_vel_m2ps2" in out:
+            cv, ca = out["cov_vel_m2ps2"][rows], out["cov_att_rad2"][rows]
+            cv[:, 0, 0] = cv[:, 1, 1] = g.velocity_m2ps2(tau, tilt) + self._var_v0
+            cv[:, 2, 2] = g.vrw_mps_per_sqrt_s ** 2 * tau
+            dtilt = g.tilt_m2(t - self._t[0])
+            ca[:, 0, 0] = ca[:, 1, 1] = g.tilt_rad ** 2 + dtilt
+            ca[:, 2, 2] = g.heading_rad ** 2 + dtilt
 
-
-def _empty_track(p: DrImuPropagator) -> Track:
-    z3, z33 = np.empty((0, 3)), np.empty((0, 3, 3))
-    return Track(np.empty(0), z3, z33, vel_enu_mps=z3, cov_vel_m2ps2=z33, att_rpy_rad=z3,
-                 cov_att_rad2=z33, producer=p.name, plugin=DrImu.name,
-                 options=attrs.asdict(p.options), crs=p.site.crs)
+    def _track(self, out: dict[str, np.ndarray]) -> Track:
+        every = self.options.output_every
+        if every > 1:
+            out = {k: np.ascontiguousarray(v[::every]) for k, v in out.items()}
+        return Track(**out, producer=self.name, plugin=DrImu.name,
+                     options=attrs.asdict(self.options), crs=self.site.crs)
