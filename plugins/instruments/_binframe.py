@@ -146,6 +146,10 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
     """
     n = len(arr)
     lmax = max(lengths.values())
+    horizon = n if final else max(n - 2 * lmax + 1, 0)
+    if horizon == 0:  # nothing can be decided yet: wait for more bytes
+        empty = np.zeros(0, dtype=np.int64)
+        return Framing(empty, empty, 0, 0, 0, 0, ends_in_skip=False)
     if len(lengths) == 1:
         ((header, length),) = lengths.items()
         pos = np.flatnonzero(arr[:max(n - length + 1, 0)] == header)
@@ -176,7 +180,6 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
         o = np.argsort(starts, kind="stable")
         starts, lens = starts[o], lens[o]
 
-    horizon = n if final else max(n - 2 * lmax + 1, 0)
     commit = starts < horizon
     starts, lens = starts[commit], lens[commit]
     last_end = int(starts[-1] + lens[-1]) if len(starts) else 0

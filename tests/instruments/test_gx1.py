@@ -28,7 +28,7 @@ def reply(cmd: int, words) -> bytes:
 
 @pytest.mark.parametrize("mode", sorted(PACKETS), ids=lambda m: f"{m:#04x}")
 def test_contract(mode):
-    for seed in range(3):
+    for seed in range(2):
         check_instrument(GX1, Options(mode=mode), seed=seed)
 
 

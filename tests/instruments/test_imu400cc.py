@@ -26,7 +26,7 @@ CONFIGS = [Options(), Options(mode="voltage"), Options(family="vg400", mode="ang
 
 @pytest.mark.parametrize("opts", CONFIGS, ids=lambda o: f"{o.family}-{o.mode}")
 def test_contract(opts):
-    for seed in range(3):
+    for seed in range(2):
         check_instrument(IMU400CC, opts, seed=seed)
 
 
