@@ -84,10 +84,12 @@ class Frames:
     consumed: int
     bad_checksums: int
     rejected: int
+    n_commas: np.ndarray  # commas between addr_end and text_end, i.e. the number of fields
 
     def select(self, *types: bytes) -> np.ndarray:
         """Indices of the frames whose type is one of ``types``."""
-        return np.flatnonzero(np.isin(self.key, np.array(types, dtype="S8")))
+        want = np.array(types, dtype="S8").view(np.uint64)
+        return np.flatnonzero(np.isin(self.key.view(np.uint64), want))
 
     def byte_end(self, idx: np.ndarray) -> np.ndarray:
         return self.end[idx].astype(np.int64) + self.offset
@@ -100,9 +102,7 @@ class Frames:
         a = self.addr_end[idx]
         b = self.text_end[idx]
         # fields = commas in [addr_end, text_end); group by count so each group reshapes
-        commas = np.frombuffer(self.buf, dtype=np.uint8) == _COMMA
-        ccount = np.concatenate([[0], np.cumsum(commas, dtype=np.int64)])
-        k = ccount[b] - ccount[a]
+        k = self.n_commas[idx]
         for kk in np.unique(k):
             rows = np.flatnonzero(k == kk)
             if kk == 0:
@@ -149,7 +149,7 @@ def frame(buf: bytes, offset: int, final: bool, *, max_length: int = 82,
     starts, end = starts[keep], end[keep]
     if not len(starts):
         return Frames(buf, offset, *(np.zeros(0, np.int64),) * 4, np.zeros(0, "S8"),
-                      consumed, 0, 0)
+                      consumed, 0, 0, np.zeros(0, np.int64))
 
     # text end: strip the LF and one CR
     lf_term = a[end - 1] == _LF
@@ -167,9 +167,9 @@ def frame(buf: bytes, offset: int, final: bool, *, max_length: int = 82,
     sum_ok = has_star & (hi >= 0) & (lo >= 0) & ((hi * 16 + lo) == xor)
 
     # printable ASCII only between '$' and the text end
-    bad = (a < 32) | (a > 126)
-    bad_prefix = np.concatenate([[0], np.cumsum(bad, dtype=np.int64)])
-    printable = bad_prefix[te] - bad_prefix[starts] == 0
+    bad = np.flatnonzero((a < 32) | (a > 126))
+    bad = bad[(a[bad] != _CR) & (a[bad] != _LF)]  # terminators lie outside [start, te)
+    printable = np.searchsorted(bad, te) == np.searchsorted(bad, starts)
     fits = (te - starts + 2 <= max_length) if max_length > 0 else True  # + CR LF
     ok = terminated & printable & fits & (a[starts] == _DOLLAR) & (star - starts >= 2)
     ok &= sum_ok | (~has_star & (not require_checksum))
@@ -182,8 +182,9 @@ def frame(buf: bytes, offset: int, final: bool, *, max_length: int = 82,
     ci = np.searchsorted(commas, s)
     fc = commas[np.minimum(ci, len(commas) - 1)] if len(commas) else t
     addr_end = np.where(ci < len(commas), np.minimum(fc, t), t)
+    n_commas = np.searchsorted(commas, t) - np.searchsorted(commas, addr_end)
     return Frames(buf, offset, s, addr_end, t, e, _keys(a, s, addr_end), consumed,
-                  bad_checksums, int(len(starts) - len(good)))
+                  bad_checksums, int(len(starts) - len(good)), n_commas)
 
 
 def _keys(a: np.ndarray, s: np.ndarray, addr_end: np.ndarray) -> np.ndarray:
@@ -208,21 +209,32 @@ def talker(fr: Frames, idx: np.ndarray) -> np.ndarray:
 
 # --- field conversion --------------------------------------------------------------------
 
+_NUMERIC = np.zeros(256, bool)
+_NUMERIC[list(b"0123456789+-.eE")] = True
+_NUMERIC[0] = True  # the padding of short items in an S array
+
+
 def to_float(col: np.ndarray) -> np.ndarray:
     """Numeric fields -> float64; empty or malformed fields -> NaN (never raises)."""
     col = np.asarray(col)
-    empty = col == b""
-    filled = np.where(empty, b"nan", col)
+    if col.dtype.kind != "S":
+        col = col.astype("S")
+    n = len(col)
+    out = np.full(n, np.nan)
+    if not n or col.dtype.itemsize == 0:
+        return out
+    chars = np.ascontiguousarray(col).view(np.uint8).reshape(n, col.dtype.itemsize)
+    ok = np.flatnonzero(_NUMERIC[chars].all(axis=1) & (chars[:, 0] != 0))
     try:
-        out = filled.astype(np.float64)
-    except ValueError:
-        out = np.array([_float_or_nan(v) for v in filled], dtype=np.float64)
+        out[ok] = col[ok].astype(np.float64)
+    except ValueError:  # only digits and signs, yet not a number: "1.2.3", "-", "e5"
+        out[ok] = [_float_or_nan(v) for v in col[ok]]
     return out
 
 
 def _float_or_nan(v: bytes) -> float:
     try:
-        return float(v) if b"_" not in v else float("nan")
+        return float(v)
     except ValueError:
         return float("nan")
 
@@ -284,6 +296,23 @@ def fmt(v: float, decimals: int) -> str:
     return f"{v:.{decimals}f}" if np.isfinite(v) else ""
 
 
+def civil_ordinals(year: np.ndarray, month: np.ndarray, day: np.ndarray) -> np.ndarray:
+    """Proleptic Gregorian day numbers (``date.toordinal``) of many dates; NaN where the date
+    does not exist. Vectorised days-from-civil (H. Hinnant, "chrono-Compatible Low-Level Date
+    Algorithms", 2013)."""
+    y, m, d = (np.asarray(v, np.int64) for v in (year, month, day))
+    leap = (y % 4 == 0) & ((y % 100 != 0) | (y % 400 == 0))
+    mdays = np.array([0, 31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31])[np.clip(m, 0, 12)]
+    ok = (m >= 1) & (m <= 12) & (d >= 1) & (d <= mdays + (leap & (m == 2))) & (y >= 1)
+    yy = y - (m <= 2)
+    era = yy // 400
+    yoe = yy - era * 400
+    doy = (153 * (m + np.where(m > 2, -3, 9)) + 2) // 5 + d - 1
+    doe = yoe * 365 + yoe // 4 - yoe // 100 + doy
+    days_1970 = era * 146097 + doe - 719468
+    return np.where(ok, days_1970 + 719163, np.nan)  # 1970-01-01 is ordinal 719163
+
+
 def date_ordinals(col: np.ndarray, order: str) -> np.ndarray:
     """6-digit dates (``ddmmyy`` or ``mmddyy``) -> proleptic Gregorian day numbers (float,
     NaN when empty or impossible). Two-digit years are 1980-2079 (GPS epoch)."""
@@ -291,14 +320,7 @@ def date_ordinals(col: np.ndarray, order: str) -> np.ndarray:
     first, second, yy = v // 10000, (v // 100) % 100, v % 100
     day, month = (first, second) if order == "ddmmyy" else (second, first)
     year = np.where(yy < 80, 2000 + yy, 1900 + yy)
-    ok = (v >= 0) & (month >= 1) & (month <= 12) & (day >= 1) & (day <= 31)
-    out = np.full(len(v), np.nan)
-    for i in np.flatnonzero(ok):  # few per second of data; date() checks month lengths
-        try:
-            out[i] = date(int(year[i]), int(month[i]), int(day[i])).toordinal()
-        except ValueError:
-            pass
-    return out
+    return np.where(v >= 0, civil_ordinals(year, month, day), np.nan)
 
 
 def ordinal_to_ddmmyy(ordinal: int, order: str = "ddmmyy") -> str:
@@ -383,8 +405,8 @@ class NmeaDecoder(Decoder):
         unused = np.ones(len(fr.start), bool)
         unused[used] = False
         if unused.any():
-            types, counts = np.unique(fr.key[unused], return_counts=True)
-            for t, k in zip(types, counts, strict=True):
+            types, counts = np.unique(fr.key[unused].view(np.uint64), return_counts=True)
+            for t, k in zip(types.view("S8"), counts, strict=True):
                 name = t.decode("ascii", "replace") or "?"
                 self.ignored[name] = self.ignored.get(name, 0) + int(k)
         return out, fr.consumed

@@ -175,16 +175,20 @@ class GnssParser:
                 lat[mask] = _nmea.ddmm_to_rad(f[mask, c], f[mask, c + 1], b"S")
                 lon[mask] = _nmea.ddmm_to_rad(f[mask, c + 2], f[mask, c + 3], b"W")
         nan = np.full(m, np.nan)
-        alt = np.where(gga, _nmea.to_float(f[:, 8]), nan)
-        sep = np.where(gga, _nmea.to_float(f[:, 10]), nan)
+        alt, sep, hdop, speed, course = nan.copy(), nan.copy(), nan.copy(), nan.copy(), nan
+        quality = np.zeros(m, np.int16)
+        n_sats = np.full(m, -1, np.int16)
+        if gga.any():
+            g = f[gga]
+            alt[gga], sep[gga], hdop[gga] = (_nmea.to_float(g[:, k]) for k in (8, 10, 7))
+            quality[gga], n_sats[gga] = _nmea.to_int(g[:, 5], 0), _nmea.to_int(g[:, 6])
+        if rmc.any():
+            speed[rmc] = _nmea.to_float(f[rmc, 6]) * KNOT_MPS
+            course = np.where(rmc, 0.0, nan)
+            course[rmc] = np.deg2rad(_nmea.to_float(f[rmc, 7]))
+            quality[rmc] = f[rmc, 1] == b"A"
+        quality[gll] = f[gll, 5] == b"A"
         h = np.where(np.isfinite(sep), alt + sep, alt)
-        quality = np.where(gga, _nmea.to_int(f[:, 5], 0, "int16"), 0)
-        quality = np.where(rmc, f[:, 1] == b"A", quality)
-        quality = np.where(gll, f[:, 5] == b"A", quality)
-        n_sats = np.where(gga, _nmea.to_int(f[:, 6]), -1).astype(np.int16)
-        hdop = np.where(gga, _nmea.to_float(f[:, 7]), nan)
-        speed = np.where(rmc, _nmea.to_float(f[:, 6]) * KNOT_MPS, nan)
-        course = np.where(rmc, np.deg2rad(_nmea.to_float(f[:, 7])), nan)
         fix = np.isfinite(lat) & np.isfinite(lon)
         keep = np.flatnonzero(self._keep(sel & np.isfinite(t_utc) & (quality >= 0), fix))
         code = np.where(rmc, RMC, np.where(gll, GLL, GGA)).astype(np.uint8)
@@ -201,13 +205,7 @@ def _zda_ordinals(f: np.ndarray) -> np.ndarray:
     """ZDA ``hhmmss.ss,dd,mm,yyyy`` -> day numbers (NaN when impossible)."""
     d, mo, y = (_nmea.to_int(f[:, k], -1, "int32") for k in (1, 2, 3))
     y = np.where((y >= 0) & (y < 100), np.where(y < 80, 2000 + y, 1900 + y), y)  # 2-digit
-    out = np.full(len(d), np.nan)
-    for i in np.flatnonzero((d > 0) & (mo > 0) & (y > 0)):
-        try:
-            out[i] = date(int(y[i]), int(mo[i]), int(d[i])).toordinal()
-        except ValueError:
-            pass
-    return out
+    return _nmea.civil_ordinals(y, mo, d)
 
 
 class _Decoder(_nmea.NmeaDecoder):
