@@ -419,6 +419,8 @@ class Options:
         "standstill when it lies in this stream, else the first record")
     gravity_mps2: float | None = option(
         None, unit="m/s^2", doc="Gravity; default normal gravity (GRS80) at the site")
+    lever_arm: bool = option(
+        True, doc="Compensate the mounting's lever arm (the track is then of the body origin)")
     arw_deg_per_sqrt_h: float = option(
         2.25, unit="deg/hour**0.5", doc="Gyro angle random walk when no imu_growth is given "
         "(IMU400CC spec, spec 2.1)")
@@ -499,6 +501,20 @@ class DrImuPropagator:
         c_bs = imu.mounting.body_from_sensor()
         self._gyro = (gyro_s - bg) @ c_bs.T  # spec 4 step 1, then sensor -> body
         self._fb = (acc_s - ba) @ c_bs.T
+        lever = np.asarray(imu.mounting.lever_arm_m, float)
+        if o.lever_arm and np.any(lever):
+            # the body origin's specific force: f_o = f_s - w' x l - w x (w x l) (rigid body,
+            # Titterton & Weston eq. 10.10); w' by central differences, whose noise does
+            # not accumulate (its integral telescopes to (w(t) - w(0)) x l)
+            w = self._gyro
+            wd = np.gradient(w, self._t, axis=0)
+            self._fb = self._fb - _cross(wd, lever) - _cross(w, _cross(w, lever))
+        if cal is not None and cal.attrs.get("levelling") == "accelerometers" and \
+                ctx.one("levelling") is not None:
+            log.warning("%s: the levelling stream sets the initial attitude, but the imu_static "
+                        "calibration took its levelling from the accelerometers, so its "
+                        "horizontal accelerometer biases are absorbed in that levelling; give "
+                        "the calibration the levelling stream too", self.name)
         rpy0, sig_tilt = self._initial_attitude(ctx, cal)
         self.growth = self._growth(ctx, sig_tilt)
         self._first = o.attitude_update == "first_order"
@@ -558,6 +574,13 @@ class DrImuPropagator:
                       vrw_mps_per_sqrt_s=worst("vrw_mps_per_sqrt_s"),
                       gyro_bias_radps=worst("bias_instability_radps"),
                       accel_bias_mps2=worst("accel_bias_instability_mps2"))
+        static = find_calibration(ctx, "sigma_gyro_bias_radps",
+                                  (o.calibration,) if o.calibration else ())
+        if static is not None:  # the residual bias is at least the calibration's own error
+            kw["gyro_bias_radps"] = max(kw["gyro_bias_radps"], float(
+                np.max(np.asarray(static["sigma_gyro_bias_radps"])[horiz])))
+            kw["accel_bias_mps2"] = max(kw["accel_bias_mps2"], float(
+                np.max(np.asarray(static["sigma_accel_bias_mps2"])[horiz])))
         if o.growth_model == "interval":
             if cal is None or "poly_e_m2" not in cal.values:
                 raise ValueError("dr_imu: growth_model = 'interval' needs an imu_growth "

@@ -221,3 +221,20 @@ def test_missing_latitude_is_explained():
     imu = imu_input(t, np.zeros((len(t), 3)), np.tile([0, 0, -G], (len(t), 1)))
     with pytest.raises(ValueError, match="latitude_deg"):
         run(imu, site=Site())
+
+
+def test_lever_arm_is_compensated():
+    # the sensor 0.3 m ahead of, 0.1 m right of and 0.2 m above the turning wheel (body origin)
+    t, gyro, accel, en, _ = circle(60.0)
+    lever = np.array([0.3, 0.1, -0.2])
+    wd = np.gradient(gyro, t, axis=0)  # the circle's yaw acceleration, as the plugin sees it
+    wd[:, 2] = 1.0 / 5.0 / 5.0 * np.exp(-t / 5.0)  # exact: a / R
+    f_s = accel + np.cross(wd, lever) + np.cross(gyro, np.cross(gyro, lever))
+    imu = imu_input(t, gyro, f_s, Mounting(lever_arm_m=tuple(lever)))
+    start = np.array([550000.0, 6320000.0])
+    good = run(imu).enu_m[:, :2] - start
+    # uncompensated, DR follows the sensor instead: off by C(t) l - C(0) l, up to 2 |l_h|
+    bad = run(imu, lever_arm=False).enu_m[:, :2] - start
+    # the central-difference yaw acceleration errs by (dt^2/6) w''' ~ 1e-7 rad/s^2: negligible
+    assert np.abs(good - en).max() < 1e-3
+    assert np.abs(bad - en).max() > 0.5
