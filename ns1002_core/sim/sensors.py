@@ -138,12 +138,12 @@ class IMU400CCErrors:
                                   "(assumed from the ~0.001 m/s^2 spread of table 8.2)")
     instability_tau_s: float = option(300.0, unit="s", doc="Gauss-Markov correlation time")
     gyro_temp_coeff_dps_per_C: float = option(
-        0.0005, unit="deg/s/degC", doc="Per-axis gyro bias temperature coefficient, N(0, s) "
+        0.0005, unit="deg/s/K", doc="Per-axis gyro bias temperature coefficient, N(0, s) "
                                        "(assumed: table 8.2 spread over 14-27 degC)")
     accel_temp_coeff_mps2_per_C: float = option(
-        8e-5, unit="m/s^2/degC", doc="Per-axis accelerometer bias temperature coefficient")
+        8e-5, unit="m/s^2/K", doc="Per-axis accelerometer bias temperature coefficient")
     temp_start_C: float = option(20.0, unit="degC", doc="Sensor temperature at power-up")
-    temp_rise_C: float = option(4.0, unit="degC", doc="Self-heating rise (first-order)")
+    temp_rise_C: float = option(4.0, unit="K", doc="Self-heating rise (first-order)")
     temp_tau_s: float = option(900.0, unit="s", doc="Self-heating time constant")
     gyro_scale_sigma: float = option(0.003, doc="Gyro scale-factor error per axis (assumed)")
     accel_scale_sigma: float = option(0.003, doc="Accelerometer scale-factor error (assumed)")
