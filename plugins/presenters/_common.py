@@ -91,6 +91,18 @@ def read_truth(session_path: Path | None) -> Track | None:
                  producer=TRUTH, plugin=TRUTH, crs=str(crs))
 
 
+def motion_start_s(session_path: Path | None) -> float | None:
+    """When the simulated vehicle starts moving (``/truth`` attribute ``t_motion_start_s``),
+    so times can count from the start of the route rather than the calibration minute."""
+    if session_path is None or not Path(session_path).exists():
+        return None
+    import h5py  # heavy: only when a presenter runs
+
+    with h5py.File(session_path, "r") as f:
+        value = f["truth"].attrs.get("t_motion_start_s") if "truth" in f else None
+    return None if value is None else float(value)
+
+
 def reference(ctx: Context, tracks: Mapping[str, Track]) -> tuple[str, Track] | None:
     """The route errors are measured against: ``/truth`` when the session has it, else the
     RTK fixes (a ``gps_reference`` track, as the original did), else None."""

@@ -225,9 +225,15 @@ def sigma_figure(tracks: Mapping[str, Track], max_points: int = 5000):
             ax.plot(track.t_s[k], sigma[k, axis], color=colors[name], lw=1.2,
                     label=_label(name, track))
         any_line = True
+    positive = [t.sigma_enu_m[1:, :2] for t in tracks.values()]
+    positive = np.concatenate([p[p > 0] for p in positive]) if positive else np.zeros(0)
     for ax, comp in ((ax_e, "east"), (ax_n, "north")):
         if any_line:
             ax.set_yscale("log")
+            if positive.size:
+                # a track starts from an exactly known point (sigma 0): the floor is the
+                # smallest sigma reported after that, not decades of empty axis
+                ax.set_ylim(bottom=0.5 * float(positive.min()))
         ax.grid(True, which="both", alpha=0.3)
         ax.set_ylabel(f"σ {comp} [m]")
     ax_n.set_xlabel("session time [s]")
@@ -277,8 +283,10 @@ def _curves(cal: CalibrationResult, axis_pattern: str, value_pattern: str
 
 
 def bias_length_figure(cal_name: str, cal: CalibrationResult):
-    """Bias estimate against the length of the static recording used (None if no data)."""
-    found = _curves(cal, r"(length|duration|window)", r"bias")
+    """Bias estimate against the length of the static recording used, as the difference
+    from the value used (the whole recording), so all axes share one scale and the
+    convergence shows; None without the curve."""
+    found = _curves(cal, r"length", r"bias_vs_length")
     if found is None:
         return None
     length_s, _, ys = found
@@ -286,28 +294,46 @@ def bias_length_figure(cal_name: str, cal: CalibrationResult):
     panels = [k for k in ("gyro", "accel") if k in kinds.values()] or [""]
     fig = _figure(8.5, 3.4 * len(panels) + 0.6)
     axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
-    finals = {"gyro": cal.values.get("gyro_bias_radps"), "accel": cal.values.get("accel_bias_mps2")}
+    finals = {"gyro": ("gyro_bias_radps", "sigma_gyro_bias_radps"),
+              "accel": ("accel_bias_mps2", "sigma_accel_bias_mps2")}
     for ax, kind in zip(axes, panels, strict=True):
         scale, unit = _display(kind, ys, kinds, gyro=(RAD2DEG, "deg/s"))
+        final_key, sigma_key = finals.get(kind, ("", ""))
+        # the y range covers the estimates from 1/100 of the recording on: the first
+        # fractions of a second scatter by orders of magnitude more
+        shown = length_s >= length_s[-1] / 100
+        top = 0.0
         for key, (y, _u) in ys.items():
             if kinds[key] != kind:
                 continue
             y = np.atleast_2d(y.T).T  # (m, k)
-            style, what = ("--", " σ of the estimate") if "sigma" in key else ("-", "")
+            final = (np.ravel(cal[final_key]) if final_key in cal.values
+                     and np.size(cal[final_key]) == y.shape[1] else y[-1])
+            top = max(top, float(np.max(np.abs(y[shown] - final))) * scale)
             for j in range(y.shape[1]):
                 axis = AXES[j] if y.shape[1] == 3 else str(j)
-                ax.plot(length_s, y[:, j] * scale, style, marker=".",
-                        color=AXIS_COLORS[j % 3], label=f"{axis} axis{what}")
-        final = finals.get(kind)
-        if final is not None and np.size(final[0]) == 3:
-            for j, b in enumerate(np.ravel(final[0])):
-                ax.axhline(b * scale, color=AXIS_COLORS[j], ls=":", lw=1)
-        ax.set_ylabel(f"{kind or 'bias'} bias [{unit}]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, ncol=2)
+                ax.plot(length_s, (y[:, j] - final[j]) * scale, "-", marker=".",
+                        color=AXIS_COLORS[j % 3],
+                        label=f"{axis} axis (value used {final[j] * scale:+.4g} {unit})")
+        if sigma_key in cal.values:
+            # white noise: the mean of the first L of T seconds minus the mean of all T has
+            # variance sigma_T^2 (T / L - 1), sigma_T the standard deviation of the whole mean
+            # (the two means share the first L seconds)
+            sig_t = float(np.sqrt(np.mean(np.square(cal[sigma_key]))))
+            band = sig_t * np.sqrt(np.maximum(length_s[-1] / length_s - 1, 0.0)) * scale
+            ax.fill_between(length_s, -band, band, color="gray", alpha=0.25, lw=0,
+                            label="±1σ expected from white noise")
+            top = max(top, float(np.max(band[shown])))
+        if top > 0:
+            ax.set_ylim(-1.2 * top, 1.2 * top)
+        ax.axhline(0.0, color="black", lw=0.8)
+        ax.set_ylabel(f"{kind or 'bias'} bias − value used [{unit}]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    if length_s[-1] / max(length_s[0], 1e-9) > 30:
+        axes[-1].set_xscale("log")
     axes[-1].set_xlabel("length of the static recording used [s]")
-    axes[0].set_title(f"{cal_name}: bias estimate vs recording length "
-                      f"(dotted: the value used)")
+    axes[0].set_title(f"{cal_name}: bias estimate vs recording length")
     return fig
 
 
@@ -359,7 +385,9 @@ def _poly_variance(coeffs: np.ndarray, t_s: np.ndarray) -> np.ndarray:
 
 
 def growth_figure(cal_name: str, cal: CalibrationResult):
-    """The interval method's error growth sigma(t) for E and N (None without poly_*)."""
+    """The interval method's error growth sigma(t) for E and N (None without poly_*): the
+    fitted polynomial and, when stored, the measured spread per interval length with its
+    own standard deviation sigma / sqrt(2 (m - 1)) (spec 7.2)."""
     if "poly_e_m2" not in cal.values or "poly_n_m2" not in cal.values:
         return None
     until = float(np.ravel(cal.values.get("valid_until_s", (270.0, "s"))[0])[0])
@@ -367,15 +395,17 @@ def growth_figure(cal_name: str, cal: CalibrationResult):
     t_s = np.linspace(min(1.0, until), until, 400)
     fig = _figure(8.5, 5.0)
     ax = fig.add_subplot()
-    for comp, key, c in (("E", "poly_e_m2", "tab:blue"), ("N", "poly_n_m2", "tab:orange")):
-        var = _poly_variance(np.ravel(cal[key]), t_s)
-        ax.plot(t_s, np.sqrt(np.maximum(var, 0.0)), color=c, label=f"σ{comp}(t) polynomial fit")
-    found = _curves(cal, r"interval", r"sigma_[en]")
-    if found is not None:
-        x, _, ys = found
-        for key, (y, _u) in ys.items():
-            c = "tab:blue" if "_e" in key else "tab:orange"
-            ax.plot(x, np.ravel(y), "o", color=c, ms=4, mfc="none", label=f"measured {key}")
+    for comp, c in (("e", "tab:blue"), ("n", "tab:orange")):
+        var = _poly_variance(np.ravel(cal[f"poly_{comp}_m2"]), t_s)
+        ax.plot(t_s, np.sqrt(np.maximum(var, 0.0)), color=c,
+                label=f"σ{comp.upper()}(t): polynomial fit of the variance")
+        if "interval_s" in cal.values and f"var_{comp}_m2" in cal.values:
+            sigma = np.sqrt(np.ravel(cal[f"var_{comp}_m2"]))
+            err = cal.values.get(f"sigma_sigma_{comp}_m")
+            ax.errorbar(np.ravel(cal["interval_s"]), sigma,
+                        yerr=None if err is None else np.ravel(err[0]), fmt="o", ms=4,
+                        mfc="none", color=c, capsize=2,
+                        label=f"σ{comp.upper()} measured over intervals (± its σ)")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
     ax.set_xlabel("time since the dead-reckoning start [s]")
@@ -387,43 +417,99 @@ def growth_figure(cal_name: str, cal: CalibrationResult):
 
 def fourier_deviation(coeffs_rad: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
     """A + B sin h + C cos h + D sin 2h + E cos 2h (+ higher orders in pairs), spec 7.3."""
-    coeffs_rad = np.ravel(coeffs_rad)
-    dev = np.full_like(heading_rad, coeffs_rad[0], dtype=float)
-    for k in range(1, (len(coeffs_rad) - 1) // 2 + 1):
-        dev += (coeffs_rad[2 * k - 1] * np.sin(k * heading_rad)
-                + coeffs_rad[2 * k] * np.cos(k * heading_rad))
-    return dev
+    return _fourier_design(heading_rad, np.size(coeffs_rad)) @ np.ravel(coeffs_rad)
 
 
-def compass_figure(cal_name: str, cal: CalibrationResult):
-    """Compass deviation: observed pairs and the fitted series (None without coeffs_rad)."""
+def _fourier_design(heading_rad: np.ndarray, n_coeffs: int) -> np.ndarray:
+    """Rows [1, sin h, cos h, sin 2h, cos 2h, ...] (n, n_coeffs) of the series of spec 7.3."""
+    cols = [np.ones_like(heading_rad, dtype=float)]
+    for k in range(1, (n_coeffs - 1) // 2 + 1):
+        cols += [np.sin(k * heading_rad), np.cos(k * heading_rad)]
+    return np.column_stack(cols)
+
+
+def compass_figure(cal_name: str, cal: CalibrationResult, max_points: int = 5000):
+    """Compass deviation: observed pairs and the fitted series with its 1-sigma band, and
+    the noise per direction (spec table 6.1) when stored (None without coeffs_rad)."""
     if "coeffs_rad" not in cal.values:
         return None
+    coeffs = np.ravel(cal["coeffs_rad"])
     h = np.linspace(0.0, 2 * np.pi, 721)
-    fig = _figure(8.5, 5.0)
-    ax = fig.add_subplot()
-    ax.plot(np.degrees(h), np.degrees(fourier_deviation(cal["coeffs_rad"], h)), "k-",
-            label=f"fitted Fourier series, order {(np.size(cal['coeffs_rad']) - 1) // 2}")
-    found = _curves(cal, r"heading", r"deviation|residual")
+    sectors = "sector_centre_rad" in cal.values and np.size(cal["sector_centre_rad"]) > 0
+    fig = _figure(8.5, 7.5 if sectors else 5.0)
+    ax, ax_s = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1]) if sectors else \
+        (fig.add_subplot(), None)
+    design = _fourier_design(h, coeffs.size)
+    dev = design @ coeffs
+    ax.plot(np.degrees(h), np.degrees(dev), "k-",
+            label=f"fitted Fourier series, order {(coeffs.size - 1) // 2}")
+    if "cov_coeffs_rad2" in cal.values:
+        # var(dev(h)) = j(h)^T C j(h), j the design row (linear error propagation)
+        cov = np.asarray(cal["cov_coeffs_rad2"], float)
+        sd = np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", design, cov, design), 0.0))
+        ax.fill_between(np.degrees(h), np.degrees(dev - sd), np.degrees(dev + sd),
+                        color="gray", alpha=0.3, lw=0, label="±1σ of the fitted series")
+    found = _curves(cal, r"heading", r"deviation")
     if found is not None:
         x, _, ys = found
-        for key, (y, _u) in ys.items():
-            ax.plot(np.degrees(np.mod(x, 2 * np.pi)), np.degrees(np.ravel(y)), "o", ms=4,
-                    mfc="none", label=f"measured ({key})")
-    for key, what in (("sigma_heading_rad", "heading noise σ"),
+        k = _thin(x.size, max_points)
+        for y, _u in ys.values():
+            ax.plot(np.degrees(np.mod(x[k], 2 * np.pi)), np.degrees(np.ravel(y)[k]), "o", ms=3,
+                    mfc="none", alpha=0.7, label=f"measured pairs ({x.size})")
+            lo, hi = np.degrees(np.nanmin(y)), np.degrees(np.nanmax(y))
+            pad = max(1.0, 0.3 * (hi - lo))
+            if np.degrees(dev.min()) < lo - 3 * pad or np.degrees(dev.max()) > hi + 3 * pad:
+                # pairs at a few headings only: the series is free elsewhere; keep the
+                # data readable and say why the curve leaves the plot
+                ax.set_ylim(lo - 3 * pad, hi + 3 * pad)
+                ax.text(0.5, 0.02, "the series is not determined away from the measured "
+                        "headings: it leaves the plot", transform=ax.transAxes,
+                        ha="center", va="bottom", fontsize=8, color="tab:red")
+    for key, what in (("sigma_heading_rad", "heading noise σ used"),
                       ("declination_rad", "declination (added, not drawn)"),
                       ("convergence_rad", "meridian convergence (subtracted, not drawn)")):
         if key in cal.values:
-            s = float(np.max(cal[key]))
-            ax.plot([], [], " ", label=f"{what}: {np.degrees(s):.3f} deg")
+            ax.plot([], [], " ", label=f"{what}: {np.degrees(float(np.max(cal[key]))):.3f} deg")
     ax.set_xlim(0, 360)
     ax.set_xticks(np.arange(0, 361, 45))
     ax.grid(True, alpha=0.3)
-    ax.set_xlabel("compass (magnetic) heading [deg]")
     ax.set_ylabel("deviation to add [deg]")
     ax.set_title(f"{cal_name}: compass deviation, fitted series and measured pairs")
     ax.legend(fontsize=8)
+    if ax_s is not None:
+        ax_s.plot(np.degrees(np.mod(np.ravel(cal["sector_centre_rad"]), 2 * np.pi)),
+                  np.degrees(np.ravel(cal["sigma_by_direction_rad"])), "s", color="tab:purple",
+                  label="σ of the residuals per heading sector")
+        ax_s.set_ylim(bottom=0)
+        ax_s.grid(True, alpha=0.3)
+        ax_s.set_ylabel("heading noise σ [deg]")
+        ax_s.legend(fontsize=8)
+    (ax_s or ax).set_xlabel("compass (magnetic) heading [deg]")
     return fig
+
+
+def _zoom_frame(tracks: Mapping[str, Track], ref: tuple[str, Track] | None, fused: set[str],
+                ellipse: set[str], o) -> tuple[set[str], tuple] | None:
+    """The tracks that stay near the core route (reference and fused tracks) and square
+    limits around them, or None when nothing (track or ellipse) reaches more than
+    ``o.zoom_factor`` times the core's extent, so the full route figure is readable."""
+    core = ([ref[1]] if ref is not None else []) + [tracks[n] for n in fused]
+    if not core or not tracks:
+        return None
+    base = _bounds(core)
+    size = base[1] - base[0]
+    keep = {n for n, t in tracks.items()
+            if n in fused or _bounds([*core, t])[1] - _bounds([*core, t])[0]
+            <= o.zoom_factor * size}
+    largest = 0.0
+    for n in ellipse:
+        t = tracks[n]
+        major, _, _ = ellipse_axes(t.cov_enu_m2[_ellipse_epochs(t.t_s, o.ellipse_interval_s),
+                                                :2, :2])
+        largest = max(largest, float(np.nanmax(major, initial=0.0)) * o.n_sigma)
+    if len(keep) == len(tracks) and 2 * largest <= o.zoom_factor * size:
+        return None
+    return keep, _bounds([*core, *(tracks[n] for n in keep)])
 
 
 CALIBRATION_FIGURES = {"bias_vs_length": bias_length_figure, "allan": allan_figure,
@@ -453,8 +539,9 @@ class Plots(Presenter):
                                     validator=attrs.validators.gt(0))
         deviation_scale: str = option("log", doc="'log' or 'linear' deviation axis",
                                       validator=attrs.validators.in_(["log", "linear"]))
-        zoom_factor: float = option(3.0, doc="Also draw route_zoom when the tracks span more "
-                                    "than this many times the reference's extent",
+        zoom_factor: float = option(1.5, doc="Also draw route_zoom, framed on the reference "
+                                    "and the fused tracks, when another track or an ellipse "
+                                    "reaches more than this many times their extent",
                                     validator=attrs.validators.gt(1))
         dpi: int = option(150, doc="PNG resolution, dots per inch",
                           validator=attrs.validators.ge(50))
@@ -467,22 +554,23 @@ class Plots(Presenter):
         tracks = select_tracks(ctx)
         ref = reference(ctx, tracks)
         figures: dict[str, Any] = {}
+        o = self.options
         if tracks or ref is not None:
-            ellipse = {n for n in tracks if is_fused(n, ctx)} or set(tracks)
-            o = self.options
+            fused = {n for n in tracks if is_fused(n, ctx)}
+            # the reference's own ellipses (RTK: 7 mm) say nothing: they mark the others
+            ellipse = fused or {n for n, t in tracks.items()
+                                if t.plugin != "gps_reference" and (ref is None or t is not ref[1])}
             figures["route"] = route_figure(tracks, ref, ellipse, n_sigma=o.n_sigma,
                                             ellipse_interval_s=o.ellipse_interval_s,
                                             max_points=o.max_points)
-            near = [t for n, t in tracks.items() if n in ellipse and is_fused(n, ctx)]
-            frame = [ref[1], *near] if ref is not None else near
-            if frame and tracks:
-                full, tight = _bounds(list(tracks.values())), _bounds(frame)
-                if (full[1] - full[0]) / (tight[1] - tight[0]) > o.zoom_factor:
-                    figures["route_zoom"] = route_figure(
-                        tracks, ref, ellipse, n_sigma=o.n_sigma,
-                        ellipse_interval_s=o.ellipse_interval_s, limits=tight,
-                        max_points=o.max_points,
-                        title="Route, framed on the reference and the fused tracks")
+            zoom = _zoom_frame(tracks, ref, fused, ellipse, o)
+            if zoom is not None:
+                keep, limits = zoom
+                figures["route_zoom"] = route_figure(
+                    tracks, ref, ellipse & keep, n_sigma=o.n_sigma,
+                    ellipse_interval_s=o.ellipse_interval_s, limits=limits,
+                    max_points=o.max_points,
+                    title="Route, framed on the reference and the fused tracks")
             if ref is not None and any(t is not ref[1] for t in tracks.values()):
                 figures["deviation"] = deviation_figure(tracks, ref, threshold_m=o.threshold_m,
                                                         scale=o.deviation_scale,

@@ -19,13 +19,16 @@ import attrs
 import numpy as np
 from ns1002_plugins.presenters._common import (
     RESULTS_SLOT,
+    TRUTH,
     horizontal_error_m,
+    motion_start_s,
     out_dir,
     path_length_m,
     reference,
     select_tracks,
 )
 
+from ns1002_core.errors import NS1002Error
 from ns1002_core.interfaces import CalibrationResult, Context, Presenter, Slot
 from ns1002_core.options import option
 from ns1002_core.track import Track
@@ -38,22 +41,24 @@ log = logging.getLogger(__name__)
 D2_3SIGMA = 9.0
 
 
-def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5) -> dict[str, float]:
+def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5,
+                  t_start_s: float | None = None) -> dict[str, float]:
     """Evaluation figures of one track (pure; NaN where a figure does not apply).
 
     Keys: epochs, duration_s, distance_m (the reference's path length over the track's time
     span when there is a reference, else the track's own), end/max/rms_error_m,
-    first_exceed_s (time after the track's start when the horizontal error first exceeds
-    ``threshold_m``; NaN if never), end_error_pct (of distance_m), inside_3sigma (fraction of
-    epochs with a non-degenerate covariance whose error lies inside the 3-sigma ellipse),
-    final_sigma_e_m, final_sigma_n_m.
+    first_exceed_s (seconds after ``t_start_s``, default the track's first epoch, when the
+    horizontal error first exceeds ``threshold_m``; NaN if never), end_error_pct (of
+    distance_m), inside_3sigma (fraction of epochs with a non-degenerate covariance whose
+    error lies inside the 3-sigma ellipse), nees (mean squared Mahalanobis distance of the
+    horizontal error, 2 for a consistent estimate), final_sigma_e_m, final_sigma_n_m.
     """
     n = len(track)
     nan = math.nan
     out = {"epochs": float(n), "duration_s": float(track.t_s[-1] - track.t_s[0]) if n else nan,
            "distance_m": path_length_m(track), "end_error_m": nan, "max_error_m": nan,
            "rms_error_m": nan, "first_exceed_s": nan, "end_error_pct": nan,
-           "inside_3sigma": nan,
+           "inside_3sigma": nan, "nees": nan,
            "final_sigma_e_m": float(track.sigma_enu_m[-1, 0]) if n else nan,
            "final_sigma_n_m": float(track.sigma_enu_m[-1, 1]) if n else nan}
     if ref is None or n == 0:
@@ -66,7 +71,8 @@ def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5) -> 
     over = np.flatnonzero(err_m > threshold_m)
     out.update(distance_m=distance, end_error_m=float(err_m[-1]), max_error_m=float(err_m.max()),
                rms_error_m=float(np.sqrt(np.mean(err_m ** 2))),
-               first_exceed_s=float(t_s[over[0]] - track.t_s[0]) if len(over) else nan,
+               first_exceed_s=float(t_s[over[0]] - (track.t_s[0] if t_start_s is None
+                                                    else t_start_s)) if len(over) else nan,
                end_error_pct=100.0 * float(err_m[-1]) / distance if distance > 0 else nan)
     # consistency: d^2 = e^T P^-1 e with the horizontal 2x2 block, where P is invertible
     inside = (track.t_s >= ref.t_s[0]) & (track.t_s <= ref.t_s[-1])
@@ -79,16 +85,43 @@ def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5) -> 
         de, dn, c, d = de[ok], dn[ok], cov[ok], det[ok]
         d2 = (c[:, 1, 1] * de ** 2 - 2 * c[:, 0, 1] * de * dn + c[:, 0, 0] * dn ** 2) / d
         out["inside_3sigma"] = float(np.mean(d2 <= D2_3SIGMA))
+        out["nees"] = float(np.mean(d2))
     return out
 
 
-def _evaluator() -> Callable[[Track, Track], Mapping[str, Any]] | None:
-    """The colleague's metric function when ``ns1002_core.evaluate`` provides one."""
+def _evaluator(session_path: Path | None, threshold_m: float
+               ) -> Callable[[Track, str], dict[str, float]] | None:
+    """Per-track figures from ``ns1002_core.evaluate`` against the session's ``/truth`` (so
+    this table and ``ns1002 evaluate`` agree), or None when it is not installed or the
+    truth lacks what it needs."""
     try:
-        from ns1002_core import evaluate
+        from ns1002_core.evaluate import Truth, evaluate_track
+        from ns1002_core.session import Session
     except ImportError:
         return None
-    return getattr(evaluate, "track_metrics", None)
+    try:
+        with Session.open(session_path) as s:
+            truth = Truth.from_session(s)
+    except NS1002Error as exc:
+        log.info("summary: own metrics instead of ns1002_core.evaluate (%s)", exc)
+        return None
+
+    def metrics(track: Track, name: str) -> dict[str, float]:
+        try:
+            m = evaluate_track(track, truth, name=name, threshold_m=threshold_m)
+        except NS1002Error:  # no epoch inside the truth's span: nothing to add
+            return {}
+        nan = math.nan
+
+        def f(x):
+            return nan if x is None else float(x)
+        return {"end_error_m": m.end_error_m, "max_error_m": m.max_error_m,
+                "rms_error_m": m.rms_error_m, "distance_m": m.distance_m,
+                "first_exceed_s": f(m.first_exceed_after_start_s),
+                "end_error_pct": f(m.end_error_percent),
+                "inside_3sigma": f(m.inside_3sigma_fraction), "nees": f(m.mean_nees)}
+
+    return metrics
 
 
 def _fmt(value: Any, digits: int) -> str:
@@ -102,7 +135,8 @@ COLUMNS = [("track", "", 0), ("epochs", "epochs", 0), ("duration s", "duration_s
            ("distance m", "distance_m", 2), ("end error m", "end_error_m", 3),
            ("end error %", "end_error_pct", 2), ("max error m", "max_error_m", 3),
            ("RMS error m", "rms_error_m", 3), ("> {thr} m after s", "first_exceed_s", 1),
-           ("in 3σ %", "inside_3sigma", 1), ("final σE m", "final_sigma_e_m", 3),
+           ("in 3σ %", "inside_3sigma", 1), ("NEES", "nees", 2),
+           ("final σE m", "final_sigma_e_m", 3),
            ("final σN m", "final_sigma_n_m", 3)]
 
 
@@ -121,16 +155,24 @@ def markdown_table(rows: Mapping[str, Mapping[str, float]], threshold_m: float =
 
 
 def calibration_lines(calibration: Mapping[str, CalibrationResult]) -> list[str]:
-    """The scalar and small-vector calibration values, one bullet each (curves are plotted)."""
+    """The scalar and per-axis calibration values, one bullet each, angles also in degrees
+    (the curves are drawn by the plots presenter)."""
     lines = []
     for name, cal in calibration.items():
         for key, (value, unit) in cal.values.items():
             a = np.asarray(value)
-            if a.dtype.kind not in "fiu" or a.size > 6:
+            if a.dtype.kind not in "fiu" or a.size > 3 or a.size == 0:
                 continue
-            shown = ", ".join(f"{x:.6g}" for x in a.ravel())
-            lines.append(f"- {name}.{key} = {'(' + shown + ')' if a.ndim else shown} {unit}")
+            text = _vector(a, "{:.6g}") + (f" {unit}" if unit else "")
+            if (unit == "rad" or unit.startswith("rad/")) and a.dtype.kind == "f":
+                text += f" = {_vector(np.degrees(a), '{:.4g}')} {'deg' + unit[3:]}"
+            lines.append(f"- {name}.{key} = {text}")
     return lines
+
+
+def _vector(a: np.ndarray, fmt: str) -> str:
+    shown = ", ".join(fmt.format(x) for x in a.ravel())
+    return f"({shown})" if a.ndim else shown
 
 
 class Summary(Presenter):
@@ -150,14 +192,16 @@ class Summary(Presenter):
     def present(self, ctx: Context) -> list[Path]:
         tracks = select_tracks(ctx)
         ref = reference(ctx, tracks)
-        evaluate = _evaluator()
+        truth = ref is not None and ref[0] == TRUTH
+        t0 = motion_start_s(ctx.session_path) if truth else None
+        evaluate = _evaluator(ctx.session_path, self.options.threshold_m) if truth else None
         rows = {}
         for name, track in tracks.items():
             if ref is not None and track is ref[1]:
                 continue
-            m = track_metrics(track, ref[1] if ref else None, self.options.threshold_m)
-            if evaluate is not None and ref is not None:
-                m.update({k: v for k, v in evaluate(track, ref[1]).items() if k in m})
+            m = track_metrics(track, ref[1] if ref else None, self.options.threshold_m, t0)
+            if evaluate is not None:
+                m.update(evaluate(track, name))
             rows[name] = m
         title = ctx.session_path.stem if ctx.session_path else ctx.name or "session"
         text = [f"# Summary: {title}", ""]
@@ -167,8 +211,11 @@ class Summary(Presenter):
                  "Errors are horizontal distances (m) from the reference interpolated to the "
                  "track's epochs; distance is the reference's path length over the track's "
                  "span (the track's own without a reference); 'in 3σ' is the share of epochs "
-                 "inside the 3-sigma ellipse (expected 98.9 % for a consistent estimate); "
-                 "times are seconds after the track's first epoch."]
+                 "inside the 3-sigma ellipse (expected 98.9 % for a consistent estimate) and "
+                 "NEES the mean squared Mahalanobis distance (expected 2); the time is "
+                 + ("seconds after the vehicle starts moving." if t0 is not None else
+                    "seconds after the track's first epoch.")
+                 + (" Figures from ns1002_core.evaluate." if evaluate is not None else "")]
         cal = calibration_lines(ctx.calibration)
         if cal:
             text += ["", "## Calibration", "", *cal]

@@ -47,6 +47,9 @@ def make_scene(tmp_path) -> Context:
         f.create_group("session").attrs["crs"] = CRS
         f.create_dataset("truth/t_s", data=t_truth).attrs["unit"] = "s"
         f.create_dataset("truth/enu_m", data=truth_enu).attrs["unit"] = "m"
+        step = np.hypot(*np.diff(truth_enu[:, :2], axis=0).T)
+        f.create_dataset("truth/distance_m", data=np.r_[0.0, np.cumsum(step)])
+        f["truth"].attrs["t_motion_start_s"] = 0.0
 
     t10 = np.arange(0.0, 60.0 + 1e-9, 0.1)
     rtk = Track(t10, truth_path(t10) + rng.normal(0, 0.007, (t10.size, 3)),
@@ -88,7 +91,7 @@ def make_calibration(rng) -> dict[str, CalibrationResult]:
     static = CalibrationResult({
         "gyro_bias_radps": (bias, "rad/s"), "accel_bias_mps2": (acc_bias, "m/s^2"),
         "bank_rad": (0.001, "rad"), "elevation_rad": (-0.002, "rad"), "duration_s": (60.0, "s"),
-        "bias_length_s": (length_s, "s"), "gyro_bias_vs_length_radps": (gyro_vs, "rad/s"),
+        "length_s": (length_s, "s"), "gyro_bias_vs_length_radps": (gyro_vs, "rad/s"),
         "accel_bias_vs_length_mps2": (acc_vs, "m/s^2")})
     tau = np.logspace(-2, 3, 30)
     arw, bi = 1e-3, 2e-5
@@ -96,17 +99,21 @@ def make_calibration(rng) -> dict[str, CalibrationResult]:
     gyro_adev = np.sqrt((arw / np.sqrt(tau)) ** 2 + (0.664 * bi) ** 2)[:, None] * [1, 1.2, 0.8]
     acc_adev = np.sqrt((vrw / np.sqrt(tau)) ** 2 + (0.664 * abi) ** 2)[:, None] * [1, 0.9, 1.3]
     t_int = np.array([1.0, 2, 5, 10, 20, 50, 100, 200, 270])
+    m = np.floor(3000 / t_int)  # intervals in a 50-minute recording (spec 7.2)
+    var_e = (1e-6 * t_int ** 4 + 1e-4 * t_int ** 2) * (1 + rng.normal(0, np.sqrt(2 / (m - 1))))
+    var_n = (2e-6 * t_int ** 4 + 2e-4 * t_int ** 2) * (1 + rng.normal(0, np.sqrt(2 / (m - 1))))
     growth = CalibrationResult({
         "arw_rad_per_sqrt_s": (arw, "rad/s^0.5"), "vrw_mps_per_sqrt_s": (vrw, "m/s^1.5"),
         "bias_instability_radps": (bi, "rad/s"), "accel_bias_instability_mps2": (abi, "m/s^2"),
-        "allan_tau_s": (tau, "s"), "allan_gyro_adev_radps": (gyro_adev, "rad/s"),
-        "allan_accel_adev_mps2": (acc_adev, "m/s^2"),
+        "allan_tau_s": (tau, "s"), "allan_gyro_radps": (gyro_adev, "rad/s"),
+        "allan_accel_mps2": (acc_adev, "m/s^2"),
         # variance(t) = 1e-6 t^4 + 1e-4 t^2: lowest degree first
         "poly_e_m2": (np.array([0, 0, 1e-4, 0, 1e-6]), "m^2"),
         "poly_n_m2": (np.array([0, 0, 2e-4, 0, 2e-6]), "m^2"), "valid_until_s": (270.0, "s"),
-        "interval_s": (t_int, "s"),
-        "interval_sigma_e_m": (np.sqrt(1e-6 * t_int ** 4 + 1e-4 * t_int ** 2) * 1.1, "m"),
-        "interval_sigma_n_m": (np.sqrt(2e-6 * t_int ** 4 + 2e-4 * t_int ** 2) * 0.9, "m")})
+        "interval_s": (t_int, "s"), "n_intervals": (m, ""),
+        "var_e_m2": (var_e, "m^2"), "var_n_m2": (var_n, "m^2"),
+        "sigma_sigma_e_m": (np.sqrt(var_e / (2 * (m - 1))), "m"),
+        "sigma_sigma_n_m": (np.sqrt(var_n / (2 * (m - 1))), "m")})
     coeffs = np.radians([0.5, 3.0, -1.0, 0.4, 0.2])
     h = np.radians(np.arange(0, 360, 10.0))
     from ns1002_plugins.presenters.plots import fourier_deviation
@@ -115,5 +122,8 @@ def make_calibration(rng) -> dict[str, CalibrationResult]:
     compass = CalibrationResult({
         "coeffs_rad": (coeffs, "rad"), "declination_rad": (np.radians(1.446), "rad"),
         "convergence_rad": (np.radians(0.4), "rad"), "sigma_heading_rad": (np.radians(1.6), "rad"),
-        "pairs_heading_rad": (h, "rad"), "pairs_deviation_rad": (dev, "rad")})
+        "pair_heading_rad": (h, "rad"), "pair_deviation_rad": (dev, "rad"),
+        "cov_coeffs_rad2": (np.diag(np.full(5, np.radians(0.3) ** 2 / 18)), "rad^2"),
+        "sector_centre_rad": (np.radians(np.arange(0, 360, 45.0)), "rad"),
+        "sigma_by_direction_rad": (np.radians([0.8, 1.0, 1.6, 1.6, 0.8, 0.7, 1.1, 0.7]), "rad")})
     return {"imu_static": static, "imu_growth": growth, "compass_deviation": compass}

@@ -12,6 +12,7 @@ import pytest
 from ns1002_plugins.presenters import _common
 from ns1002_plugins.presenters.plots import (
     Plots,
+    _bounds,
     allan_figure,
     bias_length_figure,
     compass_figure,
@@ -48,8 +49,14 @@ def test_present_writes_every_figure_as_png_and_svg(scene):
 def test_route_png_shows_the_tracks_in_their_colours(scene):
     import matplotlib.image as mpimg
 
-    files = Plots(Plots.Options(formats=("png",), dpi=80)).present(scene)
-    img = mpimg.imread(next(f for f in files if f.stem == "route_zoom"))[..., :3]
+    tracks = _common.select_tracks(scene)
+    ref = _common.reference(scene, tracks)
+    fig = route_figure(tracks, ref, {"kalman.filtered"},
+                       limits=_bounds([ref[1], tracks["kalman.filtered"]]))
+    path = scene.out_dir / "route.png"
+    scene.out_dir.mkdir()
+    fig.savefig(path, dpi=80)
+    img = mpimg.imread(path)[..., :3]
     # every track has its own colour of the tab10 cycle: dr_imu is the 2nd (orange), dr_ak
     # the 3rd (green); a line 1.4 pt wide at 80 dpi covers hundreds of pixels
     for colour in ("#ff7f0e", "#2ca02c", "#d62728"):
@@ -112,7 +119,7 @@ def test_calibration_figures_draw_the_stored_curves(scene):
     tau = cal["imu_growth"]["allan_tau_s"]
     # drawn in deg/h: rad/s * 180/pi * 3600
     np.testing.assert_allclose(x_line.get_ydata(),
-                               cal["imu_growth"]["allan_gyro_adev_radps"][:, 0] * 180 / np.pi
+                               cal["imu_growth"]["allan_gyro_radps"][:, 0] * 180 / np.pi
                                * 3600)
     np.testing.assert_allclose(x_line.get_xdata(), tau)
     assert gyro_ax.get_xscale() == "log" and gyro_ax.get_yscale() == "log"
@@ -136,8 +143,11 @@ def test_calibration_figures_draw_the_stored_curves(scene):
 
     fig = bias_length_figure("s", cal["imu_static"])
     assert len(fig.axes) == 2  # gyro and accelerometer panels
+    static = cal["imu_static"]
+    # drawn as the difference from the value used, in deg/s
     np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(),
-                               np.degrees(cal["imu_static"]["gyro_bias_vs_length_radps"][:, 0]))
+                               np.degrees(static["gyro_bias_vs_length_radps"][:, 0]
+                                          - static["gyro_bias_radps"][0]))
 
 
 def test_calibration_figures_skip_results_without_curves():

@@ -81,7 +81,9 @@ def test_present_writes_a_markdown_table(scene):
     end_error = float(dr_ak.split(" | ")[4])
     assert end_error == pytest.approx(2 * math.hypot(20, 30) * math.sin(math.radians(0.5)),
                                       abs=1e-3)
-    assert "## Calibration" in text and "imu_static.duration_s = 60 s" in text
+    assert "## Calibration" in text and "- imu_static.duration_s = 60 s\n" in text
+    assert "- imu_static.bank_rad = 0.001 rad = 0.0573 deg\n" in text  # degrees at the edge
+    assert "allan_tau_s" not in text  # curves are for the plots, not the table
 
 
 def test_reference_falls_back_to_rtk_and_inputs_select(scene, tmp_path):
@@ -90,3 +92,29 @@ def test_reference_falls_back_to_rtk_and_inputs_select(scene, tmp_path):
     text = Summary(Summary.Options(threshold_m=1.0)).present(ctx)[0].read_text()
     assert "Reference: gps_reference" in text and "> 1 m after s" in text
     assert [ln.split(" | ")[0] for ln in text.splitlines() if ln.startswith("| d")] == ["| dr_imu"]
+
+
+def test_own_metrics_agree_with_ns1002_evaluate(scene):
+    evaluate = pytest.importorskip("ns1002_core.evaluate")
+    from ns1002_plugins.presenters._common import read_truth, select_tracks
+
+    from ns1002_core.session import Session
+
+    with Session.open(scene.session_path) as s:
+        truth = evaluate.Truth.from_session(s)
+    ref = read_truth(scene.session_path)
+    for name, track in select_tracks(scene).items():
+        mine = track_metrics(track, ref, 0.5, t_start_s=0.0)
+        theirs = evaluate.evaluate_track(track, truth, name=name)
+        for key, other in (("end_error_m", theirs.end_error_m),
+                           ("max_error_m", theirs.max_error_m),
+                           ("rms_error_m", theirs.rms_error_m),
+                           ("inside_3sigma", theirs.inside_3sigma_fraction),
+                           ("nees", theirs.mean_nees), ("distance_m", theirs.distance_m)):
+            # same formulas on the same numbers: agreement to rounding
+            assert mine[key] == pytest.approx(other, rel=1e-9, abs=1e-9), (name, key)
+        assert mine["first_exceed_s"] == pytest.approx(
+            math.nan if theirs.first_exceed_after_start_s is None
+            else theirs.first_exceed_after_start_s, nan_ok=True)
+    text = Summary().present(scene)[0].read_text(encoding="utf-8")
+    assert "Figures from ns1002_core.evaluate." in text
