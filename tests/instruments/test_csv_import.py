@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import itertools
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -352,3 +354,11 @@ def test_the_documented_examples_build_and_read():
         assert not problems, (name, [str(p.message) for p in problems])
         out = CsvImport(opts).read_file(_file(files[name]))
         assert all(len(r["t_s"]) > 700 for r in out.values()), name
+
+
+def test_module_import_is_cheap():
+    code = ("import sys, ns1002_plugins.instruments.csv_import as m; m.CsvImport(); "
+            "print([m for m in ('scipy', 'h5py', 'matplotlib', 'pint') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -278,3 +280,18 @@ def test_ros2_odometry_and_fix(ros2):
     assert np.degrees(g["lat_rad"][0]) == pytest.approx(56.0)
     assert g["t_s"][0] == pytest.approx(0.05, abs=1e-9)
     assert g["stamp_ns"][0] == 100_050_000_000
+
+
+def test_missing_rosbags_says_how_to_install(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # import fails
+    with pytest.raises(UsageError, match=r"pip install 'ns1002\[rosbag\]'"):
+        RosBag().read_file(tmp_path / "x.bag")
+
+
+def test_module_import_is_cheap():
+    code = ("import sys, ns1002_plugins.instruments.rosbag; "
+            "print([m for m in ('rosbags', 'scipy', 'h5py', 'matplotlib', 'pint') "
+            "if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
