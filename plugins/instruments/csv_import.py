@@ -57,8 +57,8 @@ log = logging.getLogger(__name__)
 
 #: column name suffix -> SI unit (pint spelling) that values are converted to
 SUFFIX_UNITS: dict[str, str] = {
-    "_radps": "rad/s", "_mps2": "m/s**2", "_mps": "m/s", "_rad": "rad", "_m": "m",
-    "_s": "s", "_T": "T", "_C": "degC", "_K": "K", "_Pa": "Pa", "_Hz": "Hz", "_m2": "m**2"}
+    "_radps": "rad/s", "_mps2": "m/s^2", "_mps": "m/s", "_rad": "rad", "_m": "m",
+    "_s": "s", "_T": "T", "_C": "degC", "_K": "K", "_Pa": "Pa", "_Hz": "Hz", "_m2": "m^2"}
 
 #: a line longer than this without a newline is garbage: it is skipped to resync
 MAX_LINE_BYTES = 65536

@@ -209,7 +209,7 @@ def test_two_column_time_keeps_nanoseconds_and_origin():
 
 def test_unit_map():
     assert unit_map("deg/s", "rad/s") == pytest.approx((np.pi / 180, 0.0))
-    assert unit_map("g0", "m/s**2") == pytest.approx((G0, 0.0))
+    assert unit_map("g0", "m/s^2") == pytest.approx((G0, 0.0))
     assert unit_map("degF", "degC") == pytest.approx((5 / 9, -160 / 9))
     assert unit_map("1e-4 T", "T") == pytest.approx((1e-4, 0.0))  # a gauss, scaled
     assert unit_map("s", "s") == (1.0, 0.0)
