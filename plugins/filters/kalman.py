@@ -270,9 +270,16 @@ class KalmanOptions:
                                     doc="Sigma of the start point per axis")
     initial_sigma_mps: float = option(0.5, unit="m/s", validator=attrs.validators.gt(0),
                                       doc="Sigma of the start velocity (start at rest)")
+    obs_sigma_floor_m: float = option(
+        0.001, unit="m", validator=attrs.validators.ge(0),
+        doc="Added to every observation's sigma per axis (in variance): an exact observation "
+        "(zero covariance, e.g. a start point) would make the covariance singular")
     anchors: list[str] = option(
         factory=list, doc="Tracks whose epochs trigger restarts (default: the dr_ak tracks)")
     reset_velocity: bool = option(True, doc="Restart sources with the filtered velocity too")
+    reset_covariance: Literal["source", "filtered"] = option(
+        "source", doc="Covariance a restarted source continues from: its own (the original; "
+        "consistent) or the filter's (its observations then count twice: overconfident)")
     smooth: bool = option(False, doc="Also run the RTS smoother (spec 6) in this filter")
 
 
@@ -314,6 +321,8 @@ class Kalman(Filter):
             chunk = [props[j].advance(hi) if j in props
                      else _slice(t, lo, hi) for j, t in enumerate(tracks)]
             t, z, r, present = stack_observations(chunk, origin)
+            r[:, :, 0, 0] += o.obs_sigma_floor_m**2
+            r[:, :, 1, 1] += o.obs_sigma_floor_m**2
             lo = hi
             if not len(t):
                 continue
@@ -383,8 +392,9 @@ class Kalman(Filter):
                p: np.ndarray, origin: np.ndarray) -> None:
         last = chunk if len(chunk) else track
         enu = np.array([x[0] + origin[0], x[1] + origin[1], last.enu_m[-1, 2]])
-        cov = np.zeros((3, 3))
-        cov[:2, :2], cov[2, 2] = p[:2, :2], last.cov_enu_m2[-1, 2, 2]
+        cov = last.cov_enu_m2[-1].copy()
+        if self.options.reset_covariance == "filtered":
+            cov[:2, :2], cov[:2, 2], cov[2, :2] = p[:2, :2], 0.0, 0.0
         vel = None
         if self.options.reset_velocity:
             vu = last.vel_enu_mps[-1, 2] if last.vel_enu_mps is not None else 0.0

@@ -170,19 +170,24 @@ class DrAkPropagator:
         if heading is None or distance is None:
             raise ProcessingError(f"{self.name}: needs a heading and a distance input")
         t_d, pos = self._distance_epochs(distance)
-        idx, step_m = accepted_steps(t_d, pos, o.min_distance_m)
-        t_epoch = t_d[idx]
-        if len(t_epoch) > 1 and np.any(np.diff(t_epoch) <= 0):
-            k = int(np.argmax(np.diff(t_epoch) <= 0)) + 1
-            raise ProcessingError(f"{self.name}: distance epoch {k} (t={t_epoch[k]:.6f} s) does "
+        if np.any(np.diff(t_d) <= 0):
+            k = int(np.argmax(np.diff(t_d) <= 0)) + 1
+            raise ProcessingError(f"{self.name}: distance epoch {k} (t={t_d[k]:.6f} s) does "
                                   f"not follow the previous one; fix the time base first")
-        bearing, sigma_a, sigma_s, self.facts = self._bearings(ctx, o, heading, distance, t_epoch)
-        self._t = t_epoch[1:]
-        self._d_en = np.stack([step_m * np.sin(bearing), step_m * np.cos(bearing)], axis=1)
-        self._q = step_covariance(step_m, bearing, sigma_s, sigma_a)
+        idx, step_m = accepted_steps(t_d, pos, o.min_distance_m)
+        t_kept = t_d[idx]
+        bearing, sigma_a, sigma_s, self.facts = self._bearings(ctx, o, heading, distance, t_kept)
+        # every distance epoch is an output epoch; a dropped step moves nothing, so a filter
+        # still sees the vehicle stand (its position unchanged) rather than no epoch at all
+        self._t = t_d[1:]
+        self._d_en = np.zeros((len(self._t), 2))
+        self._q = np.zeros((len(self._t), 2, 2))
+        at = idx[1:] - 1
+        self._d_en[at] = np.stack([step_m * np.sin(bearing), step_m * np.cos(bearing)], axis=1)
+        self._q[at] = step_covariance(step_m, bearing, sigma_s, sigma_a)
         self._bearing, self._distance = bearing, step_m
         start = np.asarray(self.site.start_enu_m, float)
-        self._t0 = float(t_epoch[0])
+        self._t0 = float(t_d[0])
         self.t_s = self._t0
         self._pos = start.copy()
         self._cov = np.zeros((3, 3))

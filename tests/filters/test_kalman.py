@@ -248,14 +248,14 @@ def scene(rng):
     return imu, ak
 
 
-def run_method(method, smooth=False):
+def run_method(method, smooth=False, **options):
     imu, ak = scene(np.random.default_rng(7))
     props = {"imu": [], "ak": []}
     sources = {"imu": (FakeSource(imu, props["imu"]), Context()),
                "ak": (FakeSource(ak, props["ak"]), Context())}
     ctx = Context(inputs={"tracks": [imu, ak]}, site=Site(crs="EPSG:25832", start_enu_m=START),
                   sources=sources, name="kf")
-    fused = Kalman(KalmanOptions(method=method, smooth=smooth)).fuse(ctx)
+    fused = Kalman(KalmanOptions(method=method, smooth=smooth, **options)).fuse(ctx)
     return fused, props, imu, ak
 
 
@@ -275,17 +275,22 @@ def test_method_1_fuses_the_finished_tracks():
 
 
 def test_method_2_restarts_dr_imu_from_each_filtered_dr_ak_point():
-    fused, props, _, _ = run_method(2)
+    fused, props, imu, _ = run_method(2)
     assert len(props["imu"]) == 1 and props["ak"] == []
     resets = props["imu"][0].resets
     x_filt, anchor = fused.extras["x_filt"][0], fused.extras["anchor_epoch"][0]
     t = fused.filtered.t_s
     assert [r[0] for r in resets] == list(t[anchor])
-    for (_, enu, cov, vel), k in zip(resets, np.flatnonzero(anchor), strict=True):
+    for (t_r, enu, cov, vel), k in zip(resets, np.flatnonzero(anchor), strict=True):
         np.testing.assert_allclose(enu[:2], x_filt[k, :2])
-        np.testing.assert_allclose(cov[:2, :2], fused.extras["cov_filt"][0][k, :2, :2])
         np.testing.assert_allclose(vel[:2], x_filt[k, 2:])
         assert enu[2] == START[2]
+        # by default the source continues from its own covariance (the original's)
+        np.testing.assert_allclose(cov, imu.cov_enu_m2[np.searchsorted(imu.t_s, t_r)])
+    filtered, props, _, _ = run_method(2, reset_covariance="filtered")
+    for (_, _, cov, _), k in zip(props["imu"][0].resets,
+                                 np.flatnonzero(filtered.extras["anchor_epoch"][0]), strict=True):
+        np.testing.assert_allclose(cov[:2, :2], filtered.extras["cov_filt"][0][k, :2, :2])
     # after a restart the IMU observations continue from the filtered point: the drift seen
     # by the filter is only that since the last DR-AK epoch, so method 2 ends closer
     one, _, _, _ = run_method(1)

@@ -148,6 +148,8 @@ def test_min_distance_stops_standstill_drift():
     kept = DrAk(DrAkOptions(min_distance_m=0.05)).compute(context(heading, gps))
     # a step needs 0.05 m = 3.6 sigma of a fix difference: essentially none is taken
     assert np.hypot(*(kept.enu_m[-1, :2] - START[:2])) < 0.06
+    # every fix is still an epoch, so a filter sees the vehicle stand rather than nothing
+    np.testing.assert_array_equal(kept.t_s, raw.t_s)
 
 
 def test_accepted_steps_measure_from_the_last_kept_epoch():
