@@ -52,9 +52,10 @@ class SiteOptions:
     declination_deg: float = option(1.446, unit="deg",
                                     doc="Magnetic declination, east positive (spec 3: Aalborg)")
     convergence_deg: float = option(
-        0.822, unit="deg",
-        doc="Meridian convergence of the grid at the site (grid north minus true north); "
-            "UTM32 at 9.98 E, 57.015 N: atan(tan(0.98 deg) sin(57.015 deg)) = 0.822 deg")
+        0.815, unit="deg",
+        doc="Meridian convergence of the grid at the site (true north to grid north, "
+            "clockwise; subtracted, spec 3); EPSG:25832 at the default start point "
+            "(9.9716 E, 57.0152 N): 0.815 deg (pyproj get_factors)")
     utc_start: str = option("2009-05-14T10:00:00", doc="UTC date and time at session time 0")
 
 

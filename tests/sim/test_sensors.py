@@ -112,7 +112,7 @@ def test_compass_deviation_noise_and_declination(run):
     assert math.degrees(dev_east) == pytest.approx(3.5, abs=0.01)
     # grid = compass + declination + deviation(compass) - convergence (spec 5)
     dev = a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h)
-    grid = h + math.radians(1.446) + dev - math.radians(0.822)
+    grid = h + math.radians(1.446) + dev - math.radians(0.815)
     sigma = math.radians(1.6)  # table 6.1 at 90 deg
     assert np.mean(grid) == pytest.approx(east, abs=4 * sigma / math.sqrt(len(h)) + 1e-3)
     # white noise: sigma 1.6 deg at east (dev slope changes it by < 1 %), within 10 %
@@ -128,7 +128,7 @@ def test_compass_lags_in_turns(run):
     h = np.unwrap(recs["heading"]["heading_rad"])
     t = recs["heading"]["t_s"]
     yaw = np.interp(t, truth["t_s"], np.unwrap(truth["att_rpy_rad"][:, 2]))
-    ideal = yaw - math.radians(1.446) + math.radians(0.822)
+    ideal = yaw - math.radians(1.446) + math.radians(0.815)
     lag = np.degrees(ideal - h)
     # at a steady 18 deg/s the 10 Hz first-order lag (alpha = 1 - e^(-dt/tau)) trails by
     # rate dt (1 - alpha) / alpha = 9.93 deg; t_s is the reception time, later than the
