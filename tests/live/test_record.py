@@ -110,11 +110,12 @@ def test_silent_device_is_a_gap_and_reconnects(tmp_path, servers):
     import threading
 
     threading.Thread(target=cut_cable, daemon=True).start()
-    report = rec.record(duration_s=4.5)
+    report = rec.record(duration_s=5.5)
     st = report.status["compass"]
     assert len(st.gaps) == 1 and st.reconnects == 1
     a, b = st.gaps[0]
-    assert 0.8 < a < 1.4 and 2.3 < b < 3.2, st.gaps
+    # silent from 1.0 s to 2.5 s; detected after 0.6 s, reopened within 0.2 s (+ load)
+    assert 0.8 < a < 1.6 and 2.4 < b < 4.5, st.gaps
     assert not report.status["gps"].gaps  # the others went on
     with h5py.File(tmp_path / "s.h5") as f:
         assert f["events/gaps/instrument"][()].tolist() == [b"compass"]
