@@ -238,3 +238,63 @@ def test_lever_arm_is_compensated():
     # the central-difference yaw acceleration errs by (dt^2/6) w''' ~ 1e-7 rad/s^2: negligible
     assert np.abs(good - en).max() < 1e-3
     assert np.abs(bad - en).max() > 0.5
+
+
+SPEC = """
+version = 1
+[session]
+name = "KloakStik22"
+[site]
+crs = "EPSG:25832"
+start_e_m = 559000.0
+start_n_m = 6319500.0
+start_u_m = 5.0
+latitude_deg = 57.015
+height_m = 45.0
+start_heading_deg = 180.0
+[instruments.imu]
+plugin = "imu400cc"
+[calibration.imu_bias]
+plugin = "imu_static"
+inputs = ["imu.inertial"]
+[sources.dr_imu]
+plugin = "dr_imu"
+inputs = ["imu.inertial"]
+calibration = ["imu_bias"]
+[sources.dr_imu_original]
+plugin = "dr_imu"
+inputs = ["imu.inertial"]
+calibration = ["imu_bias"]
+options = {attitude_update = "first_order", decimate = 3}
+"""
+
+
+def test_simulated_run_through_the_pipeline(tmp_path):
+    """KloakStik22 simulated with the default error models, through drivers, time base and the
+    pipeline: the standstill is found, and DR-IMU leaves the 0.5 m band within 3-15 s as the
+    original did (spec 10: 5-10 s; over seeds 1-4 of KloakStik22, KloakHoved1/2 we see
+    5.6-14 s), the exact update inside its own 3-sigma (seen: at most 3.4 sigma per axis
+    of the 2D error)."""
+    h5py = pytest.importorskip("h5py")
+    from ns1002_core.pipeline import run as run_pipeline
+    from ns1002_core.sim import simulate_builtin
+
+    session = simulate_builtin("KloakStik22", seed=1, path=tmp_path / "stik22.h5")
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    result = run_pipeline(spec, session, out_dir=tmp_path / "out", progress=False)
+    with h5py.File(session) as f:
+        t_true, enu_true = f["truth/t_s"][()], f["truth/enu_m"][()]
+        motion_s = f["truth/legs/t0_s"][1]  # the first leg is the 60 s standstill
+    cal = result.calibration["imu_bias"]
+    # 1 s windows every 0.5 s: the standstill ends at most a window before the motion
+    assert motion_s - 1.5 <= cal["t1_s"] <= motion_s
+    for name in ("dr_imu", "dr_imu_original"):
+        tr = result.tracks[name]
+        ref = np.stack([np.interp(tr.t_s, t_true, enu_true[:, i]) for i in range(3)], axis=1)
+        err = np.hypot(*(tr.enu_m - ref)[:, :2].T)
+        out = tr.t_s[np.argmax(err > 0.5)] - tr.t_s[0]
+        assert 3.0 <= out <= 15.0, (name, out)
+        if name == "dr_imu":  # the growth model knows nothing of the first-order update's drift
+            sigma = np.sqrt(tr.cov_enu_m2[:, 0, 0])
+            assert np.all(err[1:] < 3 * np.sqrt(2) * sigma[1:] + 0.05)  # 2D, 3 sigma
