@@ -130,18 +130,19 @@ class StreamEmulator(Emulator):
 
     def poll(self, t_s: float) -> bytes:
         out = []
-        while True:
+        n = len(self.t_s)
+        # one pass of the records lasts their span plus one step, so a loop keeps the rate
+        period = (self.t_s[-1] - self.t_s[0] + (self.t_s[1] - self.t_s[0] if n > 1 else 1.0)
+                  if n else 0.0)
+        while n:
             k = int(np.searchsorted(self.t_s + self._base_s, t_s, side="right"))
             if k > self._sent:
                 a = int(self.ends[self._sent - 1]) if self._sent else 0
                 out.append(self.data[a:int(self.ends[k - 1])])
                 self._sent = k
-            if not (self.loop and k == len(self.t_s) and len(self.t_s)):
+            if not (self.loop and k == n and period > 0):
                 break
-            # start over, one period after the last record
-            period = self.t_s[-1] - self.t_s[0] + (self.t_s[1] - self.t_s[0]
-                                                     if len(self.t_s) > 1 else 1.0)
-            self._base_s += period
+            self._base_s += period  # start over
             self._sent = 0
             if self.t_s[0] + self._base_s > t_s:
                 break

@@ -5,6 +5,8 @@ from __future__ import annotations
 import attrs
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from ns1002_plugins.instruments.inclinometer import Inclinometer, Options
 
 from ns1002_core.emulation import PtyServer, serve_pty
@@ -80,3 +82,20 @@ def test_only_open_phase_polls():
     inst = Inclinometer()
     assert inst.commands("start") == () and inst.commands("stop") == ()
     assert inst.commands("open")[0].send == b"P"
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.integers(-900000, 900000), st.integers(-900000, 900000)),
+                min_size=1, max_size=30), st.lists(st.integers(1, 40), max_size=30))
+def test_round_trip_any_chunking(values, cuts):
+    inst = Inclinometer()
+    u = inst.options.unit_rad
+    rec = {"bank_rad": np.array([v[0] for v in values]) * 1e-4 * u,
+           "elevation_rad": np.array([v[1] for v in values]) * 1e-4 * u}
+    enc = inst.encode("levelling", rec)
+    got, _ = decode_all(inst, enc.data, cuts)
+    lv = got["levelling"]
+    assert lv["byte_end"].tolist() == enc.ends.tolist()
+    # 4 decimals of a degree in the text: equal to double rounding
+    np.testing.assert_allclose(lv["bank_rad"], rec["bank_rad"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lv["elevation_rad"], rec["elevation_rad"], rtol=0, atol=1e-12)

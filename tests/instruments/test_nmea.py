@@ -10,8 +10,10 @@ from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.azimuth1000 import Azimuth1000
 from ns1002_plugins.instruments.azimuth1000 import Options as AzOptions
 from ns1002_plugins.instruments.gps500 import GPS500
+from ns1002_plugins.instruments.inclinometer import Inclinometer
 from ns1002_plugins.instruments.nmea_log import NmeaLog
 from ns1002_plugins.instruments.odometer import Odometer
+from ns1002_plugins.instruments.odometer import Options as OdoOptions
 
 from ns1002_core.testing import decode_all
 
@@ -115,7 +117,8 @@ def test_utc_clock_unwraps_midnight_and_takes_dates():
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=600), st.booleans())
 def test_random_bytes_never_raise(data, final):
-    for inst in (Azimuth1000(), GPS500(), Odometer(), NmeaLog()):
+    for inst in (Azimuth1000(), GPS500(), Odometer(), NmeaLog(), Inclinometer(),
+                 Odometer(OdoOptions(format="line", counter_modulus=256))):
         dec = inst.decoder()
         dec.feed(data)
         dec.finish()

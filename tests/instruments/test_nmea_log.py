@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,8 @@ import pytest
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.nmea_log import NmeaLog, Options
 
+from ns1002_core.emulation import serve_pty
+from ns1002_core.serialio import open_port
 from ns1002_core.streams import KINDS
 from ns1002_core.testing import check_instrument, decode_all
 
@@ -153,3 +156,22 @@ def test_interpolation_between_fixes(tmp_path):
     np.testing.assert_allclose(t_h[:3], np.arange(1, 4) * len(hdm) / span, rtol=1e-12)
     # after the last fix: the log's mean rate extrapolates
     np.testing.assert_allclose(t_h[3], 1 + len(hdm) / span, rtol=1e-12)
+
+
+def test_replay_emulator_through_a_pty():
+    pytest.importorskip("serial")
+    inst = NmeaLog()
+    records = inst.example(np.random.default_rng(4), 200)["attitude"]
+    with serve_pty(inst.emulator(records=records, stream="attitude"), speed=4.0) as port:
+        ser = open_port(port, inst.serial)
+        try:
+            got, t_end = b"", time.monotonic() + 0.5
+            while time.monotonic() < t_end:
+                got += ser.read(4096)
+        finally:
+            ser.close()
+    recs, dec = decode_all(inst, got)
+    att = recs["attitude"]
+    n = len(att["byte_end"])
+    assert 20 <= n <= 60, dec.counters  # 2 s of 25 Hz attitude
+    np.testing.assert_array_equal(att["roll_rad"], records["roll_rad"][:n])
