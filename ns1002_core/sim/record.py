@@ -98,12 +98,14 @@ def receive(ends: np.ndarray, t_emit_s: np.ndarray, byte_time_s: float,
 
 def encode_stream(inst: Instrument, stream: str, out: sensors.StreamOut, who: str):
     """Records -> (bytes, ends). Only the simulated columns are handed to the encoder, cast
-    to the stream's declared dtypes; the driver chooses its own defaults for the rest (e.g.
-    the sentence type)."""
-    spec = inst.stream(stream)
+    to the declared dtypes; the driver chooses its own defaults for the rest (e.g. the
+    sentence type). Columns of the instrument's other streams pass too (devices whose
+    packets carry several streams)."""
+    inst.stream(stream)
     n = len(out.t_sample_s)
     recs = {}
-    for c in spec.columns:
+    columns = {c.name: c for s in inst.streams for c in s.columns}
+    for c in columns.values():
         if c.name in out.values:
             v = np.asarray(out.values[c.name])
             if v.dtype.kind == "f" and np.dtype(c.dtype).kind in "iu":

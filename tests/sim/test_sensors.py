@@ -180,3 +180,22 @@ def test_inclinometer_reads_the_tilt_at_rest(run):
     assert np.mean(lv["bank_rad"]) == pytest.approx(roll + off[0], abs=4 * s / 10 + 2e-6)
     assert np.mean(lv["elevation_rad"]) == pytest.approx(pitch + off[1], abs=4 * s / 10 + 2e-6)
     assert np.std(lv["bank_rad"]) == pytest.approx(s, rel=0.3)
+
+
+def test_gx1_packets_carry_attitude_and_inertial(run):
+    recs, params, truth = run("gx1", static=30.0, route="{turn = 90.0}, {stop = 5.0}")
+    att, ins = recs["attitude"], recs["inertial"]
+    n = len(att["byte_end"])
+    # one 0x31 reply per sample at 100 Hz
+    assert n == len(ins["byte_end"]) == pytest.approx(100 * truth["t_s"][-1], abs=2)
+    assert np.array_equal(att["byte_end"], ins["byte_end"])
+    still = slice(0, 2900)
+    assert np.all(np.abs(ins["gyro_radps"][still].mean(0)) <= math.radians(0.7) + 1e-3)
+    np.testing.assert_allclose(ins["gyro_radps"][still].mean(0), params["gyro_bias_radps"],
+                               atol=4 * 3.5 * math.pi / 180 / 60 / math.sqrt(29) + 1e-4)
+    # yaw is magnetic: grid heading - (declination - convergence), within the +-2 deg class
+    mag_heading = math.radians(90.0 - 1.446 + 0.815)  # heading 90 at the start
+    dyaw = np.angle(np.exp(1j * (att["yaw_rad"][still] - mag_heading)))
+    assert np.abs(dyaw).max() < math.radians(2.5)
+    end_yaw = truth["att_rpy_rad"][-1, 2] - math.radians(1.446 - 0.815)
+    assert abs(np.angle(np.exp(1j * (att["yaw_rad"][-1] - end_yaw)))) < math.radians(3.0)
