@@ -224,3 +224,25 @@ def test_silent_device_raises_device_error_naming_port_and_reply():
     finally:
         server.close()
     assert server.port in str(err.value) and "x10" in str(err.value)
+
+
+@settings(max_examples=50, deadline=None, derandomize=True)
+@given(data=st.binary(max_size=3000), cuts=st.lists(st.integers(1, 64), max_size=60))
+def test_random_bytes_never_raise_and_every_record_checks(data, cuts):
+    recs, dec = decode_all(GX1(), data, cuts)
+    ends = set()
+    for r in recs.values():
+        ends |= set(r["byte_end"].tolist())
+    used = 0
+    for end in sorted(ends):
+        # find the reply ending here: its header fixes its length
+        cmd = next(c for c in PACKETS if end - packet_length(c) >= 0
+                   and data[end - packet_length(c)] == c and _valid(data, end, c))
+        used += packet_length(cmd)
+    assert dec.counters.bytes_skipped + used == len(data)
+
+
+def _valid(data: bytes, end: int, cmd: int) -> bool:
+    pkt = data[end - packet_length(cmd):end]
+    w = struct.unpack(f">{(len(pkt) - 1) // 2}H", pkt[1:])
+    return (cmd + sum(w[:-1])) & 0xFFFF == w[-1]

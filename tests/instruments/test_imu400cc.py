@@ -235,3 +235,61 @@ def test_silent_device_raises_device_error_naming_port_and_reply():
     finally:
         server.close()
     assert server.port in str(err.value) and "b'H'" in str(err.value)
+
+
+def _clean(n=12, seed=5):
+    inst = IMU400CC()
+    return inst, inst.encode("inertial", inst.example(np.random.default_rng(seed), n)["inertial"])
+
+
+def test_truncated_last_packet_is_counted_not_lost():
+    inst, enc = _clean()
+    recs, dec = decode_all(inst, enc.data[:-5], [11] * 30)
+    assert len(recs["inertial"]["byte_end"]) == 11
+    assert dec.counters.bytes_skipped == 13 and dec.counters.bad_checksums == 0
+
+
+def test_checksum_off_by_one_is_rejected():
+    inst, enc = _clean()
+    data = bytearray(enc.data)
+    data[18 * 5 + 17] = (data[18 * 5 + 17] + 1) % 256  # packet 5's checksum byte
+    recs, dec = decode_all(inst, bytes(data))
+    assert 18 * 6 not in recs["inertial"]["byte_end"]
+    assert len(recs["inertial"]["byte_end"]) == 11 and dec.counters.bad_checksums >= 1
+
+
+def test_header_bytes_inside_payloads():
+    """Words of -1 are 0xFFFF: every payload byte is a header candidate."""
+    inst = IMU400CC()
+    n = 40
+    cols = {"gyro_radps": np.full((n, 3), -inst.gyro_scale), "accel_mps2": np.zeros((n, 3)),
+            "accel_counts": np.full((n, 3), -1, dtype=np.int16),
+            "timer_ticks": (65535 - 9447 * np.arange(n)) % 65536}
+    cols["accel_mps2"][:] = -1 * inst.force_sign * inst.accel_scale
+    enc = inst.encode("inertial", cols)
+    assert enc.data.count(b"\xff") > 6 * n
+    for cuts in (None, [1] * len(enc.data), [17] * 100):
+        recs, dec = decode_all(inst, enc.data, cuts)
+        assert np.array_equal(recs["inertial"]["byte_end"], enc.ends), dec.counters
+        assert np.all(recs["inertial"]["gyro_counts"] == -1)
+        assert dec.counters.bytes_skipped == 0
+
+
+def test_timer_jump_counts_gaps_and_keeps_time_monotonic():
+    inst = IMU400CC()
+    ticks = np.array([60000, 50553, 20000, 10553, 1106], dtype=np.int64)  # 30553-tick jump
+    enc = inst.encode("inertial", {"timer_ticks": ticks})
+    r, dec = decode_all(inst, enc.data)
+    assert dec.counters.gaps == 2  # 30553 ticks = 3.2 periods: 2 packets missing
+    assert np.all(np.diff(r["inertial"]["t_dev_s"]) > 0)
+
+
+@settings(max_examples=50, deadline=None, derandomize=True)
+@given(data=st.binary(max_size=3000), cuts=st.lists(st.integers(1, 64), max_size=60))
+def test_random_bytes_never_raise_and_every_record_checks(data, cuts):
+    recs, dec = decode_all(IMU400CC(), data, cuts)
+    be = recs.get("inertial", {"byte_end": np.zeros(0, np.int64)})["byte_end"]
+    for end in be.tolist():
+        pkt = data[end - 18:end]
+        assert pkt[0] == 0xFF and sum(pkt[1:17]) % 256 == pkt[17]
+    assert dec.counters.bytes_skipped + 18 * len(be) == len(data)
