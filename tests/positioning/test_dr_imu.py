@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -298,3 +300,35 @@ def test_simulated_run_through_the_pipeline(tmp_path):
         if name == "dr_imu":  # the growth model knows nothing of the first-order update's drift
             sigma = np.sqrt(tr.cov_enu_m2[:, 0, 0])
             assert np.all(err[1:] < 3 * np.sqrt(2) * sigma[1:] + 0.05)  # 2D, 3 sigma
+
+
+def shared_dir() -> Path:
+    here = Path(__file__).resolve().parents[3] / "shared"  # /work/shared
+    return here if here.is_dir() else Path(os.environ.get("NS1002_SHARED", here))
+
+
+def test_real_repoimu_gyros_follow_the_vicon_rotation():
+    """RepoIMU (real MEMS IMU at 100 Hz, Vicon orientation as truth): the exact update from
+    the gyros alone, bias from the first second, follows the rotation angle of the truth."""
+    path = shared_dir() / "testdata" / "ahrs_repoimu" / "repoIMU.csv"
+    if not path.is_file():
+        pytest.skip(f"real test data not found at {path} (set NS1002_SHARED)")
+    d = np.genfromtxt(path, delimiter=";", skip_header=2)
+    t, q_vicon, acc, gyro = d[:, 0], d[:, 1:5], d[:, 5:8], d[:, 8:11]
+    frd = np.array([1.0, -1.0, -1.0])  # the file's X fwd, Y left, Z up -> X fwd, Y right, Z down
+    imu = imu_input(t, gyro * frd, acc * frd)
+    cal = {"bias": CalibrationResult({
+        "gyro_bias_radps": (gyro[t < t[0] + 1.0].mean(axis=0) * frd, "rad/s"),
+        "accel_bias_mps2": (np.zeros(3), "m/s^2")})}
+    track = run(imu, cal, bank_deg=0.0, elevation_deg=0.0)
+    from ns1002_plugins.positioning.dr_imu import quat_conj, quat_from_euler
+
+    def angle(q):  # rotation angle since the start: invariant to the fixed IMU-Vicon alignment
+        rel = quat_mul(quat_conj(q[:1]), q)
+        return 2 * np.arccos(np.clip(np.abs(rel[:, 0]), 0.0, 1.0))
+
+    truth, ours = angle(q_vicon), angle(quat_from_euler(track.att_rpy_rad))
+    assert truth.max() > math.radians(150)  # the recording really turns
+    # a 1 s bias estimate leaves 0.006 rad/s / sqrt(100) = 6e-4 rad/s per axis: up to ~3 deg
+    # after 90 s; plus the IMU-Vicon time alignment at rates up to 1.4 rad/s. Seen: 2.6 deg.
+    assert np.degrees(np.abs(truth - ours)).max() < 4.0
