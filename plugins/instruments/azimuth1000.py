@@ -5,10 +5,13 @@ The unit talks as soon as it is powered (10 Hz by default, 1-20 Hz selectable), 
 protocols-research.md 3). Any talker ID is accepted, and a trailing empty field
 (``$HCHDM,x.x,M,*hh``, TracVision M5 manual) is tolerated.
 
-Stream ``heading``: ``heading_rad`` as sent (HDG: the *sensor* heading, before deviation),
-``reference`` (0 magnetic, 1 true), ``deviation_rad`` and ``variation_rad`` (HDG only, east
-positive, NaN when not sent; magnetic = sensor + deviation, true = magnetic + variation,
-research 5.3), and ``sentence`` (0 HDM, 1 HDG, 2 HDT) so the exact bytes can be rebuilt.
+Stream ``heading`` (HDM, HDG: reference magnetic) and ``heading_true`` (HDT, THS: reference
+true), so that each stream's ``reference`` attribute is right for every record and a source
+never adds a declination to a true heading. Columns: ``heading_rad`` as sent (HDG: the *sensor*
+heading, before deviation), ``reference`` (0 magnetic, 1 true), ``deviation_rad`` and
+``variation_rad`` (HDG only, east positive, NaN when not sent; magnetic = sensor + deviation,
+true = magnetic + variation, research 5.3), and ``sentence`` (0 HDM, 1 HDG, 2 HDT, 3 THS) so
+the exact bytes can be rebuilt.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from ns1002_core.streams import Column, Records, StreamSpec
 
 from . import _nmea
 
-HDM, HDG, HDT = 0, 1, 2
+HDM, HDG, HDT, THS = 0, 1, 2, 3
 MAGNETIC, TRUE = 0, 1
 
 HEADING_COLUMNS = (
@@ -48,10 +51,11 @@ class Options:
                              "(NMEA: 82); 0 for no limit")
 
 
-def heading_records(fr: _nmea.Frames) -> tuple[Records, np.ndarray]:
-    """Heading records from HDM, HDG, HDT and THS frames; returns (records, frames used)."""
+def heading_records(fr: _nmea.Frames) -> tuple[Records, Records, np.ndarray]:
+    """Heading records from HDM, HDG, HDT and THS frames; returns (magnetic records, true
+    records, frames used)."""
     parts, used = [], []
-    for key, code in ((b"HDM", HDM), (b"HDG", HDG), (b"HDT", HDT), (b"THS", 3)):
+    for key, code in ((b"HDM", HDM), (b"HDG", HDG), (b"HDT", HDT), (b"THS", THS)):
         idx = fr.select(key)
         if not len(idx):
             continue
@@ -63,7 +67,7 @@ def heading_records(fr: _nmea.Frames) -> tuple[Records, np.ndarray]:
             dev = _nmea.to_float(f[:, 1]) * np.where(f[:, 2] == b"W", -1.0, 1.0)
             var = _nmea.to_float(f[:, 3]) * np.where(f[:, 4] == b"W", -1.0, 1.0)
         ok = np.isfinite(deg) & (deg >= 0) & (deg <= 360)
-        if code == 3:  # THS status: A autonomous, E estimated, M manual, S simulator, V invalid
+        if code == THS:  # THS status: A autonomous, E estimated, M manual, S simulator, V invalid
             ok &= f[:, 1] != b"V"
         ref = MAGNETIC if code in (HDM, HDG) else TRUE
         keep = np.flatnonzero(ok)
@@ -76,8 +80,9 @@ def heading_records(fr: _nmea.Frames) -> tuple[Records, np.ndarray]:
             "byte_end": fr.byte_end(idx[keep]),
         })
         used.append(idx[keep])
-    recs = _nmea.merge(parts)
-    return recs, np.concatenate(used) if used else np.zeros(0, np.int64)
+    magnetic = _nmea.merge([p for p in parts if p["reference"][:1].tolist() == [MAGNETIC]])
+    true = _nmea.merge([p for p in parts if p["reference"][:1].tolist() == [TRUE]])
+    return magnetic, true, np.concatenate(used) if used else np.zeros(0, np.int64)
 
 
 def _east_west(rad: float) -> str:
@@ -109,8 +114,8 @@ def heading_bodies(records: Records, talker: str) -> list[str]:
 
 class _Decoder(_nmea.NmeaDecoder):
     def records(self, fr):
-        recs, used = heading_records(fr)
-        return _nmea.nonempty(heading=recs), used
+        magnetic, true, used = heading_records(fr)
+        return _nmea.nonempty(heading=magnetic, heading_true=true), used
 
 
 class StreamEmulator(Emulator):
@@ -156,8 +161,11 @@ class Azimuth1000(Instrument):
     serial: ClassVar[SerialSettings] = SerialSettings(baudrate=4800)
     streams: ClassVar[tuple[StreamSpec, ...]] = (
         StreamSpec("heading", "heading", HEADING_COLUMNS,
-                   doc="compass heading; HDM/HDG magnetic, HDT true (see `reference`)",
+                   doc="magnetic compass heading (HDM, HDG)",
                    signs="clockwise from north, 0..2 pi", attrs={"reference": "magnetic"}),
+        StreamSpec("heading_true", "heading", HEADING_COLUMNS,
+                   doc="true heading (HDT, THS; needs GPS input)",
+                   signs="clockwise from north, 0..2 pi", attrs={"reference": "true"}),
     )
     Options: ClassVar[type] = Options
 
@@ -171,24 +179,28 @@ class Azimuth1000(Instrument):
         return Encoded(data, ends)
 
     def example(self, rng: np.random.Generator, n: int = 50) -> dict[str, Records]:
-        """A slow turn at 10 Hz in 0.1 deg steps, mostly HDM, some HDG and HDT."""
+        """A slow turn at 10 Hz in 0.1 deg steps: HDM and HDG, and HDT/THS (true)."""
         deg = np.round((200 + np.cumsum(rng.normal(0.5, 0.3, n))) % 360, 1)
-        code = rng.choice([HDM, HDG, HDT], n, p=[0.6, 0.25, 0.15]).astype(np.uint8)
+        code = rng.choice([HDM, HDG], n, p=[0.7, 0.3]).astype(np.uint8)
         hdg = code == HDG
         dev = np.where(hdg & (rng.random(n) < 0.7), np.round(rng.normal(0, 2, n), 1), np.nan)
         var = np.where(hdg & (rng.random(n) < 0.7), np.round(rng.normal(2, 1, n), 1), np.nan)
-        return {"heading": {
-            "heading_rad": np.deg2rad(deg),
-            "reference": np.where(code == HDT, TRUE, MAGNETIC).astype(np.uint8),
-            "deviation_rad": np.deg2rad(dev), "variation_rad": np.deg2rad(var),
-            "sentence": code,
-            "t_s": np.arange(n) / self.options.rate_hz,
-        }}
+        nan = np.full(n, np.nan)
+        t_s = np.arange(n) / self.options.rate_hz
+        return {
+            "heading": {"heading_rad": np.deg2rad(deg), "reference": np.zeros(n, np.uint8),
+                        "deviation_rad": np.deg2rad(dev), "variation_rad": np.deg2rad(var),
+                        "sentence": code, "t_s": t_s},
+            "heading_true": {"heading_rad": np.deg2rad(np.round((deg + 2.0) % 360, 1)),
+                             "reference": np.ones(n, np.uint8), "deviation_rad": nan,
+                             "variation_rad": nan, "t_s": t_s,
+                             "sentence": rng.choice([HDT, THS], n).astype(np.uint8)},
+        }
 
     def emulator(self, records: Records | None = None, *, loop: bool = True,
                  **kwargs: Any) -> StreamEmulator:
-        """Streams ``records`` (default: a generated slow turn) at their ``t_s``; with
-        ``loop`` it starts over at the end."""
+        """Streams ``records`` (default: a generated slow turn, HDM/HDG) at their ``t_s``;
+        the ``sentence`` column picks HDM/HDG/HDT/THS. With ``loop`` it starts over."""
         if records is None:
             records = self.example(np.random.default_rng(0), 600)["heading"]
         enc = self.encode("heading", records)

@@ -7,7 +7,8 @@ binary junk and broken sentences are skipped and counted) and each sentence is r
 =================  =========================================  =====================
 stream (kind)      sentences                                  decoded as in
 =================  =========================================  =====================
-heading            HDM, HDG, HDT, THS                         azimuth1000
+heading            HDM, HDG (magnetic)                        azimuth1000
+heading_true       HDT, THS (true)                            azimuth1000
 grid               LLK, LLQ                                   gps500
 geodetic           GGA, RMC, GLL                              gps500
 distance           VLW                                        odometer
@@ -131,12 +132,12 @@ class _Decoder(_nmea.NmeaDecoder):
 
     def records(self, fr):
         o = self.instrument.options
-        heading, u1 = heading_records(fr)
+        heading, heading_true, u1 = heading_records(fr)
         grid, geo, u2 = self.gnss.parse(fr)
         dist, u3 = self.vlw.parse(fr)
         att, u4 = attitude_records(fr, o.xdr_roll_names, o.xdr_pitch_names)
-        out = _nmea.nonempty(heading=heading, grid=grid, geodetic=geo, distance=dist,
-                             attitude=att)
+        out = _nmea.nonempty(heading=heading, heading_true=heading_true, grid=grid,
+                             geodetic=geo, distance=dist, attitude=att)
         return out, np.unique(np.concatenate([u1, u2, u3, u4]))
 
 
@@ -147,8 +148,10 @@ class NmeaLog(Instrument):
                                   "timed from the receiver's UTC")
     serial: ClassVar[SerialSettings] = SerialSettings(baudrate=4800)
     streams: ClassVar[tuple[StreamSpec, ...]] = (
-        StreamSpec("heading", "heading", HEADING_COLUMNS, doc="HDM/HDG/HDT/THS",
-                   attrs={"reference": "per record (column reference)"}),
+        StreamSpec("heading", "heading", HEADING_COLUMNS, doc="HDM/HDG",
+                   attrs={"reference": "magnetic"}),
+        StreamSpec("heading_true", "heading", HEADING_COLUMNS, doc="HDT/THS",
+                   attrs={"reference": "true"}),
         StreamSpec("grid", "grid_position", GRID_COLUMNS, doc="$--LLK / $--LLQ"),
         StreamSpec("geodetic", "geodetic_position", GEODETIC_COLUMNS,
                    doc="$--GGA / $--RMC / $--GLL"),
@@ -187,7 +190,7 @@ class NmeaLog(Instrument):
         self.stream(stream)
         o = self.options
         day0 = 733559  # 2009-06-01, the t_dev_s = 0 date of encoded logs
-        if stream == "heading":
+        if stream in ("heading", "heading_true"):
             bodies = heading_bodies(records, "HC")
         elif stream == "grid":
             bodies = grid_bodies(records, "GP", day0, o.date_order)

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from ns1002_plugins.instruments import _nmea
-from ns1002_plugins.instruments.azimuth1000 import HDG, HDM, HDT, Azimuth1000, Options
+from ns1002_plugins.instruments.azimuth1000 import HDG, HDM, HDT, THS, Azimuth1000, Options
 
 from ns1002_core.emulation import serve_pty
 from ns1002_core.serialio import open_port
@@ -36,14 +36,21 @@ def test_kvh_forms_and_any_talker():
         "04HDM,186.5,M",         # numeric talker ID (signalk n2kd log)
         "HCHDM,,M",              # empty heading: no record
         "HCHDM,361.0,M",         # impossible: no record
+        "GNTHS,244.28,A",        # true heading with status (skytraq log)
+        "GNTHS,244.28,V",        # invalid
     ))
     recs, dec = decode_all(Azimuth1000(), data)
     h = recs["heading"]
-    np.testing.assert_allclose(np.rad2deg(h["heading_rad"]), [123.4, 123.5, 123.6, 130.0, 186.5],
+    np.testing.assert_allclose(np.rad2deg(h["heading_rad"]), [123.4, 123.5, 123.6, 186.5],
                                atol=1e-12)
-    assert h["reference"].tolist() == [0, 0, 0, 1, 0]
-    assert h["sentence"].tolist() == [HDM, HDM, HDG, HDT, HDM]
+    assert h["reference"].tolist() == [0, 0, 0, 0]
+    assert h["sentence"].tolist() == [HDM, HDM, HDG, HDM]
     assert np.isnan(h["deviation_rad"]).all()
+    # true headings have their own stream, whose `reference` attribute says so
+    t = recs["heading_true"]
+    np.testing.assert_allclose(np.rad2deg(t["heading_rad"]), [130.0, 244.28], atol=1e-12)
+    assert t["sentence"].tolist() == [HDT, THS] and t["reference"].tolist() == [1, 1]
+    assert Azimuth1000.streams[1].attrs["reference"] == "true"
     assert dec.counters.bad_checksums == 0 and dec.counters.bytes_skipped > 0
 
 
@@ -82,7 +89,10 @@ def test_round_trip_any_chunking(rows, cuts):
             "deviation_rad": opt(2), "variation_rad": opt(3), "sentence": code}
     enc = inst.encode("heading", recs)
     got, _ = decode_all(inst, enc.data, cuts)
-    h = got["heading"]
+    parts = [got[s] for s in ("heading", "heading_true") if s in got]
+    h = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    order = np.argsort(h["byte_end"])
+    h = {k: v[order] for k, v in h.items()}
     assert h["byte_end"].tolist() == enc.ends.tolist()
     # 0.1 deg text: the decoded heading is the sent one to double rounding (1e-12 rad)
     np.testing.assert_allclose(h["heading_rad"], recs["heading_rad"], atol=1e-12)
@@ -107,7 +117,7 @@ def test_signalk_numeric_talkers():
         pytest.skip(f"{path} absent: set NS1002_SHARED to the shared data folder")
     data = path.read_bytes()
     recs, _ = decode_all(Azimuth1000(), data, [4096] * (len(data) // 4096 + 1))
-    n_lines = sum(1 for line in data.splitlines() if line[3:6] in (b"HDM", b"HDG", b"HDT"))
+    n_lines = sum(1 for line in data.splitlines() if line[3:6] in (b"HDM", b"HDG"))
     assert len(recs["heading"]["byte_end"]) == n_lines == 370
 
 
