@@ -10,6 +10,9 @@ import sys
 import attrs
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from ns1002_plugins.presenters.geojson import GeoJSON, to_lon_lat, track_collection
 
 from ns1002_core.errors import PluginError
@@ -126,3 +129,23 @@ def test_unknown_crs_is_an_error_naming_it(scene, tmp_path):
     ctx = attrs.evolve(scene, inputs={"results": [bad]}, out_dir=tmp_path / "g")
     with pytest.raises(PluginError, match="EPSG:999999"):
         GeoJSON().present(ctx)
+
+
+coord = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=40, deadline=None)
+@given(enu=hnp.arrays(np.float64, st.tuples(st.integers(1, 8), st.just(3)), elements=coord),
+       var=hnp.arrays(np.float64, 3, elements=st.floats(0, 1e4) | st.just(np.nan)),
+       interval=st.sampled_from([0.0, 0.3, 2.0]))
+def test_any_local_track_gives_valid_json(enu, var, interval):
+    n = len(enu)
+    track = Track(np.arange(n) * 0.5, enu, np.tile(np.diag(var), (n, 1, 1)), crs="local")
+    doc = json.loads(json.dumps(track_collection("t", track, interval), allow_nan=False))
+    points = [f for f in doc["features"] if f["geometry"]["type"] == "Point"]
+    lines = [f for f in doc["features"] if f["geometry"]["type"] == "LineString"]
+    assert len(lines) == (1 if n >= 2 else 0) and 1 <= len(points) <= n
+    assert points[-1]["properties"]["t_s"] == pytest.approx(track.t_s[-1])
+    for p in points:
+        i = round(p["properties"]["t_s"] / 0.5)
+        assert p["geometry"]["coordinates"][:2] == pytest.approx(enu[i, :2], abs=5e-5)
