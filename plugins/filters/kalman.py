@@ -277,9 +277,10 @@ class KalmanOptions:
     anchors: list[str] = option(
         factory=list, doc="Tracks whose epochs trigger restarts (default: the dr_ak tracks)")
     reset_velocity: bool = option(True, doc="Restart sources with the filtered velocity too")
-    reset_covariance: Literal["source", "filtered"] = option(
-        "source", doc="Covariance a restarted source continues from: its own (the original; "
-        "consistent) or the filter's (its observations then count twice: overconfident)")
+    restart_covariance: Literal["track", "source", "filtered"] = option(
+        "track", doc="Observation covariance of a restarted source: 'track' (the original: "
+        "that of its unrestarted track at the same time), 'source' (what the restarted source "
+        "reports), 'filtered' (restart it with the filter's covariance; overconfident)")
     smooth: bool = option(False, doc="Also run the RTS smoother (spec 6) in this filter")
 
 
@@ -318,7 +319,7 @@ class Kalman(Filter):
         observed = []
         lo, n_done, n_resets = -math.inf, 0, 0
         for hi in bounds:
-            chunk = [props[j].advance(hi) if j in props
+            chunk = [self._advance(props[j], tracks[j], hi) if j in props
                      else _slice(t, lo, hi) for j, t in enumerate(tracks)]
             t, z, r, present = stack_observations(chunk, origin)
             r[:, :, 0, 0] += o.obs_sigma_floor_m**2
@@ -388,12 +389,23 @@ class Kalman(Filter):
                                   f"be restarted ({', '.join(names)}); use method 1")
         return props
 
+    def _advance(self, prop, track: Track, t_end_s: float) -> Track:
+        """The restarted source's next epochs; with restart_covariance = 'track' they carry
+        the covariance of the unrestarted track at the same times (spec 6: the IMU block is
+        PolyE(t), PolyN(t) of the time since the start, whatever the restarts)."""
+        chunk = prop.advance(t_end_s)
+        if self.options.restart_covariance != "track" or not len(chunk):
+            return chunk
+        flat = track.cov_enu_m2.reshape(len(track), 9)
+        cov = np.stack([np.interp(chunk.t_s, track.t_s, flat[:, i]) for i in range(9)], axis=1)
+        return attrs.evolve(chunk, cov_enu_m2=cov.reshape(-1, 3, 3))
+
     def _reset(self, prop, chunk: Track, track: Track, t_s: float, x: np.ndarray,
                p: np.ndarray, origin: np.ndarray) -> None:
         last = chunk if len(chunk) else track
         enu = np.array([x[0] + origin[0], x[1] + origin[1], last.enu_m[-1, 2]])
         cov = last.cov_enu_m2[-1].copy()
-        if self.options.reset_covariance == "filtered":
+        if self.options.restart_covariance == "filtered":
             cov[:2, :2], cov[:2, 2], cov[2, :2] = p[:2, :2], 0.0, 0.0
         vel = None
         if self.options.reset_velocity:

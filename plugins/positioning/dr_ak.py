@@ -125,6 +125,9 @@ class DrAkOptions:
                                     doc="Meridian convergence when no calibration is given")
     initial_sigma_m: float = option(0.0, unit="m", validator=attrs.validators.ge(0),
                                     doc="Sigma of the start point per axis")
+    t_start_s: float | None = option(
+        None, unit="s", doc="Start of the traverse (default: the end of a static calibration "
+        "given to this source, e.g. imu_static's t1_s, else the first distance epoch)")
 
 
 def _calibration_with(ctx: Context, value: str, name: str = "") -> CalibrationResult | None:
@@ -170,6 +173,16 @@ class DrAkPropagator:
         if heading is None or distance is None:
             raise ProcessingError(f"{self.name}: needs a heading and a distance input")
         t_d, pos = self._distance_epochs(distance)
+        t0 = o.t_start_s
+        static = _calibration_with(ctx, "t1_s")
+        if t0 is None and static is not None and t_d[0] <= float(static["t1_s"]) < t_d[-1]:
+            t0 = float(static["t1_s"])  # the vehicle stood on the start point until then
+        if t0 is not None:
+            keep = t_d >= t0
+            if np.sum(keep) < 2:
+                raise ProcessingError(f"{self.name}: fewer than two distance epochs after "
+                                      f"t_start_s = {t0:.3f} s")
+            t_d, pos = t_d[keep], pos[keep]
         if np.any(np.diff(t_d) <= 0):
             k = int(np.argmax(np.diff(t_d) <= 0)) + 1
             raise ProcessingError(f"{self.name}: distance epoch {k} (t={t_d[k]:.6f} s) does "

@@ -287,7 +287,7 @@ def test_method_2_restarts_dr_imu_from_each_filtered_dr_ak_point():
         assert enu[2] == START[2]
         # by default the source continues from its own covariance (the original's)
         np.testing.assert_allclose(cov, imu.cov_enu_m2[np.searchsorted(imu.t_s, t_r)])
-    filtered, props, _, _ = run_method(2, reset_covariance="filtered")
+    filtered, props, _, _ = run_method(2, restart_covariance="filtered")
     for (_, _, cov, _), k in zip(props["imu"][0].resets,
                                  np.flatnonzero(filtered.extras["anchor_epoch"][0]), strict=True):
         np.testing.assert_allclose(cov[:2, :2], filtered.extras["cov_filt"][0][k, :2, :2])
@@ -296,6 +296,34 @@ def test_method_2_restarts_dr_imu_from_each_filtered_dr_ak_point():
     one, _, _, _ = run_method(1)
     err = lambda f: np.abs(f.filtered.enu_m[:, 1] - START[1])  # noqa: E731 - truth is N = 0
     assert err(fused).max() < err(one).max()
+
+
+def test_restarted_observations_keep_the_unrestarted_covariance_by_default():
+    # a restarted DR-IMU reports a small covariance (growth since the restart only), but its
+    # error still holds the drift of its velocity and attitude: the original kept the
+    # covariance of the time since the start (spec 6), and so does restart_covariance="track"
+    class Shrinking(FakeProp):
+        def advance(self, t_end_s):
+            out = super().advance(t_end_s)
+            if self.resets:
+                out = Track(out.t_s, out.enu_m, out.cov_enu_m2 * 1e-4, vel_enu_mps=out.vel_enu_mps,
+                            producer=out.producer, plugin=out.plugin)
+            return out
+
+    def fused_with(prop_cls, **options):
+        imu, ak = scene(np.random.default_rng(11))
+
+        class Source(FakeSource):
+            def propagator(self, ctx):
+                return prop_cls(self.base)
+
+        ctx = Context(inputs={"tracks": [imu, ak]}, site=Site(start_enu_m=START), name="kf",
+                      sources={"imu": (Source(imu, []), Context())})
+        return Kalman(KalmanOptions(method=2, **options)).fuse(ctx).extras["cov_filt"][0]
+
+    np.testing.assert_allclose(fused_with(Shrinking), fused_with(FakeProp))
+    assert not np.allclose(fused_with(Shrinking, restart_covariance="source"),
+                           fused_with(FakeProp))
 
 
 def test_method_3_restarts_both():
@@ -345,3 +373,112 @@ def test_nan_in_a_track_names_epoch_and_source():
     ctx = Context(inputs={"tracks": [imu, bad]}, site=Site(start_enu_m=START), name="kf")
     with pytest.raises(ProcessingError, match=r"epoch 50 \(t = 5\.000 s\).*observation ak"):
         Kalman().fuse(ctx)
+
+
+# --- through the pipeline, on a simulated original run ---------------------------------------
+
+SPEC = """
+version = 1
+[session]
+name = "KloakHoved2"
+[site]
+crs = "EPSG:25832"
+start_e_m = {e}
+start_n_m = {n}
+start_u_m = {u}
+latitude_deg = 57.0
+start_heading_deg = {heading}
+[instruments.imu]
+plugin = "imu400cc"
+[instruments.compass]
+plugin = "azimuth1000"
+[instruments.gps]
+plugin = "gps500"
+[calibration.imu_cal]
+plugin = "imu_static"
+inputs = ["imu.inertial"]
+[sources.dr_ak]
+plugin = "dr_ak"
+inputs = ["compass.heading", "gps.grid"]
+calibration = ["imu_cal"]
+options = {{ deviation_coeffs_rad = {coeffs}, declination_rad = {decl}, convergence_rad = {conv} }}
+[sources.dr_ak_plain]
+plugin = "dr_ak"
+inputs = ["compass.heading", "gps.grid"]
+calibration = ["imu_cal"]
+options = {{ declination_rad = {decl}, convergence_rad = {conv} }}
+[sources.dr_imu]
+plugin = "dr_imu"
+inputs = ["imu.inertial"]
+calibration = ["imu_cal"]
+[filters.m1]
+plugin = "kalman"
+inputs = ["dr_imu", "dr_ak"]
+[filters.m2]
+plugin = "kalman"
+inputs = ["dr_imu", "dr_ak"]
+options = {{ method = 2 }}
+[filters.m3]
+plugin = "kalman"
+inputs = ["dr_imu", "dr_ak"]
+options = {{ method = 3 }}
+[filters.smooth]
+plugin = "rts"
+inputs = ["m1"]
+"""
+
+
+@pytest.fixture(scope="module")
+def kloak_hoved2(tmp_path_factory):
+    pytest.importorskip("ns1002_core.sim", reason="the simulator is not available")
+    import h5py
+
+    from ns1002_core.pipeline import run
+    from ns1002_core.sim import simulate_builtin
+
+    folder = tmp_path_factory.mktemp("kh2")
+    session = simulate_builtin("KloakHoved2", 2, folder / "kh2.h5")
+    with h5py.File(session) as f:  # the truth is read by the test only, never by processing
+        tr = f["truth"]
+        truth = (tr["t_s"][()], tr["enu_m"][()])
+        start = tr.attrs["start_enu_m"]
+        values = dict(e=start[0], n=start[1], u=start[2],
+                      heading=math.degrees(tr["att_rpy_rad"][0, 2]) % 360,
+                      coeffs=list(map(float, tr["errors/compass/deviation_coeffs_rad"][()])),
+                      decl=float(tr.attrs["declination_rad"]),
+                      conv=float(tr.attrs["convergence_rad"]))
+    spec = folder / "spec.toml"
+    spec.write_text(SPEC.format(**values))
+    return run(spec, session, out_dir=folder / "out"), truth
+
+
+def error_m(track, truth):
+    t, enu = truth
+    ref = np.stack([np.interp(track.t_s, t, enu[:, i]) for i in range(2)], axis=1)
+    return np.hypot(*(track.enu_m[:, :2] - ref).T)
+
+
+def test_pipeline_dr_ak_on_the_100_m_straight(kloak_hoved2):
+    result, truth = kloak_hoved2
+    # spec 10 / issue 5 validation: < 0.5 m with the deviation correction, > 3 m without
+    # (the simulated deviation at east is about 3.5 deg: 2 x 100 m x sin(1.75 deg) = 6.1 m)
+    assert error_m(result.tracks["dr_ak"], truth)[-1] < 0.5
+    assert error_m(result.tracks["dr_ak_plain"], truth)[-1] > 3.0
+
+
+def test_pipeline_runs_methods_1_2_3_and_the_smoother(kloak_hoved2):
+    result, truth = kloak_hoved2
+    for name in ("m1", "m2", "m3"):
+        fused = result.fused[name]
+        f = fused.filtered
+        assert np.all(np.isfinite(f.enu_m)) and np.all(np.isfinite(f.cov_enu_m2))
+        anchor = fused.extras["anchor_epoch"][0]
+        assert anchor.sum() == len(result.tracks["dr_ak"])
+        # filtered points with a DR-AK observation: the original had 0.5-3 m on runs with
+        # turns; on the straight the DR-AK track itself is within 0.5 m, so 1.5 m is ample
+        assert error_m(f, truth)[anchor].max() < 1.5, name
+    smooth = result.fused["smooth"]
+    assert smooth.smoothed is not None and len(smooth.smoothed) == len(result.fused["m1"].filtered)
+    sig_f = np.trace(result.fused["m1"].filtered.cov_enu_m2, axis1=1, axis2=2)
+    sig_s = np.trace(smooth.smoothed.cov_enu_m2, axis1=1, axis2=2)
+    assert np.all(sig_s <= sig_f + 1e-12)
