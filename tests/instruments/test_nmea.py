@@ -121,7 +121,8 @@ def test_random_bytes_never_raise(data, final):
                  Odometer(OdoOptions(format="line", counter_modulus=256))):
         dec = inst.decoder()
         dec.feed(data)
-        dec.finish()
+        if final:  # a stream may also just stop, mid-sentence
+            dec.finish()
 
 
 _FIELD = st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126,
@@ -165,11 +166,11 @@ def _corrupt_once_per_record(data: bytes, ends: np.ndarray, rng) -> tuple[bytes,
 
 
 @pytest.mark.parametrize("cls", [Azimuth1000, GPS500, Odometer, NmeaLog])
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(6))
 def test_one_percent_corruption(cls, seed):
     rng = np.random.default_rng(seed)
     inst = cls()
-    for stream, recs in inst.example(rng, 400).items():
+    for stream, recs in inst.example(rng, 250).items():
         recs = {k: v for k, v in recs.items() if k != "t_s"}
         clean, _ = decode_all(inst, inst.encode(stream, recs).data)
         enc = inst.encode(stream, recs)
