@@ -19,10 +19,14 @@ Requiring a chain (steps 2-3) makes a false pick need two independent checksum a
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Callable, Mapping
 
 import attrs
 import numpy as np
+
+from ns1002_core.interfaces import Decoder, Instrument
+from ns1002_core.streams import Records
 
 #: check(arr, starts, lengths) -> bool array: do the packets of ``lengths`` (array) at
 #: ``starts`` (ascending) pass their checksum?
@@ -84,7 +88,8 @@ def _chained(p: np.ndarray, e: np.ndarray) -> np.ndarray:
     out[1:] |= nxt[:-1]
     rest = np.flatnonzero(~out)
     if len(rest):
-        out[rest] = _member(e[rest], p) | _member(p[rest], np.sort(e))
+        e_sorted = e if np.all(e[1:] >= e[:-1]) else np.sort(e)  # sorted unless lengths mix
+        out[rest] = _member(e[rest], p) | _member(p[rest], e_sorted)
     return out
 
 
@@ -203,10 +208,65 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
 
 
 def gather(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
-    """The packets at ``starts`` as an ``(n, length)`` uint8 array (a view when contiguous)."""
+    """The packets at ``starts`` as an ``(n, length)`` uint8 array (a view when contiguous:
+    non-overlapping packets spanning exactly n * length bytes lie end to end)."""
     n = len(starts)
-    if n and starts[-1] - starts[0] == (n - 1) * length and (
-            n < 3 or np.all(np.diff(starts) == length)):
+    if n and starts[-1] - starts[0] == (n - 1) * length:
         s0 = int(starts[0])
         return arr[s0:s0 + n * length].reshape(n, length)
     return arr[starts[:, None] + np.arange(length)]
+
+
+class Timer16:
+    """A 16-bit device timer unwrapped into a tick count from the first packet, across calls.
+
+    step = (current - previous) mod 2^16, or (previous - current) for a down-counter: right
+    while packets come faster than one timer period."""
+
+    def __init__(self, down: bool):
+        self.down = down
+        self.last: int | None = None
+        self.total = 0
+
+    def __call__(self, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """ticks (n,) raw -> (ticks since the first packet, step from the previous), int64."""
+        ticks = ticks.astype(np.int64)
+        prev = np.empty_like(ticks)
+        prev[0] = ticks[0] if self.last is None else self.last
+        prev[1:] = ticks[:-1]
+        step = ((prev - ticks) if self.down else (ticks - prev)) % 65536
+        total = self.total + np.cumsum(step)
+        self.last, self.total = int(ticks[-1]), int(total[-1])
+        return total, step
+
+
+class FramedDecoder(Decoder):
+    """Incremental decoder on :func:`frame`: subclasses give the packet table and checksum
+    and implement :meth:`decode`; framing counters are kept here."""
+
+    def __init__(self, instrument: Instrument, lengths: Mapping[int, int], check: Check):
+        super().__init__(instrument)
+        self.lengths, self.check = dict(lengths), check
+        self._linked = False    # the last call ended right after a packet
+        self._in_skip = False   # the last call ended inside skipped bytes
+
+    def parse(self, buf: bytes, offset: int, final: bool) -> tuple[dict[str, Records], int]:
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        fr = frame(arr, self.lengths, self.check, final=final, linked_at_zero=self._linked)
+        c = self.counters
+        c.bytes_skipped += fr.skipped
+        c.bad_checksums += fr.bad
+        continued = self._in_skip and fr.stretches and (not len(fr.starts) or fr.starts[0] > 0)
+        c.resyncs += fr.stretches - int(bool(continued))  # a stretch split by the chunking
+        if fr.consumed:
+            self._in_skip = fr.ends_in_skip
+            self._linked = bool(len(fr.starts)) and not fr.ends_in_skip
+        if not len(fr.starts):
+            return {}, fr.consumed
+        return self.decode(arr, fr.starts, fr.lengths, offset), fr.consumed
+
+    @abc.abstractmethod
+    def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+               offset: int) -> dict[str, Records]:
+        """Records of the packets at ``starts`` (buffer offsets; ``offset`` makes them
+        absolute) with their ``byte_end``."""

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 
 import attrs
 import numpy as np
-from ns1002_plugins.instruments._binframe import frame, gather
+from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
 
 from ns1002_core.errors import DeviceError
 from ns1002_core.interfaces import (
@@ -282,41 +282,19 @@ def _ticks_for(cols: Records, n: int, tick_s: float) -> np.ndarray:
     return np.zeros(n, dtype=np.int64)
 
 
-class GX1Decoder(Decoder):
+class GX1Decoder(FramedDecoder):
     """Every data reply of the table, in any mix; one timer unwrapped across all of them."""
 
     def __init__(self, instrument: GX1):
-        super().__init__(instrument)
-        self._lengths = {cmd: packet_length(cmd) for cmd in PACKETS}
-        self._linked = False
-        self._in_skip = False
-        self._last_tick: int | None = None
-        self._total_ticks = 0
+        super().__init__(instrument, {cmd: packet_length(cmd) for cmd in PACKETS}, _check)
+        self.timer = Timer16(down=False)  # counts up [I]
 
-    def parse(self, buf: bytes, offset: int, final: bool) -> tuple[dict[str, Records], int]:
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        fr = frame(arr, self._lengths, _check, final=final, linked_at_zero=self._linked)
-        c = self.counters
-        c.bytes_skipped += fr.skipped
-        c.bad_checksums += fr.bad
-        c.resyncs += fr.stretches - (1 if self._in_skip and fr.stretches and
-                                     (not len(fr.starts) or fr.starts[0] > 0) else 0)
-        if fr.consumed:
-            self._in_skip = fr.ends_in_skip
-            self._linked = bool(len(fr.starts)) and not fr.ends_in_skip
-        if not len(fr.starts):
-            return {}, fr.consumed
-        return self._decode(arr, fr.starts, fr.lengths, offset), fr.consumed
-
-    def _decode(self, arr, starts, lengths, offset) -> dict[str, Records]:
+    def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+               offset: int) -> dict[str, Records]:
         inst: GX1 = self.instrument
-        # timer word: the last before the checksum; counts up [I]
+        # the timer word is the last before the checksum
         ticks = (arr[starts + lengths - 4].astype(np.int64) << 8) | arr[starts + lengths - 3]
-        prev = np.empty(len(ticks), dtype=np.int64)
-        prev[0] = ticks[0] if self._last_tick is None else self._last_tick
-        prev[1:] = ticks[:-1]
-        total = self._total_ticks + np.cumsum((ticks - prev) % TIMER_MODULUS)
-        self._last_tick, self._total_ticks = int(ticks[-1]), int(total[-1])
+        total, _ = self.timer(ticks)
         t_dev_s = total * inst.options.tick_s
         byte_end = offset + starts + lengths
         sc = inst.scales()

@@ -23,7 +23,7 @@ from typing import Literal
 
 import attrs
 import numpy as np
-from ns1002_plugins.instruments._binframe import frame, gather
+from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
 
 from ns1002_core.interfaces import (
     Command,
@@ -290,48 +290,25 @@ def _ticks_for(cols: Records, n: int, tick_s: float) -> np.ndarray:
     return np.zeros(n, dtype=np.int64)
 
 
-class IMU400Decoder(Decoder):
-    """Vectorised decoder; the timer is unwrapped across calls into ``t_dev_s``."""
+class IMU400Decoder(FramedDecoder):
+    """Vectorised decoder; the down-counting timer is unwrapped across calls into ``t_dev_s``."""
 
     def __init__(self, instrument: IMU400CC):
-        super().__init__(instrument)
-        self._linked = False           # last call ended right after a packet
-        self._in_skip = False          # last call ended inside skipped bytes
-        self._last_tick: int | None = None
-        self._total_ticks = 0
+        super().__init__(instrument, {HEADER: instrument.packet_length}, _check_sum8)
+        self.timer = Timer16(down=True)  # counts down (research 1.5)
 
-    def parse(self, buf: bytes, offset: int, final: bool) -> tuple[dict[str, Records], int]:
-        inst: IMU400CC = self.instrument
-        L = inst.packet_length
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        fr = frame(arr, {HEADER: L}, _check_sum8, final=final, linked_at_zero=self._linked)
-        c = self.counters
-        c.bytes_skipped += fr.skipped
-        c.bad_checksums += fr.bad
-        c.resyncs += fr.stretches - (1 if self._in_skip and fr.stretches and
-                                     (not len(fr.starts) or fr.starts[0] > 0) else 0)
-        if fr.consumed:
-            self._in_skip = fr.ends_in_skip
-            self._linked = bool(len(fr.starts)) and not fr.ends_in_skip
-        if not len(fr.starts):
-            return {}, fr.consumed
-        return self._decode(gather(arr, fr.starts, L), offset + fr.starts + L), fr.consumed
-
-    def _decode(self, rows: np.ndarray, byte_end: np.ndarray) -> dict[str, Records]:
+    def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
+               offset: int) -> dict[str, Records]:
         inst: IMU400CC = self.instrument
         opt = inst.options
-        n, L = rows.shape
+        L = inst.packet_length
+        rows = gather(arr, starts, L)
+        n = len(rows)
+        byte_end = offset + starts + L
         raw = np.ascontiguousarray(rows[:, 1:L - 1]).view(">i2")  # (n, words), big-endian
         sl = _word_slices(inst.layout)
-        ticks = raw[:, sl["timer"].start].view(">u2").astype(np.int64)
-
-        # down-counting timer: step = (previous - current) mod 2^16 (research 1.5)
-        prev = np.empty(n, dtype=np.int64)
-        prev[0] = ticks[0] if self._last_tick is None else self._last_tick
-        prev[1:] = ticks[:-1]
-        step = (prev - ticks) % TIMER_MODULUS
-        total = self._total_ticks + np.cumsum(step)
-        self._last_tick, self._total_ticks = int(ticks[-1]), int(total[-1])
+        ticks = raw[:, sl["timer"].start].view(">u2")
+        total, step = self.timer(ticks)
         nominal = 1.0 / (opt.nominal_rate_hz * opt.tick_s)
         big = step > opt.gap_factor * nominal
         if big.any():
