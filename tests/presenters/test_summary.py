@@ -118,3 +118,63 @@ def test_own_metrics_agree_with_ns1002_evaluate(scene):
             else theirs.first_exceed_after_start_s, nan_ok=True)
     text = Summary().present(scene)[0].read_text(encoding="utf-8")
     assert "Figures from ns1002_core.evaluate." in text
+
+
+PIPELINE_SPEC = """
+version = 1
+[site]
+crs = "EPSG:25832"
+start_e_m = {e}
+start_n_m = {n}
+start_u_m = {u}
+latitude_deg = 57.0
+[instruments.compass]
+plugin = "azimuth1000"
+[instruments.gps]
+plugin = "gps500"
+[sources.dr_ak]
+plugin = "dr_ak"
+inputs = ["compass.heading", "gps.grid"]
+[sources.rtk]
+plugin = "gps_reference"
+inputs = ["gps.grid"]
+[presenters.plots]
+plugin = "plots"
+options = {{ formats = ["png"], dpi = 60 }}
+[presenters.csv]
+plugin = "csv"
+[presenters.geojson]
+plugin = "geojson"
+[presenters.summary]
+plugin = "summary"
+inputs = ["dr_ak"]
+"""
+
+
+def test_every_presenter_through_the_pipeline_on_a_simulated_run(tmp_path):
+    """End to end: a simulated KloakStik22 (compass + RTK), DR-AK, and the four presenters
+    as a spec wires them (each in its own subfolder of the output)."""
+    sim = pytest.importorskip("ns1002_core.sim")
+    pytest.importorskip("pyproj")
+    import h5py
+
+    from ns1002_core.pipeline import run
+
+    session = sim.simulate_builtin("KloakStik22", 1, tmp_path / "stik22.h5")
+    with h5py.File(session) as f:
+        e, n, u = f["session"].attrs["start_enu_m"]
+    spec = tmp_path / "spec.toml"
+    spec.write_text(PIPELINE_SPEC.format(e=e, n=n, u=u))
+    result = run(spec, session, out_dir=tmp_path / "out")
+    names = {p.relative_to(tmp_path / "out").as_posix() for p in result.files}
+    assert {"plots/route.png", "plots/deviation.png", "plots/sigma.png",
+            "csv/track_dr_ak.csv", "csv/track_rtk.csv", "geojson/track_dr_ak.geojson",
+            "summary/summary.md"} <= names
+    text = (tmp_path / "out" / "summary" / "summary.md").read_text(encoding="utf-8")
+    row = next(ln for ln in text.splitlines() if ln.startswith("| dr_ak "))
+    end_error_m = float(row.split(" | ")[4])
+    # DR-AK from RTK distances and a 1.6 deg compass over a 30 m run: metres at worst
+    # (spec section 10: the original ended 1.03 m off on KloakStik1); a broken chain
+    # (wrong grid, unrotated heading) would be off by tens of metres
+    assert 0 < end_error_m < 5.0
+    assert "Reference: truth" in text and "| rtk " not in text  # inputs = ["dr_ak"]
