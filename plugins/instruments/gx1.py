@@ -395,9 +395,9 @@ class GX1Emulator(Emulator):
         return bytes(out)
 
     def _answer(self, cmd: int, msg: bytes) -> bytes:
-        if cmd in PACKETS:
+        if cmd in PACKETS:  # polled: the current record (the last due, else the first)
             i = max(int(np.searchsorted(self.t_s, self._now, side="right")) - 1, 0)
-            return self._span(cmd, i, i + 1)
+            return self._span(cmd, i, min(i + 1, len(self.t_s)))
         if cmd == 0x10 and msg[1] == 0 and (msg[2] == 0 or msg[2] in PACKETS):
             self.continuous = msg[2]
             self._next = int(np.searchsorted(self.t_s, self._now, side="right"))

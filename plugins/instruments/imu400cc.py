@@ -17,7 +17,6 @@ specific force, (0, 0, -g) at rest, in the sensor frame X fwd / Y right / Z down
 
 from __future__ import annotations
 
-import logging
 import math
 from typing import Literal
 
@@ -36,8 +35,6 @@ from ns1002_core.interfaces import (
 )
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec
-
-log = logging.getLogger(__name__)
 
 HEADER = 0xFF
 TIMER_MODULUS = 1 << 16
@@ -401,9 +398,10 @@ class IMU400Emulator(Emulator):
                 self.streaming = False
             elif c == "G":
                 self.streaming = False
-                i = min(self._next, len(self.t_s) - 1)
-                out += self._span(i, i + 1)
-                self._next = i + 1
+                if len(self.t_s):  # the next sample; the last one again once they run out
+                    i = min(self._next, len(self.t_s) - 1)
+                    out += self._span(i, i + 1)
+                    self._next = i + 1
             elif c == "C":
                 self.streaming = True
             elif c == "v":
