@@ -187,14 +187,12 @@ class GX1(Instrument):
             return self
         values = []
         for raw in replies[-3:]:
-            m = re.search(rb"\x28(.{6})", raw, re.DOTALL)
-            body = m.group(1) if m else b""
-            w = np.frombuffer(body, ">u2") if len(body) == 6 else np.zeros(0)
-            if len(w) != 3 or int(checksum16(0x28, w[:2])) != int(w[2]):
+            value = _eeprom_value(raw)
+            if value is None:
                 raise DeviceError(f"gx1: EEPROM gain reply {raw!r} is malformed or fails its "
                                   f"checksum; check the cable and baud rate, or set "
                                   f"read_gains = false and give the gains as options")
-            values.append(float(w[0]))
+            values.append(float(value))
         if min(values) <= 0:
             raise DeviceError(f"gx1: the unit reports gain scales {values}; a zero gain is not "
                               f"usable: give gyro_gain/accel_gain/mag_gain as options")
@@ -270,6 +268,16 @@ class GX1(Instrument):
         ``eeprom``: address -> value (the gains at 130/230/232 default to the options')."""
         return GX1Emulator(self, records, eeprom=eeprom, firmware=firmware,
                            serial_number=serial_number)
+
+
+def _eeprom_value(raw: bytes) -> int | None:
+    """The value of the last well-formed ``28 vvvv tttt cccc`` reply in ``raw`` (research 2.4)."""
+    for i in range(len(raw) - 7, -1, -1):
+        if raw[i] == 0x28:
+            w = np.frombuffer(raw[i + 1:i + 7], ">u2")
+            if int(checksum16(0x28, w[:2])) == int(w[2]):
+                return int(w[0])
+    return None
 
 
 def _ticks_for(cols: Records, n: int, tick_s: float) -> np.ndarray:
