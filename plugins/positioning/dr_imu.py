@@ -616,7 +616,6 @@ class DrImuPropagator:
               vel_enu_mps: np.ndarray | None = None) -> None:
         """Restart from a fused position (and velocity); the attitude is kept (spec 6)."""
         e, n, u = np.asarray(enu_m, float) - np.asarray(self.site.start_enu_m, float)
-        self._state.pos_ned_m = np.array([n, e, -u])
         dt = max(t_s - self._t_ref, 0.0)
         tilt = self._tilt_at_ref if self._t_ref > self._t[0] else None
         if vel_enu_mps is not None:
@@ -625,6 +624,9 @@ class DrImuPropagator:
             self._var_v0 = 0.0  # the filter's velocity replaces ours
         else:  # our velocity error is kept and grows the position error as s_v0^2 t^2
             self._var_v0 += float(self.growth.velocity_m2ps2(np.array(dt), tilt))
+        # the fused point is at t_s, our state at the last record before it: step back
+        gap = t_s - float(self._state.t_s)
+        self._state.pos_ned_m = np.array([n, e, -u]) - self._state.vel_ned_mps * gap
         # the attitude error keeps growing from the start; position restarts from cov_enu_m2
         self._tilt_at_ref = float(np.sqrt(self._tilt_at_ref ** 2 + self.growth.tilt_m2(dt)))
         self._t_ref, self._cov0 = float(t_s), np.asarray(cov_enu_m2, float)

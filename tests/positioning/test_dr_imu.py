@@ -332,3 +332,17 @@ def test_real_repoimu_gyros_follow_the_vicon_rotation():
     # a 1 s bias estimate leaves 0.006 rad/s / sqrt(100) = 6e-4 rad/s per axis: up to ~3 deg
     # after 90 s; plus the IMU-Vicon time alignment at rates up to 1.4 rad/s. Seen: 2.6 deg.
     assert np.degrees(np.abs(truth - ours)).max() < 4.0
+
+
+def test_restart_between_records_refers_to_the_fused_time():
+    # Kalman restarts at DR-AK epochs, which fall between IMU records (7.5 ms apart)
+    t, gyro, accel, _, _ = circle(20.0)
+    prop = DrImu(Options()).propagator(context(imu_input(t, gyro, accel)))
+    before = prop.advance(10.0)
+    t_fused = 10.0 + 0.004
+    target = np.array([550010.0, 6320005.0, 10.0])
+    prop.reset(t_fused, target, np.eye(3) * 0.01, before.vel_enu_mps[-1])
+    after = prop.advance(10.1)
+    dt = after.t_s[0] - t_fused
+    # |a| ~ 0.2 m/s^2 over < 7.5 ms: the straight-line step is good to 1e-5 m
+    np.testing.assert_allclose(after.enu_m[0], target + before.vel_enu_mps[-1] * dt, atol=1e-5)
