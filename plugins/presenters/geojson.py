@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -54,10 +53,14 @@ def to_lon_lat(enu_m: np.ndarray, crs: str) -> np.ndarray:
     return np.column_stack([lon, lat, enu_m[:, 2]])
 
 
-def _num(x: float, digits: int) -> float | None:
-    """A JSON number (NaN and inf are not JSON: null instead)."""
-    x = float(x)
-    return round(x, digits) if math.isfinite(x) else None
+def _column(x: np.ndarray, digits: int) -> list[float | None]:
+    """A JSON-ready column: rounded Python floats (``round`` keeps the shortest repr), None
+    for NaN and inf (not JSON)."""
+    x = np.asarray(x, dtype=float)
+    out: list[float | None] = [round(v, digits) for v in x.tolist()]
+    for k in np.flatnonzero(~np.isfinite(x)):
+        out[k] = None
+    return out
 
 
 def track_collection(name: str, track: Track, point_interval_s: float = 0.0) -> dict[str, Any]:
@@ -70,13 +73,9 @@ def track_collection(name: str, track: Track, point_interval_s: float = 0.0) -> 
     # 1e-8 deg is 1.1 mm on the ground (RFC 7946 sec. 11.2 suggests no more than needed);
     # grid metres to 0.1 mm
     digits = 4 if local else 8
-
-    def coord(i: int) -> list[float | None]:
-        return [_num(xyz[i, 0], digits), _num(xyz[i, 1], digits), _num(xyz[i, 2], 4)]
-
+    coords = [list(c) for c in zip(_column(xyz[:, 0], digits), _column(xyz[:, 1], digits),
+                                   _column(xyz[:, 2], 4), strict=True)]
     n = len(track)
-    sigma = track.sigma_enu_m
-    major, minor, azimuth = ellipse_axes(track.cov_enu_m2[:, :2, :2])
     if point_interval_s > 0 and n:
         slot = np.floor((track.t_s - track.t_s[0]) / point_interval_s)
         idx = np.flatnonzero(np.concatenate([[True], np.diff(slot) > 0]))
@@ -84,31 +83,36 @@ def track_collection(name: str, track: Track, point_interval_s: float = 0.0) -> 
             idx = np.append(idx, n - 1)
     else:
         idx = np.arange(n)
+    sigma = track.sigma_enu_m[idx]
+    cov = track.cov_enu_m2[idx]
+    major, minor, azimuth = ellipse_axes(cov[:, :2, :2])
+    # 1-sigma horizontal ellipse; azimuth of the major axis from grid north
+    columns = {"t_s": _column(track.t_s[idx], 4),
+               "e_m": _column(track.enu_m[idx, 0], 4), "n_m": _column(track.enu_m[idx, 1], 4),
+               "u_m": _column(track.enu_m[idx, 2], 4),
+               "sigma_e_m": _column(sigma[:, 0], 4), "sigma_n_m": _column(sigma[:, 1], 4),
+               "sigma_u_m": _column(sigma[:, 2], 4), "cov_en_m2": _column(cov[:, 0, 1], 8),
+               "ellipse_major_m": _column(major, 4), "ellipse_minor_m": _column(minor, 4),
+               "ellipse_azimuth_deg": _column(np.degrees(azimuth), 2)}
     features: list[dict[str, Any]] = []
     if n >= 2:
+        last = _column(track.sigma_enu_m[-1], 4)
         features.append({
             "type": "Feature",
-            "geometry": {"type": "LineString", "coordinates": [coord(i) for i in range(n)]},
+            "geometry": {"type": "LineString", "coordinates": coords},
             "properties": {
                 "name": name, "kind": "route", "producer": track.producer,
                 "plugin": track.plugin, "grid_crs": track.crs, "epochs": n,
-                "t_start_s": _num(track.t_s[0], 4), "t_end_s": _num(track.t_s[-1], 4),
-                "final_sigma_e_m": _num(sigma[-1, 0], 4), "final_sigma_n_m": _num(sigma[-1, 1], 4)},
+                "t_start_s": round(float(track.t_s[0]), 4),
+                "t_end_s": round(float(track.t_s[-1]), 4),
+                "final_sigma_e_m": last[0], "final_sigma_n_m": last[1]},
         })
-    for i in idx:
+    keys = list(columns)
+    for i, row in zip(idx.tolist(), zip(*columns.values(), strict=True), strict=True):
         features.append({
             "type": "Feature",
-            "geometry": {"type": "Point", "coordinates": coord(int(i))},
-            "properties": {
-                "name": name, "kind": "epoch", "t_s": _num(track.t_s[i], 4),
-                "e_m": _num(track.enu_m[i, 0], 4), "n_m": _num(track.enu_m[i, 1], 4),
-                "u_m": _num(track.enu_m[i, 2], 4),
-                "sigma_e_m": _num(sigma[i, 0], 4), "sigma_n_m": _num(sigma[i, 1], 4),
-                "sigma_u_m": _num(sigma[i, 2], 4),
-                "cov_en_m2": _num(track.cov_enu_m2[i, 0, 1], 8),
-                # 1-sigma horizontal ellipse; azimuth of the major axis from grid north
-                "ellipse_major_m": _num(major[i], 4), "ellipse_minor_m": _num(minor[i], 4),
-                "ellipse_azimuth_deg": _num(np.degrees(azimuth[i]), 2)},
+            "geometry": {"type": "Point", "coordinates": coords[i]},
+            "properties": {"name": name, "kind": "epoch", **dict(zip(keys, row, strict=True))},
         })
     out: dict[str, Any] = {"type": "FeatureCollection", "name": name, "features": features}
     if local:
@@ -129,8 +133,8 @@ class GeoJSON(Presenter):
     @attrs.frozen
     class Options:
         point_interval_s: float = option(
-            0.0, unit="s", doc="Write a Point feature every so many seconds (0: every epoch)",
-            validator=attrs.validators.ge(0))
+            1.0, unit="s", doc="Write a Point feature every so many seconds (0: every epoch; "
+            "a 134 Hz track then makes ~100 MB per hour)", validator=attrs.validators.ge(0))
         prefix: str = option("track_", doc="File names are <prefix><track name>.geojson")
 
     def present(self, ctx: Context) -> list[Path]:
