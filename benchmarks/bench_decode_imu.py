@@ -31,13 +31,16 @@ def naive(data: bytes) -> int:
     return n
 
 
-def best(fn, repeat: int = 3) -> float:
-    times = []
+def best(fn, repeat: int = 3) -> tuple[float, float]:
+    """Best wall-clock and CPU time of ``repeat`` runs (CPU time is what one core spends,
+    less disturbed when other processes share the machine)."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def main() -> None:
@@ -62,15 +65,15 @@ def main() -> None:
         k += len(dec.finish().get("inertial", {"byte_end": ()})["byte_end"])
         assert k == n, k
 
-    t_whole = best(whole)
-    t_chunk = best(chunked)
     m = min(n, 200_000)
-    t_naive = best(lambda: naive(data[:m * 18]), repeat=1) * n / m
-    print(f"vectorised, one buffer : {n / t_whole:12,.0f} packets/s")
-    print(f"vectorised, 64 KiB feed: {n / t_chunk:12,.0f} packets/s")
-    print(f"naive struct loop      : {n / t_naive:12,.0f} packets/s")
-    print(f"ratio (one buffer / naive): {t_naive / t_whole:.0f}x")
-
+    rows = [("vectorised, one buffer", best(whole), n),
+            ("vectorised, 64 KiB feed", best(chunked), n),
+            ("naive struct loop", best(lambda: naive(data[:m * 18]), repeat=1), m)]
+    print(f"{'':24} {'packets/s (wall)':>17} {'packets/s (CPU)':>17}")
+    for label, (wall, cpu), k in rows:
+        print(f"{label:24} {k / wall:17,.0f} {k / cpu:17,.0f}")
+    (w1, c1), (wn, cn) = rows[0][1], rows[2][1]
+    print(f"ratio one buffer / naive: {wn / m / (w1 / n):.1f}x wall, {cn / m / (c1 / n):.1f}x CPU")
 
 if __name__ == "__main__":
     main()
