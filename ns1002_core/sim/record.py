@@ -47,6 +47,9 @@ class ReceptionOptions:
     spike_probability: float = option(0.002, doc="Chance a packet is held up by the scheduler")
     spike_s: float = option(0.03, unit="s", doc="Mean extra delay of a held-up packet")
     baudrate: int = option(0, unit="baud", doc="Line speed; 0 takes the driver's default")
+    byte_error_rate: float = option(0.0, doc="Chance per byte of one flipped bit (line noise); "
+                                             "0: a clean line",
+                                    validator=[attrs.validators.ge(0), attrs.validators.le(1)])
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
@@ -94,6 +97,14 @@ def receive(ends: np.ndarray, t_emit_s: np.ndarray, byte_time_s: float,
     if opts.spike_probability > 0:
         delay += (rng.random(k) < opts.spike_probability) * rng.exponential(opts.spike_s, k)
     return np.maximum.accumulate(t_send + delay), chunk_end
+
+
+def corrupt(data: bytes, rate: float, rng: np.random.Generator) -> bytes:
+    """Flip one random bit in each byte chosen with probability ``rate``."""
+    a = np.frombuffer(data, dtype=np.uint8).copy()
+    hit = np.flatnonzero(rng.random(len(a)) < rate)
+    a[hit] ^= (1 << rng.integers(0, 8, len(hit))).astype(np.uint8)
+    return a.tobytes()
 
 
 def encode_stream(inst: Instrument, stream: str, out: sensors.StreamOut, who: str):
@@ -260,6 +271,8 @@ def simulate(scenario: Scenario, path: str | Path, *, seed: int | None = None,
         bits = 1 + ser.bytesize + ser.stopbits + (ser.parity != "N")
         chunk_t, chunk_end = receive(ends, t_emit, bits / baud, reception,
                                      _rng(seed, _crc(name), 1))
+        if reception.byte_error_rate > 0:
+            data = corrupt(data, reception.byte_error_rate, _rng(seed, _crc(name), 2))
         raws[name] = (inst, cfg, data, chunk_t, chunk_end)
     with Session.create(path, name=scenario.name, crs=site.crs, start_enu_m=start,
                         spec_text="", overwrite=overwrite,

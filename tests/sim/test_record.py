@@ -173,3 +173,18 @@ def test_error_model_options_are_checked(tmp_path, sim_registry):
 def test_unknown_builtin_names_the_nearest():
     with pytest.raises(UsageError, match=r"did you mean 'KloakHoved1'"):
         builtin_scenario("KloakHovd1")
+
+
+def test_line_noise_is_caught_by_the_checksums(tmp_path, sim_registry, decode_session):
+    text = ('name = "noisy"\nroute = [{go = 5.0}]\n[motion]\nstatic_s = 20.0\n'
+            '[instruments.imu]\nplugin = "imu400cc"\nreception = {byte_error_rate = 1e-4}\n')
+    path = simulate(parse_scenario(text), tmp_path / "n.h5", registry=sim_registry)
+    recs, counters = decode_session(path, sim_registry)
+    n = len(recs["imu"]["inertial"]["byte_end"])
+    with h5py.File(path) as f:
+        expected = round(f["truth"].attrs["t_end_s"] * 134)
+    # 1e-4 per byte, 18 bytes a packet: ~0.18 % of the packets hit; a hit packet is lost
+    # (and a resync may cost its neighbour), none is accepted wrongly
+    lost = expected - n
+    assert counters["imu"]["bad_checksums"] > 0
+    assert 0.0005 * expected < lost < 0.006 * expected

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import h5py
 import numpy as np
 import pytest
 
@@ -45,8 +46,6 @@ def _run(tmp_path, registry, decode_session, plugin, *, errors="{}", static=600.
     path = simulate(sc, tmp_path / "s.h5", registry=registry, overwrite=True)
     recs, counters = decode_session(path, registry)
     assert counters["x"]["bad_checksums"] == 0
-    import h5py
-
     with h5py.File(path) as f:
         params = {k: v[()] for k, v in f["truth/errors/x"].items()}
         truth = {k: f["truth"][k][()] for k in ("t_s", "att_rpy_rad", "enu_m")}
@@ -199,3 +198,21 @@ def test_gx1_packets_carry_attitude_and_inertial(run):
     assert np.abs(dyaw).max() < math.radians(2.5)
     end_yaw = truth["att_rpy_rad"][-1, 2] - math.radians(1.446 - 0.815)
     assert abs(np.angle(np.exp(1j * (att["yaw_rad"][-1] - end_yaw)))) < math.radians(3.0)
+
+
+def test_imu_wire_shows_the_real_units_sign_convention(tmp_path, sim_registry):
+    """Spec 2.1: the unit reports the negative of specific force, so a level unit at rest
+    sends about +1 g on Z (accel = value * 2 * 1.5 / 2^15 g; 1 g = 9.80 m/s^2 configured)."""
+    text = ('name = "level"\n[motion]\nstatic_s = 2.0\n[ground]\nslope_east = 0.0\n'
+            'slope_north = 0.0\nundulation_m = 0.0\n[instruments.imu]\nplugin = "imu400cc"\n'
+            'errors = {accel_bias_sigma_mps2 = 0.0, accel_scale_sigma = 0.0, '
+            'misalignment_sigma_deg = 0.0}\n')
+    path = simulate(parse_scenario(text), tmp_path / "l.h5", registry=sim_registry)
+    with h5py.File(path) as f:
+        raw = f["raw/imu/bytes"][()]
+    packets = raw[: len(raw) // 18 * 18].reshape(-1, 18)
+    assert np.all(packets[:, 0] == 0xFF)
+    accel_z = packets[:, 11:13].copy().view(">i2")[:, 0]
+    # one count is 9.8 * 3 / 2^15 = 0.9 mm/s^2; the median of 268 noisy packets (21 counts
+    # sigma each) is good to ~2 counts, the bias instability adds < 1
+    assert np.median(accel_z) == pytest.approx(9.8166 / 9.80 * 2 ** 15 / 3, abs=6)
