@@ -175,3 +175,15 @@ def test_replay_emulator_through_a_pty():
     n = len(att["byte_end"])
     assert 20 <= n <= 60, dec.counters  # 2 s of 25 Hz attitude
     np.testing.assert_array_equal(att["roll_rad"], records["roll_rad"][:n])
+
+
+def test_gofree_concatenated_vlw_is_rejected_not_misread():
+    path = _need(DATA / "signalk" / "gofree-merrimac.log")
+    data = path.read_bytes()
+    recs, dec = decode_all(NmeaLog(), data)
+    # 142 lines "$SDVLW,$SDVLW,,N,322.0,N,$SDVLW,...*59": the checksum covers the whole
+    # garbled line, so no fragment passes (the last one alone would need *74)
+    assert data.count(b"$SDVLW,$SDVLW") == 142
+    assert "distance" not in recs
+    assert dec.counters.bad_checksums >= 142
+    assert len(recs["heading"]["byte_end"]) == 1375
