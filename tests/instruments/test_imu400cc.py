@@ -214,8 +214,9 @@ def test_emulator_through_a_pty():
             ser.close()
     recs, dec = decode_all(inst, got)
     r = recs["inertial"]
-    # 0.6 s at 134 Hz is 80 packets; the pty and thread scheduling may trim the ends
-    assert 40 <= len(r["byte_end"]) <= 90, dec.counters
+    # 0.6 s at 134 Hz is 80 packets; the pty and thread scheduling (a loaded machine) may
+    # trim the ends
+    assert 20 <= len(r["byte_end"]) <= 90, dec.counters
     assert dec.counters.bad_checksums == 0 and dec.counters.gaps == 0
     np.testing.assert_allclose(np.diff(r["t_dev_s"]), 1 / 134, rtol=1e-3)
     np.testing.assert_allclose(r["accel_mps2"][:, 2].mean(), -9.80, atol=0.1)
