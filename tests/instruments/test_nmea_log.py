@@ -183,7 +183,7 @@ def test_gofree_concatenated_vlw_is_rejected_not_misread():
     recs, dec = decode_all(NmeaLog(), data)
     # 142 lines "$SDVLW,$SDVLW,,N,322.0,N,$SDVLW,...*59": the checksum covers the whole
     # garbled line, so no fragment passes (the last one alone would need *74)
-    assert data.count(b"$SDVLW,$SDVLW") == 142
+    assert sum(line.startswith(b"$SDVLW,$SDVLW") for line in data.splitlines()) == 142
     assert "distance" not in recs
     assert dec.counters.bad_checksums >= 142
     assert len(recs["heading"]["byte_end"]) == 1375
