@@ -137,7 +137,7 @@ def _originals() -> dict[str, str]:
         "KloakStikDrej2": _original("KloakStikDrej2", "Route D: 20 m, right turn, 10 m, second "
                                     "bend right, 5 m, fast", S,
                                     [*side, ("turn", 90.0), ("go", 5.0)], seed=110),
-        "Lukkesum1": _original("Lukkesum1", "Route E: closed loop 20 m x 10 m, four left "
+        "Lukkesum1": _original("Lukkesum1", "Route E: closed loop 20 m x 10 m, three left "
                                "turns, back on the start point, fast", S,
                                [("go", 20.0), ("turn", -90.0), ("go", 10.0), ("turn", -90.0),
                                 ("go", 20.0), ("turn", -90.0), ("go", 10.0)], seed=111),

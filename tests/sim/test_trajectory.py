@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ns1002_core.sim.scenario import parse_scenario
 from ns1002_core.sim.trajectory import Trajectory, dcm_from_euler, normal_gravity
@@ -124,3 +126,38 @@ def test_attitude_follows_the_ground():
     # the body z axis is the ground normal (down) in both
     n = np.array([0.0, 0.01, 1.0]) / math.hypot(1, 0.01)  # NED of -up normal (U_N, U_E, 1)
     np.testing.assert_allclose(c[:, :, 2], [n, n], atol=1e-12)
+
+
+LEG = st.one_of(
+    st.builds(lambda a, v: f"{{go = {a}, speed_mps = {v}}}",
+              st.floats(0.05, 30, allow_nan=False), st.floats(0.05, 2.0)),
+    st.builds(lambda a: f"{{reverse = {a}}}", st.floats(0.05, 10, allow_nan=False)),
+    st.builds(lambda a, r: f"{{turn = {a}, rate_dps = {r}}}",
+              st.floats(-180, 180, allow_nan=False), st.floats(1.0, 40.0)),
+    st.builds(lambda a: f"{{stop = {a}}}", st.floats(0.1, 5.0)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(LEG, min_size=1, max_size=6))
+def test_any_route_ends_where_its_legs_say(legs):
+    """Parse any route and lay it out: the end point is the sum of the legs (plan), the
+    distance their total length, and the motion is continuous across leg boundaries."""
+    tr = _traj(", ".join(legs), static=1.0, se=0, sn=0, und=0)
+    sc = tr.scenario
+    e = n = dist = 0.0
+    psi = math.radians(sc.site.start_heading_deg)
+    for leg in sc.route:
+        if leg.kind in ("go", "reverse"):
+            s = leg.amount if leg.kind == "go" else -leg.amount
+            e, n, dist = e + s * math.sin(psi), n + s * math.cos(psi), dist + leg.amount
+        elif leg.kind == "turn":
+            psi += leg.amount
+    end = tr.state(np.array([tr.t_end_s]))
+    np.testing.assert_allclose(end["enu_m"][0, :2], [e, n], atol=1e-9)
+    assert end["distance_m"][0] == pytest.approx(dist, abs=1e-6 + 1e-6 * dist)
+    assert np.angle(np.exp(1j * (end["att_rpy_rad"][0, 2] - psi))) == pytest.approx(0, abs=1e-9)
+    # continuity at every leg start (position and velocity are C1: raised-cosine ramps)
+    t0 = tr.legs.t0_s[1:]
+    before, after = tr.state(t0 - 1e-7), tr.state(t0 + 1e-7)
+    assert np.abs(after["enu_m"] - before["enu_m"]).max() < 1e-5
+    assert np.abs(after["vel_enu_mps"] - before["vel_enu_mps"]).max() < 1e-5
