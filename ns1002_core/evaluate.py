@@ -40,6 +40,18 @@ class Truth:
     enu_m: np.ndarray          # (n, 3) grid
     distance_m: np.ndarray     # (n,)
     t_motion_start_s: float
+    crs: str = "local"
+    start_enu_m: np.ndarray = attrs.field(factory=lambda: np.zeros(3))
+
+    def grid_of(self, track: Track, name: str) -> np.ndarray:
+        """The truth's origin shift for ``track``: a "local" track holds offsets from the
+        start point, so the truth is compared minus its start; other CRSs must match."""
+        if track.crs == self.crs:
+            return np.zeros(3)
+        if track.crs == "local":
+            return np.asarray(self.start_enu_m, dtype=float)
+        raise SessionError(f"track {name!r} is in {track.crs} but the truth is in {self.crs}; "
+                           f"process the session with [site] crs = {self.crs!r}")
 
     @classmethod
     def from_session(cls, session) -> Truth:
@@ -49,7 +61,9 @@ class Truth:
         g = session.h5["truth"]
         try:
             return cls(g["t_s"][()], g["enu_m"][()], g["distance_m"][()],
-                       float(g.attrs.get("t_motion_start_s", g["t_s"][0])))
+                       float(g.attrs.get("t_motion_start_s", g["t_s"][0])),
+                       str(g.attrs.get("crs", "local")),
+                       np.asarray(g.attrs.get("start_enu_m", np.zeros(3)), dtype=float))
         except KeyError as exc:
             raise SessionError(f"{session.path}: /truth lacks {exc}; it needs t_s, enu_m and "
                                f"distance_m (docs/scenarios.md)") from None
@@ -91,7 +105,8 @@ def evaluate_track(track: Track, truth: Truth, *, name: str = "", kind: str = "t
         raise SessionError(f"track {name!r} has no epoch within the truth's time span "
                            f"({truth.t_s[0]:.1f}-{truth.t_s[-1]:.1f} s); was it computed from "
                            f"this session?")
-    ref = np.stack([np.interp(t, truth.t_s, truth.enu_m[:, i]) for i in range(2)], 1)
+    shift = truth.grid_of(track, name)
+    ref = np.stack([np.interp(t, truth.t_s, truth.enu_m[:, i]) - shift[i] for i in range(2)], 1)
     e = track.enu_m[keep, :2] - ref
     err = np.hypot(e[:, 0], e[:, 1])
     over = np.flatnonzero(err > threshold_m)

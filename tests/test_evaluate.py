@@ -47,7 +47,7 @@ def _hand_made(traj: Trajectory, sigma=(0.2, 0.1)):
     enu = st["enu_m"] + traj.start_enu_m + np.stack([de, dn, np.zeros_like(t)], 1)
     cov = np.zeros((len(t), 3, 3))
     cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = sigma[0] ** 2, sigma[1] ** 2, 1.0
-    return Track(t, enu, cov, producer="hand"), t, de, dn, st
+    return Track(t, enu, cov, producer="hand", crs="EPSG:25832"), t, de, dn, st
 
 
 def test_evaluate_matches_an_independent_computation(session, capsys):
@@ -55,7 +55,8 @@ def test_evaluate_matches_an_independent_computation(session, capsys):
     track, t, de, dn, st = _hand_made(traj)
     with Session.open(path, "a") as s:
         s.write_track("hand", track)
-        s.write_fused("kf", FusedResult(track, Track(t, track.enu_m, track.cov_enu_m2 * 4)))
+        s.write_fused("kf", FusedResult(track, Track(t, track.enu_m, track.cov_enu_m2 * 4,
+                                                     crs=track.crs)))
     metrics = {m.name: m for m in evaluate_session(path)}
     assert set(metrics) == {"hand", "kf/filtered", "kf/smoothed"}
     m = metrics["hand"]
@@ -89,7 +90,7 @@ def test_correlated_covariance_and_bad_epochs(session):
     cov[:, 0, 1] = cov[:, 1, 0] = 0.5 * 0.2 * 0.1   # correlation 0.5
     cov[:5] = 0.0                                    # no covariance yet: left out
     with Session.open(path, "a") as s:
-        s.write_track("corr", Track(t, track.enu_m, cov))
+        s.write_track("corr", Track(t, track.enu_m, cov, crs=track.crs))
     (m,) = evaluate_session(path)
     p = cov[5:, :2, :2]
     e = np.stack([de, dn], 1)[5:]
@@ -121,3 +122,19 @@ def test_evaluate_needs_truth(tmp_path):
         s.write_track("x", Track([0.0, 1.0], np.zeros((2, 3)), np.zeros((2, 3, 3))))
     with pytest.raises(SessionError, match="has no /truth"):
         evaluate_session(tmp_path / "real.h5")
+
+
+def test_local_tracks_are_compared_with_offsets(session):
+    path, traj = session
+    track, t, de, dn, _ = _hand_made(traj)
+    local = Track(t, track.enu_m - traj.start_enu_m, track.cov_enu_m2, crs="local")
+    other = Track(t, track.enu_m, track.cov_enu_m2, crs="EPSG:2196")
+    with Session.open(path, "a") as s:
+        s.write_track("local", local)
+    (m,) = evaluate_session(path)
+    assert m.end_error_m == pytest.approx(np.hypot(de[-1], dn[-1]), abs=1e-5)
+    with Session.open(path, "a") as s:
+        s.write_track("other", other)
+    with pytest.raises(SessionError, match=r"'other' is in EPSG:2196 but the truth is in "
+                                           r"EPSG:25832"):
+        evaluate_session(path)
