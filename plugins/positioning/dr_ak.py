@@ -221,10 +221,16 @@ class DrAkPropagator:
         if not np.all(ok):
             log.info("%s: %d distance epochs without a value are skipped", distance.ref,
                      int(np.sum(~ok)))
-        if np.sum(ok) < 2:
+        t, pos = t[ok], pos[ok]
+        same = np.concatenate([t[1:] == t[:-1], [False]])
+        if np.any(same):  # e.g. sentences of one log line timed alike: the last one counts
+            log.info("%s: %d distance epochs share a time with the next; the last of each "
+                     "is used", distance.ref, int(np.sum(same)))
+            t, pos = t[~same], pos[~same]
+        if len(t) < 2:
             raise ProcessingError(f"{distance.ref}: fewer than two distance epochs; DR-AK needs "
                                   f"a moving odometer or GPS")
-        return t[ok], pos[ok]
+        return t, pos
 
     def _bearings(self, ctx: Context, o: DrAkOptions, heading: StreamInput,
                   distance: StreamInput, t_epoch: np.ndarray):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -169,6 +171,17 @@ def test_odometer_distance_and_last_heading_mode():
     np.testing.assert_allclose(track.enu_m[-1, :2] - START[:2], [2.5, 2.5], atol=1e-12)
 
 
+def test_distance_epochs_sharing_a_time_use_the_last_and_time_reversal_is_an_error():
+    heading = stream(HEADING, t_s=np.arange(0.05, 4, 0.1), heading_rad=np.zeros(40))
+    odo = stream(ODO, t_s=[0.0, 1.0, 1.0, 2.0, 3.0], distance_m=[0.0, 0.5, 1.0, 1.5, 2.0])
+    track = DrAk().compute(context(heading, odo))
+    assert track.t_s.tolist() == [0.0, 1.0, 2.0, 3.0]
+    np.testing.assert_allclose(track.enu_m[:, 1] - START[1], [0.0, 1.0, 1.5, 2.0])
+    back = stream(ODO, t_s=[0.0, 2.0, 1.0], distance_m=[0.0, 1.0, 2.0])
+    with pytest.raises(ProcessingError, match=r"distance epoch 2 \(t=1\.000000 s\)"):
+        DrAk().compute(context(heading, back))
+
+
 def test_mean_heading_wraps_around_north():
     t = np.arange(0.0, 3.0)
     odo = stream(ODO, t_s=t, distance_m=t)
@@ -219,3 +232,49 @@ def test_unknown_calibration_name_is_explained():
     heading, gps, _ = straight_run(np.random.default_rng(7))
     with pytest.raises(ProcessingError, match="calibration 'nope' is not given"):
         DrAk(DrAkOptions(compass_calibration="nope")).compute(context(heading, gps))
+
+
+def shared_dir() -> Path:
+    here = Path(__file__).resolve().parents[3] / "shared"  # /work/shared
+    return here if here.is_dir() else Path(os.environ.get("NS1002_SHARED", here))
+
+
+def test_real_yacht_log_heading_chain():
+    """bundg_zeus_9.log (gpsd test data): a yacht 146 s under way at 5.6 kn on one course,
+    HDG at 10 Hz with the variation in the sentence, GPS at 1 Hz. DR-AK from the compass and
+    GPS distances against the GPS track."""
+    path = shared_dir() / "testdata" / "gpsd" / "bundg_zeus_9.log"
+    if not path.is_file():
+        pytest.skip(f"real test data not found at {path} (set NS1002_SHARED)")
+    pyproj = pytest.importorskip("pyproj", reason="pyproj (extra `geo`) projects the GPS fixes")
+    from ns1002_plugins.calibration.compass_deviation import meridian_convergence_rad
+    from ns1002_plugins.instruments.nmea_log import NmeaLog
+
+    log = NmeaLog()
+    streams = log.read_file(path)
+    geo = streams["geodetic"]
+    t, first = np.unique(geo["t_s"], return_index=True)  # GGA and RMC of one fix share a time
+    e, n = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32631", always_xy=True).transform(
+        np.degrees(geo["lon_rad"][first]), np.degrees(geo["lat_rad"][first]))
+    e, n = np.asarray(e), np.asarray(n)
+    spec = log.stream("heading")
+    heading = StreamInput("boat.heading", spec, streams["heading"], Mounting(), "nmea_log",
+                          dict(spec.attrs))
+    gps = stream(GRID, t_s=t, e_m=e, n_m=n, u_m=np.zeros_like(e))
+    site = Site(crs="EPSG:32631", start_enu_m=(e[0], n[0], 0.0))
+    ctx = Context(inputs={"heading": [heading], "distance": [gps]}, site=site, name="ak")
+    variation = float(np.nanmedian(streams["heading"]["variation_rad"]))  # 1.3 deg E
+    conv = meridian_convergence_rad("EPSG:32631", e[0], n[0])  # 5.3 E in zone 31: 1.84 deg
+    track = DrAk(DrAkOptions(declination_rad=variation, convergence_rad=conv)).compute(ctx)
+    plain = DrAk().compute(ctx)
+
+    def end_error(tr):
+        return math.hypot(tr.enu_m[-1, 0] - np.interp(tr.t_s[-1], t, e),
+                          tr.enu_m[-1, 1] - np.interp(tr.t_s[-1], t, n))
+
+    travelled = float(np.sum(np.hypot(np.diff(e), np.diff(n))))
+    assert travelled == pytest.approx(431.3, abs=0.5)
+    # what is left after the chain is the boat's leeway and the current's set (the course over
+    # ground is not the heading), about 1.2 deg over 430 m: 9.3 m, a regression value
+    assert end_error(track) == pytest.approx(9.26, abs=0.05)
+    assert end_error(plain) > end_error(track) + 3.0  # the chain's -0.54 deg: 4 m here
