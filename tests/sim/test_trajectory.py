@@ -161,3 +161,23 @@ def test_any_route_ends_where_its_legs_say(legs):
     before, after = tr.state(t0 - 1e-7), tr.state(t0 + 1e-7)
     assert np.abs(after["enu_m"] - before["enu_m"]).max() < 1e-5
     assert np.abs(after["vel_enu_mps"] - before["vel_enu_mps"]).max() < 1e-5
+
+
+def test_lever_arm_sees_centripetal_and_tangential_acceleration():
+    from ns1002_core.sim.sensors import antenna_enu, lever_arm_force
+
+    tr = _traj("{turn = 180.0, rate_dps = 18.0, accel_dps2 = 40.0}", se=0, sn=0, und=0)
+    w = math.radians(18.0)
+    t = np.array([2.5, 5.0 + 0.4, 5.0 + 5.0])  # static, ramping up (tangential), steady
+    st = tr.state(t)
+    f = lever_arm_force(tr, t, st, (0.5, 0.0, 0.0))
+    g = tr.gravity_mps2
+    np.testing.assert_allclose(f[0], [0, 0, -g], atol=1e-12)
+    # steady turn: centripetal -w^2 l along x, towards the rotation axis
+    np.testing.assert_allclose(f[2], [-w * w * 0.5, 0, -g], atol=1e-6)
+    # ramping up: tangential w_dot l along y (right turn pushes the nose right)
+    wdot = tr.omega_dot(t[1:2])[0, 2]
+    assert wdot > 0 and f[1, 1] == pytest.approx(wdot * 0.5, rel=1e-6)
+    # the antenna 0.5 m ahead of the axis swings from south to north of it
+    p = antenna_enu(tr.state(np.array([0.0, tr.t_end_s])), (0.5, 0.0, 0.0))
+    np.testing.assert_allclose(p[:, :2], [[0.0, -0.5], [0.0, 0.5]], atol=1e-9)
