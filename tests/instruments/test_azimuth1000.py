@@ -139,6 +139,15 @@ def test_emulator_through_a_pty():
     h = recs["heading"]
     n = len(h["byte_end"])
     assert 10 <= n <= 120, dec.counters  # 10 s at 10 Hz, less thread start-up (loaded CI)
-    np.testing.assert_array_equal(h["heading_rad"], records["heading_rad"][:n])
+    _start_in(h["heading_rad"], records["heading_rad"])
     assert dec.counters.bad_checksums == 0 and dec.counters.bytes_skipped == 0
     assert emu.received == b"=r,60\r"
+
+
+def _start_in(got: np.ndarray, want: np.ndarray) -> int:
+    """Where the received run starts in what the emulator sent: bytes written before pyserial
+    opened the port (it flushes its input on open) are lost, so it may start late."""
+    for k in range(min(5, len(want))):
+        if np.array_equal(got, want[k:k + len(got)]):
+            return k
+    raise AssertionError(f"received {got[:3]}... is no run of the sent {want[:5]}...")

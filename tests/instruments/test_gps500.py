@@ -130,5 +130,15 @@ def test_emulator_through_a_pty():
     g = recs["grid"]
     n = len(g["byte_end"])
     assert 3 <= n <= 25, dec.counters  # 0.5 s x 40 at 1 Hz = 20 fixes, less start-up
-    np.testing.assert_array_equal(g["e_m"], records["e_m"][:n])
-    np.testing.assert_array_equal(g["t_dev_s"], records["t_dev_s"][:n])  # across midnight
+    k = _start_in(g["e_m"], records["e_m"])
+    np.testing.assert_array_equal(g["t_dev_s"] % 86400, records["t_dev_s"][k:k + n] % 86400)
+    assert np.all(np.diff(g["t_dev_s"]) == 1.0)  # 1 Hz, continuous across midnight
+
+
+def _start_in(got: np.ndarray, want: np.ndarray) -> int:
+    """Where the received run starts in what the emulator sent: bytes written before pyserial
+    opened the port (it flushes its input on open) are lost, so it may start late."""
+    for k in range(min(5, len(want))):
+        if np.array_equal(got, want[k:k + len(got)]):
+            return k
+    raise AssertionError(f"received {got[:3]}... is no run of the sent {want[:5]}...")

@@ -174,7 +174,7 @@ def test_replay_emulator_through_a_pty():
     att = recs["attitude"]
     n = len(att["byte_end"])
     assert 5 <= n <= 60, dec.counters  # 2 s of 25 Hz attitude, less start-up
-    np.testing.assert_array_equal(att["roll_rad"], records["roll_rad"][:n])
+    _start_in(att["roll_rad"], records["roll_rad"])
 
 
 def test_gofree_concatenated_vlw_is_rejected_not_misread():
@@ -187,3 +187,12 @@ def test_gofree_concatenated_vlw_is_rejected_not_misread():
     assert "distance" not in recs
     assert dec.counters.bad_checksums >= 142
     assert len(recs["heading"]["byte_end"]) == 1375
+
+
+def _start_in(got: np.ndarray, want: np.ndarray) -> int:
+    """Where the received run starts in what the emulator sent: bytes written before pyserial
+    opened the port (it flushes its input on open) are lost, so it may start late."""
+    for k in range(min(5, len(want))):
+        if np.array_equal(got, want[k:k + len(got)]):
+            return k
+    raise AssertionError(f"received {got[:3]}... is no run of the sent {want[:5]}...")

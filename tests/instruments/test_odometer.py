@@ -119,5 +119,15 @@ def test_emulator_through_a_pty():
     d = recs["distance"]
     n = len(d["byte_end"])
     assert 10 <= n <= 100, dec.counters  # 8 s of odometer at 10 Hz, less start-up
-    np.testing.assert_allclose(d["distance_m"], records["distance_m"][:n], rtol=1e-12)
+    k = _start_in(np.round(d["distance_m"] / NMI_M, 4), np.round(records["distance_m"] / NMI_M, 4))
+    np.testing.assert_allclose(d["distance_m"], records["distance_m"][k:k + n], rtol=1e-12)
     assert len(_nmea.frame(got, 0, True).start) == n
+
+
+def _start_in(got: np.ndarray, want: np.ndarray) -> int:
+    """Where the received run starts in what the emulator sent: bytes written before pyserial
+    opened the port (it flushes its input on open) are lost, so it may start late."""
+    for k in range(min(5, len(want))):
+        if np.array_equal(got, want[k:k + len(got)]):
+            return k
+    raise AssertionError(f"received {got[:3]}... is no run of the sent {want[:5]}...")
