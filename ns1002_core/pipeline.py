@@ -21,7 +21,7 @@ import numpy as np
 
 from ns1002_core import timebase
 from ns1002_core.errors import NS1002Error, ProcessingError, SessionError
-from ns1002_core.interfaces import Context, Instrument, StreamInput
+from ns1002_core.interfaces import Context, Instrument, Site, StreamInput
 from ns1002_core.registry import Registry, default_registry
 from ns1002_core.spec import Spec, StepEntry, assign_inputs, load_spec
 from ns1002_core.streams import Records, concat, select
@@ -158,6 +158,9 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
     n_steps = (len(spec.instruments) + len(spec.calibration) + len(spec.order)
                + len(spec.presenters))
     with Session.open(session_path, "a") as session, _progress(n_steps, progress) as bar:
+        if not spec.site_given:
+            spec = attrs.evolve(spec, site=site_of(session))
+            result.spec = spec
         registry.hooks.run_started(spec, session_path)
         session.clear_derived()
         session.set_session_attrs(spec=spec.text, plugin_versions=_versions(spec))
@@ -189,6 +192,18 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
         session.flush()
     registry.hooks.run_finished(result)
     return result
+
+
+def site_of(session) -> Site:
+    """The site recorded in a session's ``/session`` attributes (used when a spec has no
+    ``[site]``: the recorder or simulator wrote the start point and CRS there)."""
+    a = session.attrs
+    lat = a.get("latitude_deg")
+    heading = a.get("start_heading_deg")
+    start = tuple(float(x) for x in np.asarray(a.get("start_enu_m", (0.0, 0.0, 0.0))))
+    return Site(str(a.get("crs", "local")), start,
+                None if lat is None else float(np.radians(lat)), float(a.get("height_m", 0.0)),
+                None if heading is None else float(np.radians(heading)))
 
 
 def _named(track: Track, name: str, entry: StepEntry) -> Track:

@@ -125,6 +125,7 @@ class Spec:
     presenters: dict[str, StepEntry]
     order: tuple[str, ...]  # sources and filters, dependencies first
     kinds: dict[str, str] = attrs.field(factory=dict)  # input reference -> stream kind/"track"
+    site_given: bool = True  # False: take the site from the session's /session attributes
 
     def input_path(self) -> Path | None:
         if not self.session.input:
@@ -372,7 +373,8 @@ def check_spec_text(text: str, path: Path, registry: Registry | None = None
     if c.problems:
         return None, c.problems
     spec = Spec(path, text, int(version), session, site, instruments, steps["calibration"],
-                steps["sources"], steps["filters"], steps["presenters"], order, kinds)
+                steps["sources"], steps["filters"], steps["presenters"], order, kinds,
+                "site" in doc)
     return spec, []
 
 
