@@ -19,11 +19,11 @@ fast against the session (host) clock: ``t_dev = (t - t_on) (1 + ppm 1e-6)``.
 
 IMU model (per axis, sensor frame; Titterton & Weston 2004 ch. 4 / IEEE Std 952)::
 
-    w_meas = (I + S + M) w + b0 + b_gm(t) + k_T (T(t) - T0) + n,   n ~ N(0, N^2 fs)
+    w_meas = (I + S + M) w + b0 + b_gm(t) + k_T (T(t) - T0) + n + v,   n ~ N(0, N^2 fs)
 
 with S diagonal scale errors, M off-diagonal misalignments, b0 the turn-on bias, b_gm a
-first-order Gauss-Markov bias (instability), k_T the temperature coefficient and N the
-angle (velocity) random walk density.
+first-order Gauss-Markov bias (instability), k_T the temperature coefficient, N the
+angle (velocity) random walk density and v white vibration while the wheels roll.
 """
 
 from __future__ import annotations
@@ -151,6 +151,12 @@ class IMU400CCErrors:
     accel_scale_sigma: float = option(0.003, doc="Accelerometer scale-factor error (assumed)")
     misalignment_sigma_deg: float = option(0.1, unit="deg",
                                            doc="Axis misalignment, each off-diagonal (assumed)")
+    vibration_accel_mps2: float = option(
+        0.05, unit="m/s^2", doc="White vibration per axis while moving, RMS at 1 m/s (wheels on "
+                                "asphalt; scaled by speed + 0.3 m x turn rate, capped at 1 m/s; "
+                                "assumed)")
+    vibration_gyro_dps: float = option(0.05, unit="deg/s",
+                                       doc="Angular vibration per axis while moving (assumed)")
     gyro_range_dps: float = option(150.0, unit="deg/s", doc="Output clips here (wire full scale)")
     accel_range_mps2: float = option(29.4, unit="m/s^2", doc="Output clips here (3 g wire scale)")
     timer_tick_s: float = option(0.79e-6, unit="s",
@@ -180,6 +186,11 @@ def imu400cc(traj: Trajectory, cfg: InstrumentConfig, e: IMU400CCErrors,
     # white noise per sample: density / sqrt(dt) (IEEE Std 952 annex C)
     n_g = rng.standard_normal((n, 3)) * (e.gyro_arw_deg_per_sqrt_h * DEG / SQRT_H / math.sqrt(dt))
     n_a = rng.standard_normal((n, 3)) * (e.accel_vrw_mps_per_sqrt_h / SQRT_H / math.sqrt(dt))
+    # vibration: zero-mean, only while the wheels roll (a turn on the spot rolls them too)
+    rolling = np.clip(np.linalg.norm(st["vel_enu_mps"], axis=1)
+                      + 0.3 * np.abs(st["omega_b_radps"][:, 2]), 0.0, 1.0)[:, None]
+    n_g += rng.standard_normal((n, 3)) * rolling * math.radians(e.vibration_gyro_dps)
+    n_a += rng.standard_normal((n, 3)) * rolling * e.vibration_accel_mps2
     gyro = omega_s @ m_g.T + b_g0 + gm_g + k_g * dtemp + n_g
     accel = f_s @ m_a.T + b_a0 + gm_a + k_a * dtemp + n_a
     gr, ar = math.radians(e.gyro_range_dps), e.accel_range_mps2
