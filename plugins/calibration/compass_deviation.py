@@ -119,6 +119,34 @@ def fit_deviation(heading_rad: np.ndarray, deviation_obs_rad: np.ndarray, order:
     return out, out_cov, resid
 
 
+def fit_deviation_robust(heading_rad: np.ndarray, deviation_obs_rad: np.ndarray, order: int = 2,
+                         reject_sigma: float = 3.0, max_rounds: int = 5
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`fit_deviation` with outliers removed: pairs whose residual exceeds
+    ``reject_sigma`` robust sigmas (1.4826 MAD) are dropped and the fit repeated (data
+    snooping, Ghilani ch. 21). Steps just after a turn, where the compass still lags (spec 5,
+    faults), are what it removes. ``reject_sigma = 0`` keeps every pair.
+
+    Returns ``(coeffs_rad (5,), cov_coeffs_rad2 (5, 5), residual_rad (m,), kept (m,) bool)``;
+    residuals are given for every pair, kept or not.
+    """
+    h = np.asarray(heading_rad, dtype=float)
+    d = wrap_pi(np.asarray(deviation_obs_rad, dtype=float))
+    kept = np.ones(len(h), dtype=bool)
+    for _ in range(max_rounds):
+        coeffs, cov, _ = fit_deviation(h[kept], d[kept], order)
+        resid = wrap_pi(d - deviation_rad(h, coeffs))
+        if reject_sigma <= 0:
+            break
+        r = resid[kept]
+        scale = 1.4826 * np.median(np.abs(r - np.median(r)))
+        now = np.abs(resid) <= reject_sigma * scale if scale > 0 else kept
+        if np.array_equal(now, kept):
+            break
+        kept = now
+    return coeffs, cov, resid, kept
+
+
 def sigma_by_direction(heading_rad: np.ndarray, residual_rad: np.ndarray, n_sectors: int = 8,
                        min_count: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Spread of the corrected compass per heading sector (spec table 6.1).
@@ -276,6 +304,9 @@ class CompassDeviationOptions:
                                    doc="Drop steps whose compass readings spread more (turns)")
     max_gap_s: float = option(1.0, unit="s",
                               doc="Largest gap between a reference bearing and a compass reading")
+    reject_sigma: float = option(
+        3.0, validator=attrs.validators.ge(0),
+        doc="Drop pairs whose residual exceeds this many robust sigmas (0: keep all)")
     n_sectors: int = option(8, doc="Heading sectors for the noise per direction (table 6.1)",
                             validator=attrs.validators.ge(1))
     min_per_sector: int = option(10, doc="Readings a sector needs for its spread",
@@ -304,16 +335,19 @@ class CompassDeviation(Calibration):
             dev_obs = ref - h - declination + conv
         else:
             dev_obs = ref - h - declination
-        coeffs, cov, resid = fit_deviation(h, wrap_pi(dev_obs), o.order)
-        centres, sigmas, counts = sigma_by_direction(h, resid, o.n_sectors, o.min_per_sector)
-        rms = float(np.sqrt(np.mean(resid**2)))
+        coeffs, cov, resid, kept = fit_deviation_robust(h, wrap_pi(dev_obs), o.order,
+                                                        o.reject_sigma)
+        centres, sigmas, counts = sigma_by_direction(h[kept], resid[kept], o.n_sectors,
+                                                     o.min_per_sector)
+        rms = float(np.sqrt(np.mean(resid[kept] ** 2)))
         if len(sigmas):
             sigma = float(np.max(sigmas) if o.sigma_statistic == "max" else np.mean(sigmas))
         else:
             sigma = rms
             log.info("%s: no heading sector has %d readings; sigma_heading_rad is the fit's "
                      "residual RMS", ctx.name or self.name, o.min_per_sector)
-        facts.update(order=o.order, n_pairs=len(h), reference_north=o.reference_north,
+        facts.update(order=o.order, n_pairs=len(h), n_rejected=int(np.sum(~kept)),
+                     reference_north=o.reference_north,
                      sigma_statistic=o.sigma_statistic)
         return CalibrationResult(values={
             "coeffs_rad": (coeffs, "rad"),
@@ -327,6 +361,7 @@ class CompassDeviation(Calibration):
             "sector_count": (counts, ""),
             "pair_heading_rad": (h, "rad"),
             "pair_deviation_rad": (wrap_pi(dev_obs), "rad"),
+            "pair_kept": (kept, ""),
         }, attrs=facts)
 
     def _corrections(self, site: Site) -> tuple[float, float, dict]:

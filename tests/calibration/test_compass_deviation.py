@@ -218,3 +218,77 @@ def test_wmm_without_a_location_is_explained():
                                    declination_source="wmm")
     with pytest.raises(ProcessingError, match="needs the site's location"):
         CompassDeviation(opts).calibrate(Context())
+
+
+# --- through the simulator and the pipeline ----------------------------------------------------
+
+SCENARIO = """
+name = "CompassCalibration"
+description = "8 straight legs of 12 m, one per 45 deg, for the compass deviation"
+seed = 5
+route = [
+{legs}
+]
+
+[site]
+crs = "EPSG:25832"
+start_e_m = 559000.0
+start_n_m = 6319500.0
+start_heading_deg = 0.0
+
+[motion]
+static_s = 5.0
+
+[instruments.compass]
+plugin = "azimuth1000"
+
+[instruments.gps]
+plugin = "gps500"
+"""
+
+SPEC = """
+version = 1
+[site]
+crs = "EPSG:25832"
+start_e_m = 559000.0
+start_n_m = 6319500.0
+[instruments.compass]
+plugin = "azimuth1000"
+[instruments.gps]
+plugin = "gps500"
+[calibration.compass]
+plugin = "compass_deviation"
+inputs = ["compass.heading", "gps.grid"]
+options = {{ declination_rad = {decl}, min_per_sector = 5 }}
+"""
+
+
+@pytest.mark.skipif(not HAS_PYPROJ, reason="pyproj not installed (extra `geo`)")
+def test_pipeline_calibration_drive_recovers_the_simulated_deviation(tmp_path):
+    pytest.importorskip("ns1002_core.sim", reason="the simulator is not available")
+    import h5py
+
+    from ns1002_core.pipeline import run
+    from ns1002_core.sim.record import simulate
+    from ns1002_core.sim.scenario import parse_scenario
+
+    legs = ",\n".join(["{go = 12.0, speed_mps = 1.0}, {turn = 45.0, rate_dps = 15.0}"] * 8)
+    session = simulate(parse_scenario(SCENARIO.format(legs=legs)), tmp_path / "cal.h5", seed=5)
+    with h5py.File(session) as f:  # the truth: read by the test, never by processing
+        truth = f["truth"]
+        coeffs = truth["errors/compass/deviation_coeffs_rad"][()]
+        decl, conv = truth.attrs["declination_rad"], truth.attrs["convergence_rad"]
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC.format(decl=float(decl)))
+    cal = run(spec, session, out_dir=tmp_path / "out").calibration["compass"]
+    assert cal["convergence_rad"] == pytest.approx(conv, abs=2e-4)  # pyproj vs the simulator
+    # about 90 one-metre steps: RTK bearing 0.57 deg, compass mean 0.3 deg; each coefficient
+    # then has sigma ~0.13 deg; the fitted covariance says the same within a factor 2
+    sigma = np.sqrt(np.diag(cal["cov_coeffs_rad2"]))
+    assert np.all(sigma < 0.3 * DEG)
+    assert np.all(np.abs(cal["coeffs_rad"] - coeffs) < np.maximum(4 * sigma, 0.15 * DEG))
+    # noise per direction, 8 sectors of ~11 pairs: a pair is the mean of 10 readings with
+    # table 6.1's spread (up to 1.6 deg: 0.51 deg) against a 1 m RTK bearing (0.57 deg), so
+    # 0.76 deg in the worst sectors; the maximum of 8 sample sigmas of 11 values: 0.5-1.3 deg
+    assert len(cal["sigma_by_direction_rad"]) == 8
+    assert 0.5 * DEG < cal["sigma_heading_rad"] < 1.3 * DEG
