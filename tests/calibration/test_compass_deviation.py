@@ -15,6 +15,7 @@ from ns1002_plugins.calibration.compass_deviation import (
     CompassDeviationOptions,
     deviation_rad,
     fit_deviation,
+    fit_deviation_robust,
     grid_bearing_rad,
     interval_circular_mean,
     meridian_convergence_rad,
@@ -72,6 +73,19 @@ def test_noiseless_fit_is_exact_and_wrap_safe(coeffs_deg, phase):
     got, _, resid = fit_deviation(h, wrap_pi(ref - h), order=2)
     np.testing.assert_allclose(got, coeffs, atol=1e-12)
     assert np.max(np.abs(resid)) < 1e-12
+
+
+def test_robust_fit_drops_lagging_pairs():
+    rng = np.random.default_rng(8)
+    h = np.arange(0, 360, 5) * DEG
+    obs = deviation_rad(h, TRUE_COEFFS) + rng.normal(0, 0.5 * DEG, len(h))
+    obs[[3, 20, 41]] += np.array([6.0, -5.0, 8.0]) * DEG  # the compass lagging after turns
+    coeffs, _, _, kept = fit_deviation_robust(h, obs, order=2)
+    assert np.flatnonzero(~kept).tolist() == [3, 20, 41]
+    np.testing.assert_allclose(coeffs, TRUE_COEFFS, atol=0.3 * DEG)  # 0.5 deg / sqrt(69/2)
+    plain, _, _, all_kept = fit_deviation_robust(h, obs, order=2, reject_sigma=0)
+    assert all_kept.all() and np.max(np.abs(plain - TRUE_COEFFS)) > np.max(np.abs(coeffs -
+                                                                                 TRUE_COEFFS))
 
 
 def test_order_one_leaves_second_harmonics_zero():
