@@ -119,7 +119,7 @@ def route_figure(tracks: Mapping[str, Track], ref: tuple[str, Track] | None,
 
     limits : (xmin, xmax, ymin, ymax) in grid m, or None to fit everything.
     """
-    from matplotlib.patches import Ellipse
+    from matplotlib.collections import EllipseCollection
 
     fig = _figure(8.0, 7.5)
     ax = fig.add_subplot()
@@ -142,15 +142,17 @@ def route_figure(tracks: Mapping[str, Track], ref: tuple[str, Track] | None,
         if name in ellipse_names:
             idx = _ellipse_epochs(track.t_s, ellipse_interval_s)
             major, minor, az = ellipse_axes(track.cov_enu_m2[idx, :2, :2])
-            for i, a, b, z in zip(idx, major, minor, az, strict=True):
-                if not (np.isfinite(a) and a > 0):
-                    continue
-                # matplotlib's angle is counter-clockwise from +E; the azimuth is clockwise
-                # from +N
-                ax.add_patch(Ellipse(tuple(track.enu_m[i, :2]), 2 * n_sigma * a,
-                                     2 * n_sigma * b, angle=90.0 - np.degrees(z), fill=False,
-                                     ec=c, lw=0.8, alpha=0.8, zorder=2))
-                ax.plot(*track.enu_m[i, :2], "+", color=c, ms=6, zorder=4)
+            ok = np.isfinite(major) & (major > 0)
+            if ok.any():
+                idx, major, minor, az = idx[ok], major[ok], minor[ok], az[ok]
+                # one collection for all ellipses (thousands on a long run); matplotlib's
+                # angle is counter-clockwise from +E, the azimuth clockwise from +N
+                ax.add_collection(EllipseCollection(
+                    2 * n_sigma * major, 2 * n_sigma * minor, 90.0 - np.degrees(az),
+                    units="xy", offsets=track.enu_m[idx, :2], offset_transform=ax.transData,
+                    facecolors="none", edgecolors=c, linewidths=0.8, alpha=0.8, zorder=2))
+                ax.plot(track.enu_m[idx, 0], track.enu_m[idx, 1], "+", color=c, ms=6,
+                        zorder=4)
                 shown_ellipse = True
     starts = [t.enu_m[0, :2] for t in tracks.values() if len(t)]
     if starts:

@@ -8,7 +8,6 @@ import xml.etree.ElementTree as ET
 
 import attrs
 import numpy as np
-import pytest
 from ns1002_plugins.presenters import _common
 from ns1002_plugins.presenters.plots import (
     Plots,
@@ -66,7 +65,7 @@ def test_route_png_shows_the_tracks_in_their_colours(scene):
 
 
 def test_route_figure_axes_and_ellipses(scene):
-    from matplotlib.patches import Ellipse
+    from matplotlib.collections import EllipseCollection
 
     tracks = _common.select_tracks(scene)
     ref = _common.reference(scene, tracks)
@@ -78,17 +77,16 @@ def test_route_figure_axes_and_ellipses(scene):
     assert "N" in ax.get_ylabel() and ax.get_title()
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert {"dr_imu", "dr_ak", "kalman.filtered", "truth (simulation)", "start"} <= set(labels)
-    ellipses = [p for p in ax.patches if isinstance(p, Ellipse)]
+    (coll,) = [c for c in ax.collections if isinstance(c, EllipseCollection)]
     track = tracks["kalman.filtered"]
-    # 0..60 s every 10 s: slots 0,10,...,60 -> 7 epochs (the last is the 60 s one)
-    assert len(ellipses) == 7
-    i = 3  # t = 30 s
-    k = int(np.flatnonzero(np.isclose(track.t_s, 30.0))[0])
-    a, b, az = _common.ellipse_axes(track.cov_enu_m2[k:k + 1, :2, :2])
-    e = ellipses[i]
-    assert e.width == pytest.approx(6 * a[0]) and e.height == pytest.approx(6 * b[0])
-    assert e.angle == pytest.approx(90 - np.degrees(az[0]))
-    assert e.center == pytest.approx(tuple(track.enu_m[k, :2]))
+    # 0..60 s every 10 s: slots 0,10,...,60 -> 7 ellipses, centred on those epochs
+    k = np.flatnonzero(np.isclose(track.t_s[:, None], np.arange(0, 61, 10.0)).any(axis=1))
+    np.testing.assert_allclose(coll.get_offsets(), track.enu_m[k, :2])
+    a, b, az = _common.ellipse_axes(track.cov_enu_m2[k, :2, :2])
+    # full axes of the 3-sigma ellipse: 2 * 3 a and 2 * 3 b; angle counter-clockwise from E
+    np.testing.assert_allclose(coll.get_widths(), 6 * a)
+    np.testing.assert_allclose(coll.get_heights(), 6 * b)
+    np.testing.assert_allclose(coll.get_angles(), 90 - np.degrees(az))
 
 
 def test_ellipse_axes_known_covariances():
