@@ -402,14 +402,16 @@ class Kalman(Filter):
 
     def _reset(self, prop, chunk: Track, track: Track, t_s: float, x: np.ndarray,
                p: np.ndarray, origin: np.ndarray) -> None:
-        last = chunk if len(chunk) else track
-        enu = np.array([x[0] + origin[0], x[1] + origin[1], last.enu_m[-1, 2]])
-        cov = last.cov_enu_m2[-1].copy()
+        # U, its variance and vU stay the source's own: its latest epoch up to t_s
+        last, k = (chunk, -1) if len(chunk) else (
+            track, max(int(np.searchsorted(track.t_s, t_s, side="right")) - 1, 0))
+        enu = np.array([x[0] + origin[0], x[1] + origin[1], last.enu_m[k, 2]])
+        cov = last.cov_enu_m2[k].copy()
         if self.options.restart_covariance == "filtered":
             cov[:2, :2], cov[:2, 2], cov[2, :2] = p[:2, :2], 0.0, 0.0
         vel = None
         if self.options.reset_velocity:
-            vu = last.vel_enu_mps[-1, 2] if last.vel_enu_mps is not None else 0.0
+            vu = last.vel_enu_mps[k, 2] if last.vel_enu_mps is not None else 0.0
             vel = np.array([x[2], x[3], vu])
         prop.reset(t_s, enu, cov, vel)
 
