@@ -15,6 +15,7 @@ backwards). The session clock is the host clock; each device clock drifts agains
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import zlib
@@ -61,42 +62,62 @@ def _crc(name: str) -> int:
 
 
 def receive(ends: np.ndarray, t_emit_s: np.ndarray, byte_time_s: float,
-            opts: ReceptionOptions, rng: np.random.Generator
+            opts: ReceptionOptions, rng: np.random.Generator, *, block_bytes: int = 1 << 18
             ) -> tuple[np.ndarray, np.ndarray]:
     """Chunk reception times and end offsets (``chunk_t_s``, ``chunk_end``) of a byte stream.
 
     ends : ndarray, shape (n,), offset after each record (increasing)
     t_emit_s : ndarray, shape (n,), session time each record is ready to send (increasing)
+
+    Works per byte, in blocks of about ``block_bytes`` split where a record opens a new
+    latency-timer window (no chunk spans such a split), so memory stays bounded.
     """
     ends = np.asarray(ends, dtype=np.int64)
     if len(ends) == 0:
         return np.zeros(0), np.zeros(0, np.int64)
     length = np.diff(ends, prepend=0)
+    bt = byte_time_s
     # line busy: end_i = max_j<=i (emit_j + sum_{k=j..i} L_k bt) = c_i + max_j (emit_j - c_{j-1})
-    c = np.cumsum(length) * byte_time_s
-    rec_end_t = c + np.maximum.accumulate(np.asarray(t_emit_s, float) - (c - length * byte_time_s))
-    rec = np.repeat(np.arange(len(ends)), length)
-    b = np.arange(int(ends[-1]))
-    t_byte = rec_end_t[rec] - (ends[rec] - 1 - b) * byte_time_s
+    c = np.cumsum(length) * bt
+    rec_end_t = c + np.maximum.accumulate(np.asarray(t_emit_s, float) - (c - length * bt))
     lt = opts.latency_timer_s
     phase = rng.uniform(0, lt) if lt > 0 else 0.0
-    window = np.floor((t_byte - phase) / lt).astype(np.int64) if lt > 0 else b
-    new = np.concatenate([[True], window[1:] != window[:-1]])
-    first = np.maximum.accumulate(np.where(new, b, 0))
-    sub = (b - first) // opts.usb_packet_bytes
-    boundary = new | np.concatenate([[False], sub[1:] != sub[:-1]])
-    starts = np.flatnonzero(boundary)
-    chunk_end = np.append(starts[1:], len(b)).astype(np.int64)
-    last = chunk_end - 1
-    full = (chunk_end - starts) == opts.usb_packet_bytes
-    t_send = np.where(full, t_byte[last], (window[last] + 1) * lt + phase) if lt > 0 \
-        else t_byte[last]
-    k = len(chunk_end)
-    delay = opts.host_latency_s + rng.exponential(opts.jitter_s, k) if opts.jitter_s > 0 \
-        else np.full(k, opts.host_latency_s)
+    first_off = ends - length
+    if lt > 0:
+        w_first = np.floor((rec_end_t - (length - 1) * bt - phase) / lt)
+        w_last = np.floor((rec_end_t - phase) / lt)
+        can = np.flatnonzero(w_first[1:] != w_last[:-1]) + 1
+    else:
+        can = np.arange(1, len(ends))
+    targets = np.arange(block_bytes, int(ends[-1]), block_bytes)
+    k = np.searchsorted(first_off[can], targets)
+    splits = np.unique(np.concatenate([[0], can[k[k < len(can)]], [len(ends)]]))
+    t_send, chunk_end = [], []
+    for r0, r1 in itertools.pairwise(splits):
+        o0, o1 = int(first_off[r0]), int(ends[r1 - 1])
+        rec = np.repeat(np.arange(r0, r1), length[r0:r1])
+        b = np.arange(o0, o1)
+        t_byte = rec_end_t[rec] - (ends[rec] - 1 - b) * bt
+        window = np.floor((t_byte - phase) / lt).astype(np.int64) if lt > 0 else b
+        new = np.concatenate([[True], window[1:] != window[:-1]])
+        first = np.maximum.accumulate(np.where(new, b - o0, 0))
+        sub = (b - o0 - first) // opts.usb_packet_bytes
+        boundary = new | np.concatenate([[False], sub[1:] != sub[:-1]])
+        starts = np.flatnonzero(boundary)
+        ce = np.append(starts[1:], len(b))
+        last = ce - 1
+        full = (ce - starts) == opts.usb_packet_bytes
+        t_send.append(np.where(full, t_byte[last], (window[last] + 1) * lt + phase) if lt > 0
+                      else t_byte[last])
+        chunk_end.append(ce + o0)
+    t_send = np.concatenate(t_send)
+    n = len(t_send)
+    delay = np.full(n, opts.host_latency_s)
+    if opts.jitter_s > 0:
+        delay += rng.exponential(opts.jitter_s, n)
     if opts.spike_probability > 0:
-        delay += (rng.random(k) < opts.spike_probability) * rng.exponential(opts.spike_s, k)
-    return np.maximum.accumulate(t_send + delay), chunk_end
+        delay += (rng.random(n) < opts.spike_probability) * rng.exponential(opts.spike_s, n)
+    return np.maximum.accumulate(t_send + delay), np.concatenate(chunk_end).astype(np.int64)
 
 
 def corrupt(data: bytes, rate: float, rng: np.random.Generator) -> bytes:
