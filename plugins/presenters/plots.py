@@ -154,7 +154,7 @@ def route_figure(tracks: Mapping[str, Track], ref: tuple[str, Track] | None,
                 ax.plot(track.enu_m[idx, 0], track.enu_m[idx, 1], "+", color=c, ms=6,
                         zorder=4)
                 shown_ellipse = True
-    starts = [t.enu_m[0, :2] for t in tracks.values() if len(t)]
+    starts = [t.enu_m[0, :2] for t in ([ref[1]] if ref else []) + list(tracks.values()) if len(t)]
     if starts:
         ax.plot(*starts[0], "k^", ms=8, label="start", zorder=5)
     if shown_ellipse:
