@@ -188,3 +188,13 @@ def test_line_noise_is_caught_by_the_checksums(tmp_path, sim_registry, decode_se
     lost = expected - n
     assert counters["imu"]["bad_checksums"] > 0
     assert 0.0005 * expected < lost < 0.006 * expected
+
+
+def test_the_documented_scenario_example_runs(tmp_path, sim_registry):
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
+    text = doc.split("```toml\n", 1)[1].split("```", 1)[0]
+    sc = parse_scenario(text, "docs/scenarios.md")
+    assert [leg.kind for leg in sc.route] == ["go", "turn", "stop", "go", "reverse"]
+    simulate(sc, tmp_path / "doc.h5", registry=sim_registry)
