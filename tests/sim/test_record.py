@@ -198,3 +198,14 @@ def test_the_documented_scenario_example_runs(tmp_path, sim_registry):
     sc = parse_scenario(text, "docs/scenarios.md")
     assert [leg.kind for leg in sc.route] == ["go", "turn", "stop", "go", "reverse"]
     simulate(sc, tmp_path / "doc.h5", registry=sim_registry)
+
+
+def test_the_stored_scenario_reproduces_the_session(tmp_path, sim_registry):
+    a = simulate_builtin("KloakStik1", 4, tmp_path / "a.h5", registry=sim_registry)
+    with h5py.File(a) as f:
+        text, seed = f["session"].attrs["scenario"], int(f["session"].attrs["seed"])
+    b = simulate(parse_scenario(text), tmp_path / "b.h5", seed=seed, registry=sim_registry)
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        for inst in fa["raw"]:
+            assert np.array_equal(fa["raw"][inst]["bytes"][()], fb["raw"][inst]["bytes"][()])
+        assert np.array_equal(fa["truth/enu_m"][()], fb["truth/enu_m"][()])
