@@ -265,7 +265,8 @@ class KalmanOptions:
         1, doc="1: fuse the finished tracks; 2: restart DR-IMU from each filtered point with a "
         "DR-AK position; 3: restart DR-IMU and DR-AK (spec 6)")
     sigma_w_mps2: tuple[float, float] = option(
-        SIGMA_W_MPS2, unit="m/s^2", doc="Acceleration noise sigma, E and N (spec 6)")
+        SIGMA_W_MPS2, unit="m/s^2", doc="Acceleration noise sigma, E and N (spec 6)",
+        validator=attrs.validators.deep_iterable(attrs.validators.gt(0)))
     initial_sigma_m: float = option(0.01, unit="m", validator=attrs.validators.gt(0),
                                     doc="Sigma of the start point per axis")
     initial_sigma_mps: float = option(0.5, unit="m/s", validator=attrs.validators.gt(0),

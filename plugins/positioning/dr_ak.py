@@ -100,6 +100,9 @@ def accepted_steps(t_s: np.ndarray, position_m: np.ndarray, min_distance_m: floa
 
 # --- the plugin ---------------------------------------------------------------------------------
 
+_optional_ge0 = attrs.validators.optional(attrs.validators.ge(0))
+
+
 @attrs.frozen
 class DrAkOptions:
     heading_mode: Literal["mean", "last"] = option(
@@ -109,11 +112,13 @@ class DrAkOptions:
                                    doc="Drop steps shorter than this (0 = the original; "
                                    "0.05 suppresses GPS noise at standstill)")
     sigma_distance_m: float | None = option(
-        None, unit="m", doc="Distance sigma per step (default: from a gps_static calibration, "
-        "else 0.010 m as the original)")
+        None, unit="m", validator=_optional_ge0,
+        doc="Distance sigma per step (default: from a gps_static calibration, else 0.010 m as "
+        "the original)")
     sigma_heading_rad: float | None = option(
-        None, unit="rad", doc="Bearing sigma per step (default: the compass calibration's, "
-        "else 1.6 deg as the original)")
+        None, unit="rad", validator=_optional_ge0,
+        doc="Bearing sigma per step (default: the compass calibration's, else 1.6 deg as the "
+        "original)")
     compass_calibration: str = option(
         "", doc="Name of the compass_deviation calibration to use (default: the one given)")
     deviation_coeffs_rad: tuple[float, float, float, float, float] = option(
