@@ -1,9 +1,10 @@
 """Decoding speed of the IMU400CC driver: vectorised decoder vs a naive per-packet loop.
 
 Run: /tmp/dev/bin/python benchmarks/bench_decode_imu.py [n_packets]
-Prints packets/s of the driver's decoder (whole buffer, and fed in 64 KiB chunks as a recorder
-would), of a naive ``struct.unpack`` loop over the same bytes, and their ratio (issue 3 target:
->= 2,000,000 packets/s on one core).
+Prints packets/s of the driver's decoder (whole buffer; fed in 64 KiB chunks as a recorder
+would; a stream with 0.1 % of its bytes damaged, which takes the general search instead of the
+clean-run path), of a naive ``struct.unpack`` loop over the same bytes, and the ratio (issue 3
+target: >= 2,000,000 packets/s on one core).
 """
 
 from __future__ import annotations
@@ -65,14 +66,27 @@ def main() -> None:
         k += len(dec.finish().get("inertial", {"byte_end": ()})["byte_end"])
         assert k == n, k
 
+    # 0.1 % of the bytes damaged: no clean run, every buffer takes the general search
+    bad = bytearray(data)
+    for p in rng.choice(len(data), len(data) // 1000, replace=False):
+        bad[p] ^= 0x55
+    bad = bytes(bad)
+
+    def damaged():
+        dec = inst.decoder()
+        dec.feed(bad)
+        dec.finish()
+        assert dec.counters.records > 0.97 * n, dec.counters
+
     m = min(n, 200_000)
     rows = [("vectorised, one buffer", best(whole), n),
             ("vectorised, 64 KiB feed", best(chunked), n),
+            ("damaged 0.1 %, 1 buffer", best(damaged), n),
             ("naive struct loop", best(lambda: naive(data[:m * 18]), repeat=1), m)]
     print(f"{'':24} {'packets/s (wall)':>17} {'packets/s (CPU)':>17}")
     for label, (wall, cpu), k in rows:
         print(f"{label:24} {k / wall:17,.0f} {k / cpu:17,.0f}")
-    (w1, c1), (wn, cn) = rows[0][1], rows[2][1]
+    (w1, c1), (wn, cn) = rows[0][1], rows[-1][1]
     print(f"ratio one buffer / naive: {wn / m / (w1 / n):.1f}x wall, {cn / m / (c1 / n):.1f}x CPU")
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ Requiring a chain (steps 2-3) makes a false pick need two independent checksum a
 from __future__ import annotations
 
 import abc
+import bisect
 from collections.abc import Callable, Mapping
 
 import attrs
@@ -28,6 +29,8 @@ import numpy as np
 from ns1002_core.interfaces import Decoder, Instrument
 from ns1002_core.streams import Records
 
+#: check_rows(rows) -> bool array: do the packets in the rows of ``rows`` (m, length) pass?
+CheckRows = Callable[[np.ndarray], np.ndarray]
 #: check(arr, starts, lengths) -> bool array: do the packets of ``lengths`` (array) at
 #: ``starts`` (ascending) pass their checksum?
 Check = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
@@ -53,21 +56,20 @@ def greedy(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     one" (an interval overlapping its successor), so a clean stream costs one numpy pass.
     """
     n = len(starts)
-    take = np.zeros(n, dtype=bool)
     if n == 0:
-        return take
+        return np.zeros(0, dtype=bool)
     irregular = np.flatnonzero(starts[1:] < ends[:-1])  # overlaps its successor
-    nxt = np.searchsorted(starts, ends[irregular], side="left")  # first one after its end
+    nxt = np.searchsorted(starts, ends[irregular], side="left").tolist()  # first after its end
+    irr = irregular.tolist()
+    edges = np.zeros(n + 1, dtype=np.int64)  # +1 where a taken run starts, -1 after it ends
     i = 0
     while i < n:
-        k = int(np.searchsorted(irregular, i))
-        if k == len(irregular):
-            take[i:] = True
-            break
-        j = int(irregular[k])
-        take[i:j + 1] = True
-        i = int(nxt[k])
-    return take
+        k = bisect.bisect_left(irr, i)
+        j = irr[k] if k < len(irr) else n - 1  # the run i..j is taken; then jump past j
+        edges[i] += 1
+        edges[j + 1] -= 1
+        i = nxt[k] if k < len(irr) else n
+    return np.cumsum(edges[:-1]) > 0
 
 
 def _member(values: np.ndarray, sorted_set: np.ndarray) -> np.ndarray:
@@ -128,8 +130,11 @@ def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray,
     ws, wl, gap, aligned = ws[keep], wl[keep], gap[keep], aligned[keep]
     order = np.lexsort((ws, ~aligned, gap))
     chosen: list[int] = []
-    taken: list[tuple[int, int]] = []  # few: only gaps in the strong chain get here
+    taken: list[tuple[int, int]] = []  # picks in the current gap (they cannot overlap others)
+    current = -1
     for i in order.tolist():
+        if gap[i] != current:
+            current, taken = gap[i], []
         a, b = int(ws[i]), int(ws[i] + wl[i])
         if all(b <= s or a >= e for s, e in taken):
             taken.append((a, b))
@@ -139,7 +144,7 @@ def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray,
 
 
 def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: bool,
-          linked_at_zero: bool) -> Framing:
+          linked_at_zero: bool, check_rows: CheckRows | None = None) -> Framing:
     """Find the packets in ``arr`` (uint8).
 
     lengths : header byte -> packet length (bytes, including header and checksum)
@@ -148,6 +153,9 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
         the next bytes (those starting in the last ``2 * max length - 1`` bytes) are left for
         the next call
     linked_at_zero : the previous call's last packet ended at ``arr[0]``
+    check_rows : for one packet length, the checksum test on an ``(m, length)`` array of
+        packets laid end to end; with it a buffer that is such a clean run from its first byte
+        (the usual case) is framed in one pass, with the same result as the general search
     """
     n = len(arr)
     lmax = max(lengths.values())
@@ -157,6 +165,17 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
         return Framing(empty, empty, 0, 0, 0, 0, ends_in_skip=False)
     if len(lengths) == 1:
         ((header, length),) = lengths.items()
+        m = n // length
+        if check_rows is not None and m >= 2:
+            rows = arr[:m * length].reshape(m, length)
+            if np.all(rows[:, 0] == header) and np.all(check_rows(rows)):
+                # every packet chains to a neighbour: the general search would take them all
+                k = min(m, -(-horizon // length))  # those starting before the horizon
+                consumed = max(k * length, horizon)
+                starts = np.arange(k, dtype=np.int64) * length
+                return Framing(starts, np.full(k, length, dtype=np.int64), consumed,
+                               consumed - k * length, int(consumed > k * length), 0,
+                               ends_in_skip=consumed > k * length)
         pos = np.flatnonzero(arr[:max(n - length + 1, 0)] == header)
         lc = np.full(len(pos), length, dtype=np.int64)
     else:
@@ -214,7 +233,7 @@ def gather(arr: np.ndarray, starts: np.ndarray, length: int) -> np.ndarray:
     if n and starts[-1] - starts[0] == (n - 1) * length:
         s0 = int(starts[0])
         return arr[s0:s0 + n * length].reshape(n, length)
-    return arr[starts[:, None] + np.arange(length)]
+    return np.lib.stride_tricks.sliding_window_view(arr, length)[starts]  # row copies
 
 
 class Timer16:
@@ -244,15 +263,17 @@ class FramedDecoder(Decoder):
     """Incremental decoder on :func:`frame`: subclasses give the packet table and checksum
     and implement :meth:`decode`; framing counters are kept here."""
 
-    def __init__(self, instrument: Instrument, lengths: Mapping[int, int], check: Check):
+    def __init__(self, instrument: Instrument, lengths: Mapping[int, int], check: Check,
+                 check_rows: CheckRows | None = None):
         super().__init__(instrument)
-        self.lengths, self.check = dict(lengths), check
+        self.lengths, self.check, self.check_rows = dict(lengths), check, check_rows
         self._linked = False    # the last call ended right after a packet
         self._in_skip = False   # the last call ended inside skipped bytes
 
     def parse(self, buf: bytes, offset: int, final: bool) -> tuple[dict[str, Records], int]:
         arr = np.frombuffer(buf, dtype=np.uint8)
-        fr = frame(arr, self.lengths, self.check, final=final, linked_at_zero=self._linked)
+        fr = frame(arr, self.lengths, self.check, final=final, linked_at_zero=self._linked,
+                   check_rows=self.check_rows)
         c = self.counters
         c.bytes_skipped += fr.skipped
         c.bad_checksums += fr.bad

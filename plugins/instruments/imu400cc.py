@@ -68,6 +68,11 @@ def _check_sum8(arr: np.ndarray, starts: np.ndarray, length: np.ndarray) -> np.n
     return (cs[starts + length - 2] - cs[starts]) == arr[starts + length - 1]
 
 
+def _check_rows8(rows: np.ndarray) -> np.ndarray:
+    """The same rule on packets laid end to end, one per row."""
+    return rows[:, 1:-1].sum(axis=1, dtype=np.uint8) == rows[:, -1]
+
+
 @attrs.frozen
 class Options:
     family: Literal["imu400", "vg400", "ahrs400"] = option(
@@ -291,7 +296,8 @@ class IMU400Decoder(FramedDecoder):
     """Vectorised decoder; the down-counting timer is unwrapped across calls into ``t_dev_s``."""
 
     def __init__(self, instrument: IMU400CC):
-        super().__init__(instrument, {HEADER: instrument.packet_length}, _check_sum8)
+        super().__init__(instrument, {HEADER: instrument.packet_length}, _check_sum8,
+                         _check_rows8)
         self.timer = Timer16(down=True)  # counts down (research 1.5)
 
     def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,

@@ -294,3 +294,38 @@ def test_random_bytes_never_raise_and_every_record_checks(data, cuts):
         pkt = data[end - 18:end]
         assert pkt[0] == 0xFF and sum(pkt[1:17]) % 256 == pkt[17]
     assert dec.counters.bytes_skipped + 18 * len(be) == len(data)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(n=st.integers(0, 12), extra=st.integers(0, 40), final=st.booleans(),
+       linked=st.booleans(), seed=st.integers(0, 1000))
+def test_clean_run_fast_path_equals_the_general_search(n, extra, final, linked, seed):
+    from ns1002_plugins.instruments import _binframe
+    from ns1002_plugins.instruments.imu400cc import _check_rows8, _check_sum8
+
+    inst = IMU400CC()
+    rng = np.random.default_rng(seed)
+    data = inst.encode("inertial", inst.example(rng, n)["inertial"]).data if n else b""
+    arr = np.frombuffer(data + bytes(rng.integers(0, 256, extra, dtype=np.uint8)), np.uint8)
+    kw = dict(final=final, linked_at_zero=linked)
+    fast = _binframe.frame(arr, {0xFF: 18}, _check_sum8, check_rows=_check_rows8, **kw)
+    slow = _binframe.frame(arr, {0xFF: 18}, _check_sum8, **kw)
+    for f in ("consumed", "skipped", "stretches", "bad", "ends_in_skip"):
+        assert getattr(fast, f) == getattr(slow, f), f
+    assert np.array_equal(fast.starts, slow.starts) and np.array_equal(fast.lengths, slow.lengths)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(spans=st.lists(st.tuples(st.integers(0, 300), st.integers(1, 40)), max_size=60))
+def test_greedy_matches_the_textbook_loop(spans):
+    from ns1002_plugins.instruments._binframe import greedy
+
+    spans = sorted(set(spans))
+    starts = np.array([a for a, _ in spans], dtype=np.int64)
+    ends = np.array([a + w for a, w in spans], dtype=np.int64)
+    want, free_from = [], -1
+    for a, w in spans:  # earliest start first, skip what overlaps the last pick
+        want.append(a >= free_from)
+        if a >= free_from:
+            free_from = a + w
+    assert greedy(starts, ends).tolist() == want
