@@ -139,8 +139,10 @@ class Trajectory:
         # distance along the ground on a fine grid (the only quantity without a closed form)
         rate = max(4 * sc.motion.truth_rate_hz, 400.0)
         self._grid_t = np.arange(0.0, self.t_end_s + 1.0 / rate, 1.0 / rate)
-        s = self._kinematics(self._grid_t)
-        speed = np.linalg.norm(s["vel_enu_mps"], axis=1) * s["sign"]
+        speed = np.empty_like(self._grid_t)
+        for a in range(0, len(self._grid_t), 1 << 16):  # blocks: bounded memory on long runs
+            k = self._kinematics(self._grid_t[a:a + (1 << 16)])
+            speed[a:a + (1 << 16)] = np.linalg.norm(k["vel_enu_mps"], axis=1) * k["sign"]
         # trapezoid rule (ramps are smooth; the error is O(h^2) of a cm-level quantity)
         steps = 0.5 * (speed[1:] + speed[:-1]) * np.diff(self._grid_t)
         self._grid_path = np.concatenate([[0.0], np.cumsum(steps)])
