@@ -67,9 +67,14 @@ def is_fused(name: str, ctx: Context) -> bool:
     return part in ("filtered", "smoothed") and head in ctx.fused
 
 
-def read_truth(session_path: Path | None) -> Track | None:
-    """The simulated ground truth ``/truth`` (datasets ``t_s`` (n,), ``enu_m`` (n, 3), absolute
-    grid coordinates as the tracks) as a Track with zero covariance, or None when absent."""
+def read_truth(session_path: Path | None, crs: str | None = None) -> Track | None:
+    """The simulated ground truth ``/truth`` (datasets ``t_s`` (n,), ``enu_m`` (n, 3) in the
+    grid named by its ``crs`` attribute) as a Track with zero covariance, or None when absent.
+
+    crs : the grid of the tracks it is compared with. When that is ``"local"`` (offsets from
+        the start point) and the truth is in a real grid, the truth is shifted by its
+        ``start_enu_m`` attribute into offsets too, as ``ns1002_core.evaluate`` does.
+    """
     if session_path is None or not Path(session_path).exists():
         return None
     import h5py  # heavy: only when a presenter runs
@@ -80,15 +85,19 @@ def read_truth(session_path: Path | None) -> Track | None:
             return None
         t_s = np.asarray(g["t_s"][()], dtype=float)
         enu_m = np.asarray(g["enu_m"][()], dtype=float)
-        crs = g.attrs.get("crs", f["session"].attrs.get("crs", "local")
-                          if "session" in f else "local")
+        session = f["session"].attrs if "session" in f else {}
+        truth_crs = str(g.attrs.get("crs", session.get("crs", "local")))
+        start = np.asarray(g.attrs.get("start_enu_m", session.get("start_enu_m", np.zeros(3))),
+                           dtype=float)
     if enu_m.ndim != 2 or enu_m.shape != (len(t_s), 3) or len(t_s) < 2:
         log.warning("%s: /truth has t_s %s and enu_m %s, expected (n,) and (n, 3); ignoring it",
                     session_path, t_s.shape, enu_m.shape)
         return None
+    if crs == "local" and truth_crs != "local":
+        enu_m, truth_crs = enu_m - start, "local"
     keep = np.concatenate([[True], np.diff(t_s) > 0])  # Track wants strictly increasing time
     return Track(t_s[keep], enu_m[keep], np.zeros((int(keep.sum()), 3, 3)),
-                 producer=TRUTH, plugin=TRUTH, crs=str(crs))
+                 producer=TRUTH, plugin=TRUTH, crs=truth_crs)
 
 
 def motion_start_s(session_path: Path | None) -> float | None:
@@ -106,7 +115,8 @@ def motion_start_s(session_path: Path | None) -> float | None:
 def reference(ctx: Context, tracks: Mapping[str, Track]) -> tuple[str, Track] | None:
     """The route errors are measured against: ``/truth`` when the session has it, else the
     RTK fixes (a ``gps_reference`` track, as the original did), else None."""
-    truth = read_truth(ctx.session_path)
+    crs = next(iter(tracks.values())).crs if tracks else ctx.site.crs
+    truth = read_truth(ctx.session_path, crs)
     if truth is not None:
         return TRUTH, truth
     pool = {**ctx.tracks, **tracks}

@@ -49,7 +49,7 @@ def make_scene(tmp_path) -> Context:
         f.create_dataset("truth/enu_m", data=truth_enu).attrs["unit"] = "m"
         step = np.hypot(*np.diff(truth_enu[:, :2], axis=0).T)
         f.create_dataset("truth/distance_m", data=np.r_[0.0, np.cumsum(step)])
-        f["truth"].attrs["t_motion_start_s"] = 0.0
+        f["truth"].attrs.update({"t_motion_start_s": 0.0, "crs": CRS, "start_enu_m": START})
 
     t10 = np.arange(0.0, 60.0 + 1e-9, 0.1)
     rtk = Track(t10, truth_path(t10) + rng.normal(0, 0.007, (t10.size, 3)),

@@ -178,3 +178,21 @@ def test_every_presenter_through_the_pipeline_on_a_simulated_run(tmp_path):
     # (wrong grid, unrotated heading) would be off by tens of metres
     assert 0 < end_error_m < 5.0
     assert "Reference: truth" in text and "| rtk " not in text  # inputs = ["dr_ak"]
+
+
+def test_local_tracks_are_compared_with_the_truth_as_offsets(scene, tmp_path):
+    """A session processed with crs = "local" holds offsets from the start; the truth (in
+    the grid) is shifted by its start_enu_m, so the errors are those of the grid track."""
+    import h5py
+
+    with h5py.File(scene.session_path) as f:
+        start = f["truth"].attrs["start_enu_m"]
+    grid = scene.tracks["dr_ak"]
+    local = attrs.evolve(grid, enu_m=grid.enu_m - start, crs="local", producer="dr_ak_local")
+    rows = {}
+    for name, track in (("grid", grid), ("local", local)):
+        ctx = attrs.evolve(scene, inputs={"results": [track]}, calibration={},
+                           out_dir=tmp_path / name)
+        text = Summary().present(ctx)[0].read_text(encoding="utf-8")
+        rows[name] = next(ln for ln in text.splitlines() if ln.startswith("| dr_ak"))
+    assert rows["grid"].split(" | ")[1:] == rows["local"].split(" | ")[1:]
