@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import attrs
 import numpy as np
 
+from ns1002_core.emulation import encode_timed
 from ns1002_core.interfaces import Emulator, Encoded, Instrument, SerialSettings
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec
@@ -197,12 +198,11 @@ class Azimuth1000(Instrument):
                              "sentence": rng.choice([HDT, THS], n).astype(np.uint8)},
         }
 
-    def emulator(self, records: Records | None = None, *, loop: bool = True,
+    def emulator(self, records: dict[str, Records] | Records | None = None, *, loop: bool = True,
                  **kwargs: Any) -> StreamEmulator:
         """Streams ``records`` (default: a generated slow turn, HDM/HDG) at their ``t_s``;
         the ``sentence`` column picks HDM/HDG/HDT/THS. With ``loop`` it starts over."""
         if records is None:
-            records = self.example(np.random.default_rng(0), 600)["heading"]
-        enc = self.encode("heading", records)
-        t_s = records.get("t_s", np.arange(len(enc.ends)) / self.options.rate_hz)
-        return StreamEmulator(enc.data, enc.ends, t_s, loop=loop)
+            records = self.example(np.random.default_rng(0), 600)
+        return StreamEmulator(*encode_timed(self, records, "heading", self.options.rate_hz),
+                              loop=loop)

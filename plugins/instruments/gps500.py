@@ -27,6 +27,7 @@ from typing import Any, ClassVar, Literal
 import attrs
 import numpy as np
 
+from ns1002_core.emulation import encode_timed
 from ns1002_core.interfaces import Encoded, Instrument, SerialSettings
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec
@@ -334,12 +335,11 @@ class GPS500(Instrument):
                "t_dev_s": t, "sentence": gcode, "t_s": t - t[0]}
         return {"grid": grid, "geodetic": geo}
 
-    def emulator(self, records: Records | None = None, *, stream: str = "grid",
+    def emulator(self, records: dict[str, Records] | Records | None = None, *, stream: str = "grid",
                  loop: bool = True, **kwargs: Any) -> StreamEmulator:
         """Streams ``records`` of ``stream`` (default: a generated 10-minute drive) at
         their ``t_s``; with ``loop`` it starts over at the end."""
         if records is None:
-            records = self.example(np.random.default_rng(0), 600)[stream]
-        enc = self.encode(stream, records)
-        t_s = records.get("t_s", np.arange(len(enc.ends)) / self.options.rate_hz)
-        return StreamEmulator(enc.data, enc.ends, t_s, loop=loop)
+            records = {stream: self.example(np.random.default_rng(0), 600)[stream]}
+        return StreamEmulator(*encode_timed(self, records, stream, self.options.rate_hz),
+                              loop=loop)

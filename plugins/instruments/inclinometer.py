@@ -169,11 +169,14 @@ class Inclinometer(Instrument):
             "t_s": np.arange(n) * self.options.poll_interval_s,
         }}
 
-    def emulator(self, records: Records | None = None, **kwargs: Any) -> PollEmulator:
+    def emulator(self, records: dict[str, Records] | Records | None = None,
+                 **kwargs: Any) -> PollEmulator:
         """Answers each poll with the next of ``records`` (default: a slow sway)."""
         if records is None:
             t = np.arange(200) * self.options.poll_interval_s
             records = {"bank_rad": np.deg2rad(np.round(2 * np.sin(t / 7), 4)),
                        "elevation_rad": np.deg2rad(np.round(1 + np.sin(t / 11), 4))}
+        if "levelling" in records:
+            records = records["levelling"]
         enc = self.encode("levelling", records)
         return PollEmulator(enc.data, enc.ends, self.options.poll_command.encode("ascii"))

@@ -38,6 +38,7 @@ from typing import Any, ClassVar, Literal
 import attrs
 import numpy as np
 
+from ns1002_core.emulation import encode_timed
 from ns1002_core.interfaces import Emulator, Encoded, Instrument, SerialSettings
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec, concat
@@ -227,14 +228,12 @@ class NmeaLog(Instrument):
             out["attitude"][k][x] = np.deg2rad(np.round(np.rad2deg(out["attitude"][k][x]), 1))
         return out
 
-    def emulator(self, records: Records | None = None, *, stream: str = "heading",
-                 loop: bool = False, **kwargs: Any) -> Emulator:
+    def emulator(self, records: dict[str, Records] | Records | None = None, *,
+                 stream: str = "heading", loop: bool = False, **kwargs: Any) -> Emulator:
         """Replays ``records`` of ``stream`` (default: generated) at their ``t_s``."""
         if records is None:
-            records = self.example(np.random.default_rng(0), 200)[stream]
-        enc = self.encode(stream, records)
-        return StreamEmulator(enc.data, enc.ends, records.get("t_s", np.arange(len(enc.ends))),
-                              loop=loop)
+            records = {stream: self.example(np.random.default_rng(0), 200)[stream]}
+        return StreamEmulator(*encode_timed(self, records, stream), loop=loop)
 
 
 def _attitude_bodies(records: Records, o: Options) -> list[str]:

@@ -27,6 +27,7 @@ from typing import Any, ClassVar, Literal
 import attrs
 import numpy as np
 
+from ns1002_core.emulation import encode_timed
 from ns1002_core.interfaces import Decoder, Encoded, Instrument, SerialSettings
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec
@@ -261,12 +262,10 @@ class Odometer(Instrument):
                              "count": np.full(n, -1, np.int64), "t_dev_s": np.full(n, np.nan),
                              "t_s": t}}
 
-    def emulator(self, records: Records | None = None, *, loop: bool = False,
+    def emulator(self, records: dict[str, Records] | Records | None = None, *, loop: bool = False,
                  **kwargs: Any) -> StreamEmulator:
         """Streams ``records`` (default: a generated 60 s drive) at their ``t_s``."""
         if records is None:
-            records = self.example(np.random.default_rng(0), int(60 * self.options.rate_hz))[
-                "distance"]
-        enc = self.encode("distance", records)
-        t_s = records.get("t_s", np.arange(len(enc.ends)) / self.options.rate_hz)
-        return StreamEmulator(enc.data, enc.ends, t_s, loop=loop)
+            records = self.example(np.random.default_rng(0), int(60 * self.options.rate_hz))
+        return StreamEmulator(*encode_timed(self, records, "distance", self.options.rate_hz),
+                              loop=loop)
