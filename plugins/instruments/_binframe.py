@@ -3,6 +3,8 @@
 A packet starts with a header byte that fixes its length and ends with a checksum. Finding
 packets in a byte buffer without per-byte Python work:
 
+0. a buffer that is a clean run of one packet type from its first byte (the usual case) is
+   checked in one pass, one packet per row; otherwise:
 1. every header byte with a complete window is a *candidate*; all candidates' checksums are
    verified at once (cumulative sums, so each check is two look-ups);
 2. a passing candidate is *strong* when another passing one starts where it ends (or it starts
