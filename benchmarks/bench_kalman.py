@@ -57,6 +57,25 @@ def ours(t, z, r, present):
     return fp, x_s, p_s
 
 
+def plugin_method_1(t, z, r, present):
+    from ns1002_plugins.filters.kalman import Kalman, KalmanOptions
+
+    from ns1002_core.interfaces import Context
+    from ns1002_core.track import Track
+
+    tracks = []
+    for j, (name, plugin) in enumerate((("imu", "dr_imu"), ("ak", "dr_ak"))):
+        k = present[:, j]
+        n = int(k.sum())
+        enu = np.zeros((n, 3))
+        enu[:, :2] = z[k, j]
+        cov = np.zeros((n, 3, 3))
+        cov[:, :2, :2] = r[k, j]
+        tracks.append(Track(t[k], enu, cov, producer=name, plugin=plugin))
+    ctx = Context(inputs={"tracks": tracks}, name="kf")
+    return Kalman(KalmanOptions(smooth=True)).fuse(ctx)
+
+
 def python_fallback(t, z, r, present):
     n = len(t)
     out = [np.empty((n, 4)), np.empty((n, 4, 4)), np.empty((n, 4)), np.empty((n, 4, 4))]
@@ -131,6 +150,11 @@ def main() -> None:
     print(f"engine: {engine}; first call (compile or cache load): {warm:.2f} s")
     print(f"ours     Kalman + RTS: {args.epochs:>9,d} epochs in {dt_ours:7.3f} s = "
           f"{rate_ours:12,.0f} epochs/s  (target >= 200,000)")
+
+    dt_plugin = best_of(plugin_method_1, (t, z, r, present), 1)
+    print(f"plugin   kalman method 1, smooth = true, two tracks: {args.epochs:,d} epochs in "
+          f"{dt_plugin:.3f} s = {args.epochs / dt_plugin:,.0f} epochs/s (with the Track "
+          f"bookkeeping)")
 
     py = tuple(a[:args.python_epochs] for a in (t, z, r, present))
     dt_py = best_of(python_fallback, py, 1)

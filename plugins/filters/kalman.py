@@ -296,8 +296,9 @@ class Kalman(Filter):
         o: KalmanOptions = self.options
         name = ctx.name or self.name
         tracks: list[Track] = list(ctx.inputs.get("tracks", ()))
-        if not tracks:
-            raise ProcessingError(f"{name}: no tracks to fuse; list sources in `inputs`")
+        if not any(len(t) for t in tracks):
+            raise ProcessingError(f"{name}: no track with epochs to fuse; list sources in "
+                                  f"`inputs` and check that they produced positions")
         names = tuple(t.producer or f"track{j}" for j, t in enumerate(tracks))
         anchor = np.array([(nm in o.anchors) if o.anchors else (t.plugin == "dr_ak")
                            for nm, t in zip(names, tracks, strict=True)])
@@ -338,8 +339,9 @@ class Kalman(Filter):
                 n_resets += 1
                 for j, prop in props.items():
                     self._reset(prop, chunk[j], tracks[j], hi, x, p, origin)
-        fwd = ForwardPass(*(np.concatenate([getattr(f, k) for f in parts])
-                            for k in ("t_s", "x_pred", "cov_pred", "x_filt", "cov_filt")))
+        fwd = parts[0] if len(parts) == 1 else ForwardPass(
+            *(np.concatenate([getattr(f, k) for f in parts])
+              for k in ("t_s", "x_pred", "cov_pred", "x_filt", "cov_filt")))
         present = np.concatenate(observed)
         for arr in (fwd.x_pred, fwd.x_filt):
             arr[:, :2] += origin
