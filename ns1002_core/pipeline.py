@@ -73,13 +73,13 @@ def decode_bytes(inst: Instrument, data: bytes, chunk_t_s: np.ndarray | None = N
                                                       baudrate)
         else:
             recs["t_rx_s"] = np.full(len(recs["byte_end"]), np.nan)
-        if "t_dev_s" in recs and len(recs["byte_end"]) >= 2 and np.isfinite(
-                recs["t_rx_s"]).all():
-            fit = timebase.fit_clock(recs["t_dev_s"], recs["t_rx_s"])
+        t_first = timebase.first_byte_times(recs, baudrate)
+        if "t_dev_s" in recs and len(recs["byte_end"]) >= 2 and np.isfinite(t_first).all():
+            fit = timebase.fit_clock(recs["t_dev_s"], t_first)
             clocks[spec.name] = fit
             recs["t_s"] = fit.apply(recs["t_dev_s"])
         else:
-            recs["t_s"] = recs["t_rx_s"].copy()
+            recs["t_s"] = t_first
         out[spec.name] = recs
     return out, dec.counters.as_dict(), clocks
 
@@ -355,7 +355,7 @@ class LivePipeline:
         for name, recs in out.items():
             recs["t_rx_s"] = timebase.reception_times(recs["byte_end"], np.array([t_s]), end,
                                                       baud)
-            recs["t_s"] = recs["t_rx_s"]
+            recs["t_s"] = timebase.first_byte_times(recs, baud)
             self.registry.hooks.records_decoded(instrument, name, recs)
         return out
 

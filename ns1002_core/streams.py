@@ -55,6 +55,9 @@ class Column:
 
 
 BYTE_END = Column("byte_end", "int64", "byte", "offset just after the record's last raw byte")
+#: optional: decoders that know where a record starts give it, so the record is timed by its
+#: first byte (a 75-byte sentence at 4800 baud takes 0.16 s to arrive)
+BYTE_START = Column("byte_start", "int64", "byte", "offset of the record's first raw byte")
 
 
 @attrs.frozen

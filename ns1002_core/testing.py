@@ -33,8 +33,11 @@ def decode_all(inst: Instrument, data: bytes, chunks: list[int] | None = None
     return {name: concat(p) for name, p in parts.items()}, dec
 
 
+POSITIONAL = ("byte_end", "byte_start")  # where a record lies in the byte stream
+
+
 def _strip(recs: Records) -> Records:
-    return {k: v for k, v in recs.items() if k != "byte_end"}
+    return {k: v for k, v in recs.items() if k not in POSITIONAL}
 
 
 def _equal(a: Records, b: Records) -> bool:
@@ -134,7 +137,7 @@ def _assert_subset(name: str, stream: str, part: Records | None, full: Records) 
     """Every record of ``part`` equals some record of ``full``."""
     if part is None:
         return
-    keys = [k for k in full if k != "byte_end"]
+    keys = [k for k in full if k not in POSITIONAL]
     full_rows = {tuple(np.asarray(full[k][i]).tobytes() for k in keys)
                  for i in range(len(full["byte_end"]))}
     for i in range(len(part["byte_end"])):

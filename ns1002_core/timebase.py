@@ -5,7 +5,9 @@ Two steps per instrument:
 1. Reception time of each record, ``t_rx_s``: the chunk holding the record's last byte was
    timestamped when it arrived; bytes earlier in that chunk arrived earlier by one character
    time each (10 bits per byte for 8N1 at the port's baud rate), so
-   ``t_rx = t_chunk - (chunk_end - byte_end) * bits_per_byte / baud``.
+   ``t_rx = t_chunk - (chunk_end - byte_end) * bits_per_byte / baud``. Where the decoder
+   gives ``byte_start``, the record is timed by its first byte: the device sent it when it
+   had the value, so the record's own transmission time is taken off too.
 2. If the device has its own clock (a ``t_dev_s`` column), a clock model
    ``t = a + b * t_dev`` is fitted under the *lower envelope* of the reception times: USB and
    OS latency only ever delay a reception, never advance it, so the line that bounds all
@@ -55,6 +57,16 @@ def reception_times(byte_end: np.ndarray, chunk_t_s: np.ndarray, chunk_end: np.n
     if baudrate:
         t = t - (chunk_end[idx] - byte_end) * (bits_per_byte / baudrate)
     return t
+
+
+def first_byte_times(records, baudrate: float | None, bits_per_byte: float = 10.0
+                     ) -> np.ndarray:
+    """When the record's first byte left the device: ``t_rx_s`` less the character times of
+    the record itself, where the decoder gives ``byte_start``; else ``t_rx_s``."""
+    t = np.asarray(records["t_rx_s"], dtype=float)
+    if "byte_start" not in records or not baudrate:
+        return t.copy()
+    return t - (records["byte_end"] - records["byte_start"]) * (bits_per_byte / baudrate)
 
 
 def _lower_hull(x: np.ndarray, y: np.ndarray) -> np.ndarray:

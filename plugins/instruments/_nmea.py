@@ -94,6 +94,11 @@ class Frames:
     def byte_end(self, idx: np.ndarray) -> np.ndarray:
         return self.end[idx].astype(np.int64) + self.offset
 
+    def byte_start(self, idx: np.ndarray) -> np.ndarray:
+        """Absolute offset of each sentence's ``$``: the core times a sentence by its first
+        byte, sent when the device had its value (``ns1002_core.timebase``)."""
+        return self.start[idx].astype(np.int64) + self.offset
+
     def fields(self, idx: np.ndarray, n: int) -> np.ndarray:
         """The first ``n`` fields (after the address) of frames ``idx``, as an ``S`` array
         (len(idx), n); missing fields are ``b""``."""

@@ -78,7 +78,7 @@ def heading_records(fr: _nmea.Frames) -> tuple[Records, Records, np.ndarray]:
             "deviation_rad": np.deg2rad(dev[keep]),
             "variation_rad": np.deg2rad(var[keep]),
             "sentence": np.full(len(keep), code, np.uint8),
-            "byte_end": fr.byte_end(idx[keep]),
+            "byte_end": fr.byte_end(idx[keep]), "byte_start": fr.byte_start(idx[keep]),
         })
         used.append(idx[keep])
     magnetic = _nmea.merge([p for p in parts if p["reference"][:1].tolist() == [MAGNETIC]])

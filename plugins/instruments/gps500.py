@@ -161,7 +161,7 @@ class GnssParser:
             "n_sats": _nmea.to_int(f[keep, 7]), "dop": _nmea.to_float(f[keep, 8]),
             "t_dev_s": t_utc[keep],
             "sentence": np.where(key[keep] == b"LLQ", LLQ, LLK).astype(np.uint8),
-            "byte_end": fr.byte_end(idx[keep]),
+            "byte_end": fr.byte_end(idx[keep]), "byte_start": fr.byte_start(idx[keep]),
         }
 
     def _geodetic(self, fr, idx, f, key, t_utc, gga, rmc, gll) -> Records:
@@ -198,7 +198,7 @@ class GnssParser:
             "geoid_sep_m": sep[keep], "quality": np.clip(quality[keep], 0, 255).astype(np.uint8),
             "n_sats": n_sats[keep], "hdop": hdop[keep], "speed_mps": speed[keep],
             "course_rad": course[keep], "t_dev_s": t_utc[keep], "sentence": code[keep],
-            "byte_end": fr.byte_end(idx[keep]),
+            "byte_end": fr.byte_end(idx[keep]), "byte_start": fr.byte_start(idx[keep]),
         }
 
 

@@ -100,7 +100,8 @@ def attitude_records(fr: _nmea.Frames, roll_names, pitch_names) -> tuple[Records
                       "yaw_rad": np.deg2rad(yaw[keep]),
                       "t_dev_s": _nmea.hms_to_s(f[keep, 0]),
                       "sentence": np.full(len(keep), PASHR, np.uint8),
-                      "byte_end": fr.byte_end(idx[keep])})
+                      "byte_end": fr.byte_end(idx[keep]),
+                      "byte_start": fr.byte_start(idx[keep])})
         used.append(idx[keep])
     idx = fr.select(b"XDR")
     if len(idx):
@@ -119,7 +120,8 @@ def attitude_records(fr: _nmea.Frames, roll_names, pitch_names) -> tuple[Records
         n = len(keep)
         parts.append({"roll_rad": np.deg2rad(roll[keep]), "pitch_rad": np.deg2rad(pitch[keep]),
                       "yaw_rad": np.full(n, np.nan), "t_dev_s": np.full(n, np.nan),
-                      "sentence": np.full(n, XDR, np.uint8), "byte_end": fr.byte_end(idx[keep])})
+                      "sentence": np.full(n, XDR, np.uint8), "byte_end": fr.byte_end(idx[keep]),
+                      "byte_start": fr.byte_start(idx[keep])})
         used.append(idx[keep])
     return _nmea.merge(parts), np.concatenate(used) if used else np.zeros(0, np.int64)
 

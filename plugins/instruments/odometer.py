@@ -120,7 +120,7 @@ class VlwParser:
             "resolution_m": NMI_M * 10.0 ** -_decimals(col[keep]).astype(float),
             "count": np.full(len(keep), -1, np.int64),
             "t_dev_s": np.full(len(keep), np.nan),
-            "byte_end": fr.byte_end(idx[keep]),
+            "byte_end": fr.byte_end(idx[keep]), "byte_start": fr.byte_start(idx[keep]),
         }, idx[keep]
 
 
