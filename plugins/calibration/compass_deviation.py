@@ -43,6 +43,7 @@ from ns1002_core.track import Track
 log = logging.getLogger(__name__)
 
 N_COEFFS = 5
+WMM_EPOCHS = (2010, 2015, 2020, 2025)  # the World Magnetic Models pygeomag ships
 
 
 # --- pure functions -------------------------------------------------------------------------
@@ -243,8 +244,16 @@ def declination_wmm_rad(lon_deg: float, lat_deg: float, height_m: float, decimal
     except ImportError:
         raise ProcessingError("declination_source = 'wmm' needs the package pygeomag "
                               "(`pip install ns1002[geo]`); or give declination_rad") from None
-    result = GeoMag().calculate(glat=lat_deg, glon=lon_deg, alt=height_m / 1000.0,
-                                time=decimal_year)
+    # the model of the epoch covering the date (pygeomag ships WMM 2010-2025); before 2010
+    # the 2010 model is run backwards, which its secular variation allows for a few years
+    base = max([b for b in WMM_EPOCHS if b <= decimal_year] or [WMM_EPOCHS[0]])
+    outside = not base <= decimal_year < base + 5
+    if outside:
+        log.warning("declination: %.2f is outside WMM %d's five years; extrapolating",
+                    decimal_year, base)
+    result = GeoMag(base_year=base).calculate(glat=lat_deg, glon=lon_deg,
+                                              alt=height_m / 1000.0, time=decimal_year,
+                                              allow_date_outside_lifespan=outside)
     return math.radians(float(result.d))
 
 

@@ -13,12 +13,14 @@ from hypothesis import strategies as st
 from ns1002_plugins.calibration.compass_deviation import (
     CompassDeviation,
     CompassDeviationOptions,
+    declination_wmm_rad,
     deviation_rad,
     fit_deviation,
     fit_deviation_robust,
     grid_bearing_rad,
     interval_circular_mean,
     meridian_convergence_rad,
+    site_lonlat_deg,
     wrap_pi,
 )
 
@@ -225,6 +227,11 @@ def test_declination_from_the_world_magnetic_model():
     # Aalborg: 1.45 deg E in 2009 (spec 3), rising about 0.15 deg a year since: 4-5 deg E in 2026
     assert 3.5 < math.degrees(cal["declination_rad"]) < 5.5
     assert "WMM" in cal.attrs["declination"]
+    # the original's date: it used 1.446 deg at Aalborg (spec 3); WMM 2010 gives 1.43 deg
+    site = Site(crs="EPSG:25832", start_enu_m=(556000.0, 6322000.0, 0.0))  # 57.04 N 9.92 E
+    lon, lat = site_lonlat_deg(site)
+    assert math.degrees(declination_wmm_rad(lon, lat, 0.0, 2009.5)) == pytest.approx(1.446,
+                                                                                  abs=0.05)
 
 
 def test_wmm_without_a_location_is_explained():
