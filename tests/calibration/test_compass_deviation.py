@@ -213,6 +213,12 @@ def test_convergence_from_pyproj_sign_and_size():
     site = Site(crs="EPSG:25832", start_enu_m=(*AALBORG_UTM32, 0.0))
     cal = CompassDeviation(CompassDeviationOptions(pairs_deg=table(np.random.default_rng(5))))
     assert cal.calibrate(Context(site=site))["convergence_rad"] == pytest.approx(gamma)
+    # the original's grid and site: KP2000 Jutland (EPSG:2196) at Aalborg University's
+    # parking lots (57.02 N 9.99 E): "0.4 deg at the test site" (spec 3)
+    e, n = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:2196", always_xy=True).transform(
+        9.99, 57.02)
+    assert math.degrees(meridian_convergence_rad("EPSG:2196", e, n)) == pytest.approx(0.4,
+                                                                                    abs=0.05)
     # a local grid has no meridians: its north is true north
     assert cal.calibrate(Context())["convergence_rad"] == 0.0
 
