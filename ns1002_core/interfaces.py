@@ -191,6 +191,12 @@ class Instrument(abc.ABC):
         stops. Devices that talk as soon as powered return ``()``."""
         return ()
 
+    def configured(self, replies: Sequence[bytes]) -> Instrument:
+        """This driver as the unit reported itself in reply to the "open" sequence (e.g. gains
+        read from its EEPROM). The recorder stores the returned driver's options with the raw
+        data, so decoding later uses them."""
+        return self
+
     @abc.abstractmethod
     def decoder(self) -> Decoder:
         """A fresh incremental decoder for this device's byte stream."""

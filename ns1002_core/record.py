@@ -64,6 +64,21 @@ class RecordReport:
     status: dict[str, InstrumentStatus]
 
 
+def start_device(name: str, entry: InstrumentEntry, inst):
+    """Open the port, run the "open" sequence, let the driver read the replies, run "start".
+
+    Returns ``(port, configured driver)``; raises DeviceError naming the port and reply."""
+    ser = open_port(entry.port, entry.serial)
+    try:
+        replies = run_commands(ser, inst.commands("open"), instrument=name)
+        inst = inst.configured(replies)
+        run_commands(ser, inst.commands("start"), instrument=name)
+    except DeviceError:
+        ser.close()
+        raise
+    return ser, inst
+
+
 class _Reader(threading.Thread):
     """Reads one port until stopped; reconnects after a gap."""
 
@@ -79,9 +94,7 @@ class _Reader(threading.Thread):
 
     def _connect(self) -> bool:
         try:
-            self.ser = open_port(self.entry.port, self.entry.serial)
-            run_commands(self.ser, [*self.inst.commands("open"), *self.inst.commands("start")],
-                         instrument=self.iname)
+            self.ser, _ = start_device(self.iname, self.entry, self.inst)
             return True
         except DeviceError as exc:
             log.info("%s: not back yet: %s", self.iname, exc)
@@ -204,10 +217,7 @@ class Recorder:
         ports = {}
         try:
             for name, entry in self.spec.instruments.items():
-                ser = open_port(entry.port, entry.serial)
-                ports[name] = ser
-                run_commands(ser, [*insts[name].commands("open"),
-                                   *insts[name].commands("start")], instrument=name)
+                ports[name], insts[name] = start_device(name, entry, insts[name])
         except DeviceError:
             for ser in ports.values():
                 ser.close()
@@ -218,7 +228,7 @@ class Recorder:
                                  spec_text=self.spec.text, overwrite=self.overwrite,
                                  extra={"clock": "host monotonic, s since recording start"})
         writers = {n: session.add_raw(n, plugin=e.plugin, serial=e.serial, mounting=e.mounting,
-                                      options=e.options, port=e.port)
+                                      options=insts[n].options, port=e.port)
                    for n, e in self.spec.instruments.items()}
         session.start_swmr()
         live = LivePipeline(self.spec)

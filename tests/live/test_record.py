@@ -161,3 +161,14 @@ def test_kill_9_mid_recording_keeps_everything_up_to_the_last_flush(tmp_path, se
     assert counters["bad_checksums"] == 0
     with Session.open(tmp_path / "s.h5", "a") as s:  # recovered for processing
         assert s.raw("compass")[0] == data
+
+
+def test_gains_the_unit_reports_at_open_are_stored_with_the_raw_data(tmp_path, servers):
+    import json
+
+    gx1 = servers(emulator("gx1", eeprom={130: 9100, 230: 7300, 232: 2100}))
+    spec = spec_for(tmp_path, {"ahrs": ("gx1", gx1.port)})
+    Recorder(spec, tmp_path / "s.h5").record(duration_s=1.0)
+    with Session.open(tmp_path / "s.h5") as s:
+        opts = json.loads(s.raw("ahrs")[3]["options"])
+    assert (opts["gyro_gain"], opts["accel_gain"], opts["mag_gain"]) == (9100, 7300, 2100)
