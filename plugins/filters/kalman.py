@@ -300,6 +300,12 @@ class Kalman(Filter):
             raise ProcessingError(f"{name}: no track with epochs to fuse; list sources in "
                                   f"`inputs` and check that they produced positions")
         names = tuple(t.producer or f"track{j}" for j, t in enumerate(tracks))
+        crs = {t.crs for t in tracks}
+        if len(crs) > 1:
+            raise ProcessingError(f"{name}: the tracks are in different grids ("
+                                  + ", ".join(f"{nm}: {t.crs}" for nm, t in
+                                              zip(names, tracks, strict=True))
+                                  + "); produce them all in the site's CRS")
         anchor = np.array([(nm in o.anchors) if o.anchors else (t.plugin == "dr_ak")
                            for nm, t in zip(names, tracks, strict=True)])
         unknown = set(o.anchors) - set(names)

@@ -355,6 +355,13 @@ def test_method_2_without_the_source_is_explained():
         Kalman(KalmanOptions(method=2)).fuse(ctx)
 
 
+def test_tracks_in_different_grids_are_refused():
+    imu, ak = scene(np.random.default_rng(12))
+    local = Track(ak.t_s, ak.enu_m, ak.cov_enu_m2, producer="ak", plugin="dr_ak", crs="local")
+    with pytest.raises(ProcessingError, match="different grids"):
+        Kalman().fuse(Context(inputs={"tracks": [imu, local]}, name="kf"))
+
+
 def test_stack_observations_union_of_times():
     a = track(np.array([0.0, 1.0, 2.0]), np.zeros((3, 2)), 1.0, "a", "dr_imu")
     b = track(np.array([1.0, 1.5]), np.ones((2, 2)), 2.0, "b", "dr_ak")
@@ -369,7 +376,7 @@ def test_nan_in_a_track_names_epoch_and_source():
     imu, ak = scene(np.random.default_rng(10))
     enu = ak.enu_m.copy()
     enu[5, 0] = math.nan
-    bad = Track(ak.t_s, enu, ak.cov_enu_m2, producer="ak", plugin="dr_ak")
+    bad = Track(ak.t_s, enu, ak.cov_enu_m2, producer="ak", plugin="dr_ak", crs=ak.crs)
     ctx = Context(inputs={"tracks": [imu, bad]}, site=Site(start_enu_m=START), name="kf")
     with pytest.raises(ProcessingError, match=r"epoch 50 \(t = 5\.000 s\).*observation ak"):
         Kalman().fuse(ctx)
