@@ -228,7 +228,7 @@ def _write_csv(out: Path, streams) -> list[Path]:
         for k, v in recs.items():
             if k == "t_s":
                 continue
-            v2 = v.reshape(len(v), -1)
+            v2 = v.reshape(len(v), int(np.prod(v.shape[1:], dtype=int)))
             for j in range(v2.shape[1]):
                 cols.append(v2[:, j])
                 header.append(k if v2.shape[1] == 1 else f"{k}_{j}")

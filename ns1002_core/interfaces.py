@@ -191,6 +191,11 @@ class Instrument(abc.ABC):
         stops. Devices that talk as soon as powered return ``()``."""
         return ()
 
+    def polling(self) -> tuple[bytes, float] | None:
+        """For devices that only answer polls: the bytes the recorder sends, and how often
+        (s). Devices that talk on their own return None."""
+        return None
+
     def configured(self, replies: Sequence[bytes]) -> Instrument:
         """This driver as the unit reported itself in reply to the "open" sequence (e.g. gains
         read from its EEPROM). The recorder stores the returned driver's options with the raw

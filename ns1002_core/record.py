@@ -136,6 +136,8 @@ class _Reader(threading.Thread):
         pauses: collections.deque[tuple[float, float]] = collections.deque()
         started = False
         bursts = 0
+        polling = self.inst.polling()
+        next_poll = 0.0
         while not self.stop_event.is_set():
             if self.ser is None:
                 if not self._connect():
@@ -143,6 +145,9 @@ class _Reader(threading.Thread):
                     continue
                 last = self.clock()
             try:
+                if polling is not None and self.clock() >= next_poll:
+                    self.ser.write(polling[0])
+                    next_poll = self.clock() + polling[1]
                 data = self.ser.read(max(1, self.ser.in_waiting))
             except (serial.SerialException, OSError, TypeError) as exc:
                 self._gap_begins(self.clock(), f"port failed ({exc})")

@@ -169,6 +169,9 @@ class Inclinometer(Instrument):
             "t_s": np.arange(n) * self.options.poll_interval_s,
         }}
 
+    def polling(self) -> tuple[bytes, float]:
+        return self.options.poll_command.encode("ascii"), self.options.poll_interval_s
+
     def emulator(self, records: dict[str, Records] | Records | None = None,
                  **kwargs: Any) -> PollEmulator:
         """Answers each poll with the next of ``records`` (default: a slow sway)."""

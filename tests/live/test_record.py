@@ -172,3 +172,11 @@ def test_gains_the_unit_reports_at_open_are_stored_with_the_raw_data(tmp_path, s
     with Session.open(tmp_path / "s.h5") as s:
         opts = json.loads(s.raw("ahrs")[3]["options"])
     assert (opts["gyro_gain"], opts["accel_gain"], opts["mag_gain"]) == (9100, 7300, 2100)
+
+
+def test_a_polled_instrument_is_polled_while_recording(tmp_path, servers):
+    inc = servers(emulator("inclinometer"))
+    spec = spec_for(tmp_path, {"tilt": ("inclinometer", inc.port)})
+    report = Recorder(spec, tmp_path / "s.h5").record(duration_s=2.2)
+    # one reading at open, then one every 0.5 s (the driver's poll interval)
+    assert 4 <= report.status["tilt"].records <= 7
