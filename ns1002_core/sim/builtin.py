@@ -175,9 +175,20 @@ end_s = 2.0
 """ + _INSTRUMENTS.format(gps="")
 
 
+def _deviation_swing() -> str:
+    """The compass calibration drive: a 36-gon of 3 m legs, 10 deg apart, so the RTK bearing
+    of travel gives the reference at every 10 deg of heading (the original set the trolley
+    to 36 compass headings and measured the bearing with a total station, spec 7.3)."""
+    legs = [("go", 6.0), ("turn", 10.0)] * 36
+    return _original("DeviationSwing", "Compass deviation calibration drive: 36 legs of 3 m, "
+                     "10 deg apart (a 36-gon), RTK bearing of travel as the reference", 0.0,
+                     legs, slow=True, seed=36).replace(f"speed_mps = {FAST_MPS:.4f}",
+                                                       "speed_mps = 0.5000")
+
+
 def builtin_texts() -> dict[str, str]:
     """Name -> scenario TOML text of every built-in scenario."""
-    return {**_originals(), "TVInspection": _inspection()}
+    return {**_originals(), "TVInspection": _inspection(), "DeviationSwing": _deviation_swing()}
 
 
 def builtin_names() -> list[str]:

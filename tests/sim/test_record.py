@@ -64,7 +64,7 @@ def test_merge_streams_interleaves_whole_records_by_time(streams):
     assert sorted(zip(pieces, t, strict=True)) == sorted((r[0], r[1]) for r in records)
 
 
-ORIGINALS = [n for n in builtin_names() if n != "TVInspection"]
+ORIGINALS = [n for n in builtin_names() if n not in ("TVInspection", "DeviationSwing")]
 
 
 def test_builtin_list_has_the_eleven_runs_and_the_inspection():
@@ -75,7 +75,7 @@ def test_builtin_list_has_the_eleven_runs_and_the_inspection():
     assert "TVInspection" in builtin_names()
 
 
-@pytest.mark.parametrize("name", [*ORIGINALS, pytest.param("TVInspection",
+@pytest.mark.parametrize("name", [*ORIGINALS, "DeviationSwing", pytest.param("TVInspection",
                                                            marks=pytest.mark.slow)])
 def test_builtin_records_and_decodes_cleanly(name, tmp_path, sim_registry, decode_session):
     sc = builtin_scenario(name)
