@@ -149,7 +149,9 @@ class DrAk(PositionSource):
     name = "dr_ak"
     description = "Dead reckoning from compass heading and distance (spec section 5), restartable"
     inputs = (
-        Slot("heading", ("heading",), doc="the compass (magnetic heading)"),
+        Slot("heading", ("heading", "attitude"),
+             doc="the compass (magnetic heading), or an AHRS's attitude (its yaw, e.g. the "
+                 "3DM-GX1's gyro-stabilised Euler angles)"),
         Slot("distance", ("distance", "grid_position"),
              doc="an odometer (cumulative distance) or GPS fixes (distance between fixes)"),
     )
@@ -256,7 +258,9 @@ class DrAkPropagator:
         elif reference == "grid":
             decl = conv = 0.0
         t_h = np.asarray(heading.records["t_s"], float)
-        h = np.asarray(heading.records["heading_rad"], float)
+        # an attitude stream's yaw is its heading from magnetic north (streams.KINDS)
+        h = np.asarray(heading.records["heading_rad" if "heading_rad" in heading.records
+                                       else "yaw_rad"], float)
         ok = np.isfinite(t_h) & np.isfinite(h)
         t_h, h = t_h[ok], h[ok]
         if len(t_h) == 0:

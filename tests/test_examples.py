@@ -1,0 +1,55 @@
+"""Every example spec validates, and the 3DM-GX1 + odometer one runs on a simulated route."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ns1002_core.cli import main
+from ns1002_core.pipeline import run
+from ns1002_core.sim.record import simulate
+from ns1002_core.sim.scenario import parse_scenario
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+SCENARIO = """name = "gx1-route"
+seed = 5
+route = [
+  {go = 20.0, speed_mps = 1.0},
+  {turn = 90.0, rate_dps = 18.0},
+  {go = 10.0, speed_mps = 1.0},
+]
+
+[site]
+start_heading_deg = 180.0
+
+[motion]
+static_s = 30.0
+end_s = 1.0
+
+[instruments.ahrs]
+plugin = "gx1"
+
+[instruments.odometer]
+plugin = "odometer"
+options = {format = "line", counts_per_m = 100.0}
+"""
+
+
+@pytest.mark.parametrize("spec", sorted(EXAMPLES.glob("*.toml")), ids=lambda p: p.name)
+def test_example_validates(spec, capsys):
+    assert main(["validate", str(spec)]) == 0, capsys.readouterr().err
+
+
+def test_gx1_odometer_example_runs(tmp_path):
+    session = simulate(parse_scenario(SCENARIO, "gx1.toml"), tmp_path / "gx1.h5", seed=5)
+    result = run(EXAMPLES / "gx1_odometer.toml", session, out_dir=tmp_path / "out",
+                 progress=False)
+    from ns1002_core.evaluate import evaluate_session
+
+    metrics = {m.name: m for m in evaluate_session(session)}
+    # 30 m with the GX1's +-2 deg dynamic heading error: DR-AK within 30 * sin(2 deg) ~ 1 m
+    assert metrics["dr_ak"].end_error_m < 1.0
+    assert any(p.suffix == ".geojson" for p in result.files)
+    assert any(p.name.endswith(".csv") for p in result.files)
