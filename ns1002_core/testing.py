@@ -143,3 +143,35 @@ def _assert_subset(name: str, stream: str, part: Records | None, full: Records) 
     for i in range(len(part["byte_end"])):
         row = tuple(np.asarray(part[k][i]).tobytes() for k in keys)
         assert row in full_rows, f"{name}: {stream}: accepted a corrupted record #{i}"
+
+
+def check_silent_device(inst: Instrument, phase: str = "open") -> str:
+    """Serve the driver's emulator on a real pty, silenced like a dead unit, and run the
+    ``phase`` commands: they must fail with a DeviceError naming the port and the expected
+    reply. Returns the error message (for further checks)."""
+    import attrs
+
+    from ns1002_core.emulation import PtyServer
+    from ns1002_core.errors import DeviceError
+    from ns1002_core.serialio import open_port, run_commands
+
+    cmds = [attrs.evolve(c, timeout_s=0.1, retries=2) for c in inst.commands(phase)]
+    expected = [c.expect for c in cmds if c.expect is not None]
+    assert expected, f"{inst.name}: the {phase!r} commands expect no reply to check"
+    server = PtyServer(inst.emulator()).start()
+    server.silent.set()
+    try:
+        ser = open_port(server.port, inst.serial)
+        try:
+            run_commands(ser, cmds, instrument=inst.name)
+        except DeviceError as exc:
+            message = str(exc)
+        else:
+            raise AssertionError(f"{inst.name}: a silent device passed the {phase!r} sequence")
+        finally:
+            ser.close()
+    finally:
+        server.close()
+    assert server.port in message, f"{inst.name}: the error does not name the port: {message}"
+    assert repr(expected[0]) in message, f"{inst.name}: the error does not name the reply"
+    return message

@@ -7,17 +7,16 @@ import math
 import struct
 import time
 
-import attrs
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from ns1002_plugins.instruments.gx1 import GX1, PACKETS, Options, packet_length
 
-from ns1002_core.emulation import PtyServer, serve_pty
+from ns1002_core.emulation import serve_pty
 from ns1002_core.errors import DeviceError
 from ns1002_core.serialio import open_port, run_commands
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, check_silent_device, decode_all
 
 
 def reply(cmd: int, words) -> bytes:
@@ -216,18 +215,8 @@ def test_emulator_through_a_pty_with_unit_gains():
 
 def test_silent_device_raises_device_error_naming_port_and_reply():
     pytest.importorskip("serial")
-    inst = GX1()
-    server = PtyServer(inst.emulator()).start()
-    server.silent.set()
-    try:
-        ser = open_port(server.port, inst.serial)
-        cmds = [attrs.evolve(c, timeout_s=0.1, retries=2) for c in inst.commands("open")]
-        with pytest.raises(DeviceError) as err:
-            run_commands(ser, cmds, instrument=inst.name)
-        ser.close()
-    finally:
-        server.close()
-    assert server.port in str(err.value) and "x10" in str(err.value)
+    message = check_silent_device(GX1())
+    assert "did not answer" in message and 'x10' in message
 
 
 @settings(max_examples=50, deadline=None, derandomize=True)

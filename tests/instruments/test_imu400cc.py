@@ -5,17 +5,15 @@ from __future__ import annotations
 import math
 import time
 
-import attrs
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from ns1002_plugins.instruments.imu400cc import IMU400CC, Options
 
-from ns1002_core.emulation import PtyServer, serve_pty
-from ns1002_core.errors import DeviceError
+from ns1002_core.emulation import serve_pty
 from ns1002_core.serialio import open_port, run_commands
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, check_silent_device, decode_all
 
 VECTOR = bytes.fromhex("ff 0064 ff38 012c 4000 c000 2aab 0800 fde8 8a")  # research 1.5
 
@@ -224,18 +222,8 @@ def test_emulator_through_a_pty():
 
 def test_silent_device_raises_device_error_naming_port_and_reply():
     pytest.importorskip("serial")
-    inst = IMU400CC()
-    server = PtyServer(inst.emulator()).start()
-    server.silent.set()
-    try:
-        ser = open_port(server.port, inst.serial)
-        cmds = [attrs.evolve(c, timeout_s=0.1, retries=2) for c in inst.commands("open")]
-        with pytest.raises(DeviceError) as err:
-            run_commands(ser, cmds, instrument=inst.name)
-        ser.close()
-    finally:
-        server.close()
-    assert server.port in str(err.value) and "b'H'" in str(err.value)
+    message = check_silent_device(IMU400CC())
+    assert "did not answer" in message and "b'H'" in message
 
 
 def _clean(n=12, seed=5):

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import attrs
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from ns1002_plugins.instruments.inclinometer import Inclinometer, Options
 
-from ns1002_core.emulation import PtyServer, serve_pty
-from ns1002_core.errors import DeviceError
+from ns1002_core.emulation import serve_pty
 from ns1002_core.serialio import open_port, run_commands
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, check_silent_device, decode_all
 
 
 def test_contract():
@@ -64,18 +62,8 @@ def test_emulator_answers_polls_through_a_pty():
 
 def test_silent_unit_raises_device_error():
     pytest.importorskip("serial")
-    inst = Inclinometer()
-    server = PtyServer(inst.emulator()).start()
-    server.silent.set()
-    try:
-        ser = open_port(server.port, inst.serial)
-        cmds = [attrs.evolve(c, timeout_s=0.1, retries=2) for c in inst.commands("open")]
-        with pytest.raises(DeviceError) as err:
-            run_commands(ser, cmds, instrument=inst.name)
-        ser.close()
-    finally:
-        server.close()
-    assert server.port in str(err.value) and "b'P'" in str(err.value)
+    message = check_silent_device(Inclinometer())
+    assert "did not answer" in message and "b'P'" in message
 
 
 def test_only_open_phase_polls():
