@@ -98,6 +98,30 @@ def accepted_steps(t_s: np.ndarray, position_m: np.ndarray, min_distance_m: floa
     return idx, np.sqrt(np.sum(step**2, axis=1))
 
 
+def heading_of(records) -> np.ndarray:
+    """The magnetic heading column: an attitude stream's yaw is its heading from magnetic
+    north (streams.KINDS)."""
+    return np.asarray(records["heading_rad" if "heading_rad" in records else "yaw_rad"], float)
+
+
+def step_bearings(t_read_s: np.ndarray, grid_rad: np.ndarray, t_epoch_s: np.ndarray,
+                  mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Bearing of each step between consecutive kept epochs (spec 5).
+
+    t_read_s, grid_rad : ndarray, shape (r,), corrected compass readings (grid bearing)
+    t_epoch_s : ndarray, shape (k + 1,), the kept distance epochs
+    mode : "mean" (circular mean of the readings in (t_epoch[j-1], t_epoch[j]], the
+    original) or "last" (the last reading at or before t_epoch[j])
+    Returns ``(bearing_rad (k,), readings per step (k,))``.
+    """
+    if mode == "mean":
+        mean, count, _ = interval_circular_mean(t_read_s, grid_rad, t_epoch_s)
+        return mean[1:], count[1:]
+    last = np.clip(np.searchsorted(t_read_s, t_epoch_s[1:], side="right") - 1, 0,
+                   len(grid_rad) - 1)
+    return grid_rad[last], np.ones(len(last), dtype=int)
+
+
 # --- the plugin ---------------------------------------------------------------------------------
 
 _optional_ge0 = attrs.validators.optional(attrs.validators.ge(0))
@@ -143,6 +167,41 @@ def _calibration_with(ctx: Context, value: str, name: str = "") -> CalibrationRe
                                   f"in the source's `calibration = [...]`")
         return ctx.calibration[name]
     return next((c for c in ctx.calibration.values() if value in c.values), None)
+
+
+def corrections(ctx: Context, o: DrAkOptions, heading: StreamInput, distance: StreamInput):
+    """The heading-correction chain and the step sigmas (spec 5, 2.3, 7.3), from the compass
+    calibration, a gps_static calibration and the options.
+
+    Returns ``(coeffs_rad (5,), declination_rad, convergence_rad, sigma_heading_rad,
+    sigma_distance_m, facts)``."""
+    cal = _calibration_with(ctx, "coeffs_rad", o.compass_calibration)
+    if cal is not None:
+        coeffs = np.asarray(cal["coeffs_rad"], float)
+        decl, conv = float(cal["declination_rad"]), float(cal["convergence_rad"])
+        sigma_a = float(cal["sigma_heading_rad"])
+    else:
+        coeffs = np.asarray(o.deviation_coeffs_rad, float)
+        decl, conv, sigma_a = o.declination_rad, o.convergence_rad, SIGMA_HEADING_RAD
+    if o.sigma_heading_rad is not None:
+        sigma_a = o.sigma_heading_rad
+    reference = str(heading.attrs.get("reference", heading.spec.attrs.get("reference",
+                                                                          "magnetic")))
+    if reference == "true":
+        decl = 0.0
+    elif reference == "grid":
+        decl = conv = 0.0
+    gps = _calibration_with(ctx, "sigma_e_m")
+    if o.sigma_distance_m is not None:
+        sigma_s = o.sigma_distance_m
+    elif gps is not None and "distance_m" not in distance.records:
+        sigma_s = math.hypot(float(gps["sigma_e_m"]), float(gps["sigma_n_m"]))  # spec 2.3
+    else:
+        sigma_s = SIGMA_DISTANCE_M
+    facts = {"reference": reference, "declination_rad": decl, "convergence_rad": conv,
+             "sigma_heading_rad": sigma_a, "sigma_distance_m": sigma_s,
+             "compass_calibration": "" if cal is None else "given"}
+    return coeffs, decl, conv, sigma_a, sigma_s, facts
 
 
 class DrAk(PositionSource):
@@ -241,26 +300,9 @@ class DrAkPropagator:
 
     def _bearings(self, ctx: Context, o: DrAkOptions, heading: StreamInput,
                   distance: StreamInput, t_epoch: np.ndarray):
-        cal = _calibration_with(ctx, "coeffs_rad", o.compass_calibration)
-        if cal is not None:
-            coeffs = np.asarray(cal["coeffs_rad"], float)
-            decl, conv = float(cal["declination_rad"]), float(cal["convergence_rad"])
-            sigma_a = float(cal["sigma_heading_rad"])
-        else:
-            coeffs = np.asarray(o.deviation_coeffs_rad, float)
-            decl, conv, sigma_a = o.declination_rad, o.convergence_rad, SIGMA_HEADING_RAD
-        if o.sigma_heading_rad is not None:
-            sigma_a = o.sigma_heading_rad
-        reference = str(heading.attrs.get("reference", heading.spec.attrs.get("reference",
-                                                                              "magnetic")))
-        if reference == "true":
-            decl = 0.0
-        elif reference == "grid":
-            decl = conv = 0.0
+        coeffs, decl, conv, sigma_a, sigma_s, facts = corrections(ctx, o, heading, distance)
         t_h = np.asarray(heading.records["t_s"], float)
-        # an attitude stream's yaw is its heading from magnetic north (streams.KINDS)
-        h = np.asarray(heading.records["heading_rad" if "heading_rad" in heading.records
-                                       else "yaw_rad"], float)
+        h = heading_of(heading.records)
         ok = np.isfinite(t_h) & np.isfinite(h)
         t_h, h = t_h[ok], h[ok]
         if len(t_h) == 0:
@@ -268,25 +310,10 @@ class DrAkPropagator:
         if len(t_h) > 1 and np.any(np.diff(t_h) < 0):
             raise ProcessingError(f"{heading.ref}: t_s decreases; fix the time base first")
         grid = grid_bearing_rad(h, coeffs, decl, conv)  # spec 5: correct, then average
-        if o.heading_mode == "mean":
-            mean, count, _ = interval_circular_mean(t_h, grid, t_epoch)
-            bearing = mean[1:]
-            if np.any(count[1:] == 0):
-                log.info("%s: %d steps without a compass reading use the last reading",
-                         self.name, int(np.sum(count[1:] == 0)))
-        else:
-            last = np.clip(np.searchsorted(t_h, t_epoch[1:], side="right") - 1, 0, len(h) - 1)
-            bearing = grid[last]
-        gps = _calibration_with(ctx, "sigma_e_m")
-        if o.sigma_distance_m is not None:
-            sigma_s = o.sigma_distance_m
-        elif gps is not None and "distance_m" not in distance.records:
-            sigma_s = math.hypot(float(gps["sigma_e_m"]), float(gps["sigma_n_m"]))  # spec 2.3
-        else:
-            sigma_s = SIGMA_DISTANCE_M
-        facts = {"reference": reference, "declination_rad": decl, "convergence_rad": conv,
-                 "sigma_heading_rad": sigma_a, "sigma_distance_m": sigma_s,
-                 "compass_calibration": "" if cal is None else "given"}
+        bearing, count = step_bearings(t_h, grid, t_epoch, o.heading_mode)
+        if np.any(count == 0):
+            log.info("%s: %d steps without a compass reading use the last reading",
+                     self.name, int(np.sum(count == 0)))
         return bearing, sigma_a, sigma_s, facts
 
     # -- Propagator ----------------------------------------------------------------------------

@@ -459,34 +459,26 @@ class DrImu(PositionSource):
     def propagator(self, ctx: Context) -> DrImuPropagator:
         return DrImuPropagator(self, ctx)
 
+    def live(self, ctx: Context) -> DrImuLive:
+        return DrImuLive(self, ctx)
+
 
 class DrImuPropagator:
     """DR-IMU run step by step (:class:`ns1002_core.interfaces.Propagator`)."""
 
     def __init__(self, plugin: DrImu, ctx: Context):
-        o: Options = plugin.options
-        self.options, self.name = o, ctx.name or plugin.name
-        imu: StreamInput | None = ctx.one("imu")
-        if imu is None:
-            raise ValueError("dr_imu needs an inertial stream in its `imu` input")
+        imu = self._configure(plugin, ctx)
+        o, cal = self.options, self._cal
         rec = imu.records
         if "t_s" not in rec:
             raise ValueError(f"{imu.ref}: records have no session time t_s; run them through "
                              "the pipeline (or add t_s) first")
-        self.site = ctx.site
-        self.gravity = site_gravity(ctx, o.gravity_mps2)
-        cal = find_calibration(ctx, "gyro_bias_radps", (o.calibration,) if o.calibration else ())
-        if o.calibration and cal is None:
-            raise ValueError(f"dr_imu: calibration {o.calibration!r} is not among this source's "
-                             f"calibrations ({', '.join(ctx.calibration) or 'none'}) or has no "
-                             "gyro_bias_radps; list it in the source's `calibration = [...]`")
         t = np.asarray(rec["t_s"], float)
         t0 = o.t_start_s
         if t0 is None and cal is not None and "t1_s" in cal.values and t[0] <= cal["t1_s"] < t[-1]:
             t0 = float(cal["t1_s"])
         k0 = 0 if t0 is None else int(np.searchsorted(t, t0))
         sl = slice(k0, None, o.decimate)
-        gyro_s, acc_s = rec["gyro_radps"][sl], rec["accel_mps2"][sl]
         self._t = t[sl]
         if len(self._t) < 2:
             raise ValueError(f"{imu.ref}: fewer than two IMU records after t={t0} s")
@@ -494,30 +486,60 @@ class DrImuPropagator:
             k = int(np.argmax(np.diff(self._t) <= 0))
             raise ValueError(f"{imu.ref}: t_s does not increase at record {k + 1} "
                              f"(t={self._t[k + 1]:.6f} s); the time base must be fixed first")
-        bg = np.zeros(3) if cal is None else np.asarray(cal["gyro_bias_radps"], float)
-        ba = np.zeros(3) if cal is None else np.asarray(cal["accel_bias_mps2"], float)
-        if cal is None:
-            log.warning("%s: no imu_static calibration; running with zero biases", self.name)
-        c_bs = imu.mounting.body_from_sensor()
-        self._gyro = (gyro_s - bg) @ c_bs.T  # spec 4 step 1, then sensor -> body
-        self._fb = (acc_s - ba) @ c_bs.T
-        lever = np.asarray(imu.mounting.lever_arm_m, float)
-        if o.lever_arm and np.any(lever):
+        self._gyro, self._fb = self._to_body(rec["gyro_radps"][sl], rec["accel_mps2"][sl])
+        if self._lever is not None:
             # the body origin's specific force: f_o = f_s - w' x l - w x (w x l) (rigid body,
             # Titterton & Weston eq. 10.10); w' by central differences, whose noise does
             # not accumulate (its integral telescopes to (w(t) - w(0)) x l)
             w = self._gyro
-            wd = np.gradient(w, self._t, axis=0)
-            self._fb = self._fb - _cross(wd, lever) - _cross(w, _cross(w, lever))
+            self._fb = self._lever_arm(self._fb, w, np.gradient(w, self._t, axis=0))
+        self._begin(ctx)
+
+    def _configure(self, plugin: DrImu, ctx: Context) -> StreamInput:
+        """What does not depend on the records: options, gravity, calibration, mounting.
+        Shared by the batch propagator and the live form (:class:`DrImuLive`)."""
+        o: Options = plugin.options
+        self.options, self.name = o, ctx.name or plugin.name
+        imu: StreamInput | None = ctx.one("imu")
+        if imu is None:
+            raise ValueError("dr_imu needs an inertial stream in its `imu` input")
+        self.site = ctx.site
+        self.gravity = site_gravity(ctx, o.gravity_mps2)
+        cal = find_calibration(ctx, "gyro_bias_radps", (o.calibration,) if o.calibration else ())
+        if o.calibration and cal is None:
+            raise ValueError(f"dr_imu: calibration {o.calibration!r} is not among this source's "
+                             f"calibrations ({', '.join(ctx.calibration) or 'none'}) or has no "
+                             "gyro_bias_radps; list it in the source's `calibration = [...]`")
+        self._cal = cal
+        self._bg = np.zeros(3) if cal is None else np.asarray(cal["gyro_bias_radps"], float)
+        self._ba = np.zeros(3) if cal is None else np.asarray(cal["accel_bias_mps2"], float)
+        if cal is None:
+            log.warning("%s: no imu_static calibration; running with zero biases", self.name)
+        self._c_bs = imu.mounting.body_from_sensor()
+        lever = np.asarray(imu.mounting.lever_arm_m, float)
+        self._lever = lever if o.lever_arm and np.any(lever) else None
         if cal is not None and cal.attrs.get("levelling") == "accelerometers" and \
                 ctx.one("levelling") is not None:
             log.warning("%s: the levelling stream sets the initial attitude, but the imu_static "
                         "calibration took its levelling from the accelerometers, so its "
                         "horizontal accelerometer biases are absorbed in that levelling; give "
                         "the calibration the levelling stream too", self.name)
-        rpy0, sig_tilt = self._initial_attitude(ctx, cal)
-        self.growth = self._growth(ctx, sig_tilt)
         self._first = o.attitude_update == "first_order"
+        return imu
+
+    def _to_body(self, gyro_s: np.ndarray, accel_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Calibrated body rate and specific force (spec 4 step 1, then sensor -> body)."""
+        return (gyro_s - self._bg) @ self._c_bs.T, (accel_s - self._ba) @ self._c_bs.T
+
+    def _lever_arm(self, fb: np.ndarray, w: np.ndarray, wd: np.ndarray) -> np.ndarray:
+        """Specific force of the body origin from the sensor's (Titterton & Weston eq. 10.10)."""
+        lever = self._lever
+        return fb - _cross(wd, lever) - _cross(w, _cross(w, lever))
+
+    def _begin(self, ctx: Context) -> None:
+        """Initial attitude, growth model and start state at ``self._t[0]``."""
+        rpy0, sig_tilt = self._initial_attitude(ctx, self._cal)
+        self.growth = self._growth(ctx, sig_tilt)
         self._state = start_state(self._t[0], rpy0, self._gyro[0], self._fb[0], self.gravity,
                                   self._first)
         self._k = 1  # next sample to integrate
@@ -669,9 +691,91 @@ class DrImuPropagator:
             ca[:, 0, 0] = ca[:, 1, 1] = g.tilt_rad ** 2 + dtilt
             ca[:, 2, 2] = g.heading_rad ** 2 + dtilt
 
-    def _track(self, out: dict[str, np.ndarray]) -> Track:
+    def _track(self, out: dict[str, np.ndarray], rows=None) -> Track:
         every = self.options.output_every
-        if every > 1:
-            out = {k: np.ascontiguousarray(v[::every]) for k, v in out.items()}
+        if rows is None and every > 1:
+            rows = slice(None, None, every)
+        if rows is not None:
+            out = {k: np.ascontiguousarray(v[rows]) for k, v in out.items()}
         return Track(**out, producer=self.name, plugin=DrImu.name,
                      options=attrs.asdict(self.options), crs=self.site.crs)
+
+
+class DrImuLive(DrImuPropagator):
+    """DR-IMU causally (:class:`ns1002_core.interfaces.LiveSource`): the batch propagator's
+    set-up, :func:`mechanise` and covariance (``_fill``), fed the IMU records as they arrive.
+
+    It starts at the first record at or after ``t_start_s`` (default: the first record it
+    gets; the live runner feeds the records from the end of the standstill on, where the
+    batch source starts too) and keeps every ``decimate``-th record from there, as batch
+    does. The one difference from batch: with a lever arm, w' is the backward difference
+    (batch's central difference would look one sample ahead).
+    """
+
+    def __init__(self, plugin: DrImu, ctx: Context):
+        imu = self._configure(plugin, ctx)
+        self.ref = imu.ref
+        lev = ctx.one("levelling")
+        self._lev_ref = None if lev is None else lev.ref
+        self._ctx = ctx
+        self._levelling: list[dict[str, np.ndarray]] = []
+        self._started = False
+        self._seen = 0   # records from the start on (for decimation)
+        self._n_out = 0  # epochs produced (for output_every)
+        self._w_last: tuple[float, np.ndarray] | None = None
+        self.t_s = math.nan
+
+    def update(self, ref: str, records) -> Track | None:
+        """New records of the IMU (or of the levelling stream, used for the start attitude)."""
+        if ref != self.ref:
+            if ref == self._lev_ref and not self._started:
+                self._levelling.append(records)
+            return None
+        t = np.asarray(records["t_s"], float)
+        lo = 0
+        if not self._started and self.options.t_start_s is not None:
+            lo = int(np.searchsorted(t, self.options.t_start_s))
+        elif self._started:  # a late record (reception-time jitter) cannot be integrated
+            lo = int(np.searchsorted(t, self._state.t_s, side="right"))
+        every = self.options.decimate
+        rows = np.arange(lo, len(t))
+        rows = rows[(self._seen + rows - lo) % every == 0]
+        self._seen += len(t) - lo
+        if not len(rows):
+            return None
+        t = t[rows]
+        w, f = self._to_body(np.asarray(records["gyro_radps"])[rows],
+                             np.asarray(records["accel_mps2"])[rows])
+        if self._lever is not None:
+            tp, wp = self._w_last if self._w_last is not None else (t[0], w[0])
+            wd = np.diff(np.concatenate([wp[None], w]), axis=0) / \
+                np.maximum(np.diff(np.concatenate([[tp], t])), 1e-12)[:, None]
+            self._w_last = (float(t[-1]), w[-1])
+            f = self._lever_arm(f, w, wd)
+        out = self._allocate(len(t))
+        i0 = 0
+        if not self._started:
+            self._t, self._gyro, self._fb = t[:1], w[:1], f[:1]
+            ctx = self._ctx
+            if self._levelling:
+                from ns1002_core.streams import concat
+
+                lev = ctx.one("levelling")
+                lev = attrs.evolve(lev, records=concat(self._levelling, lev.spec))
+                ctx = attrs.evolve(ctx, inputs={**ctx.inputs, "levelling": [lev]})
+            self._begin(ctx)
+            s = self._state
+            self._fill(out, 0, t[:1], s.att[None], s.vel_ned_mps[None], s.pos_ned_m[None])
+            self._started, self._emitted_first = True, True
+            t, w, f, i0 = t[1:], w[1:], f[1:], 1
+        if len(t):
+            att, vel, pos, self._state = mechanise(self._state, t, w, f, self.gravity,
+                                                   self._first)
+            self._fill(out, i0, t, att, vel, pos)
+        self.t_s = float(self._state.t_s)
+        n = len(out["t_s"])
+        keep = None
+        if self.options.output_every > 1:
+            keep = (self._n_out + np.arange(n)) % self.options.output_every == 0
+        self._n_out += n
+        return self._track(out, keep)
