@@ -175,3 +175,25 @@ def check_silent_device(inst: Instrument, phase: str = "open") -> str:
     assert server.port in message, f"{inst.name}: the error does not name the port: {message}"
     assert repr(expected[0]) in message, f"{inst.name}: the error does not name the reply"
     return message
+
+
+def read_emulated(inst: Instrument, emulator, seconds: float, *, speed: float = 1.0,
+                  send: bytes = b"") -> bytes:
+    """What a host reads in ``seconds`` from ``emulator`` served on a real pty, through
+    pyserial with the driver's serial settings (``send`` is written first)."""
+    import time
+
+    from ns1002_core.emulation import serve_pty
+    from ns1002_core.serialio import open_port
+
+    with serve_pty(emulator, speed=speed) as port:
+        ser = open_port(port, inst.serial)
+        try:
+            if send:
+                ser.write(send)
+            got, t_end = b"", time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                got += ser.read(4096)
+        finally:
+            ser.close()
+    return got

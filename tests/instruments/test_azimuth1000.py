@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +12,7 @@ from hypothesis import strategies as st
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.azimuth1000 import HDG, HDM, HDT, THS, Azimuth1000, Options
 
-from ns1002_core.emulation import serve_pty
-from ns1002_core.serialio import open_port
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, decode_all, read_emulated
 
 
 def _shared() -> Path:
@@ -126,15 +123,8 @@ def test_emulator_through_a_pty():
     inst = Azimuth1000()
     records = inst.example(np.random.default_rng(3), 400)["heading"]
     emu = inst.emulator(records=records, loop=False)
-    with serve_pty(emu, speed=20.0) as port:  # 20x: 0.5 s real is 10 s of compass at 10 Hz
-        ser = open_port(port, inst.serial)
-        try:
-            ser.write(b"=r,60\r")  # the compass ignores configuration over the port
-            got, t_end = b"", time.monotonic() + 0.5
-            while time.monotonic() < t_end:
-                got += ser.read(4096)
-        finally:
-            ser.close()
+    # 20x: 0.5 s real is 10 s of compass at 10 Hz; it ignores configuration over the port
+    got = read_emulated(inst, emu, 0.5, speed=20.0, send=b"=r,60\r")
     recs, dec = decode_all(inst, got)
     h = recs["heading"]
     n = len(h["byte_end"])

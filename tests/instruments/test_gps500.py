@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import time
 
 import numpy as np
 import pytest
@@ -12,9 +11,7 @@ from hypothesis import strategies as st
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.gps500 import GPS500, LLK, LLQ, Options
 
-from ns1002_core.emulation import serve_pty
-from ns1002_core.serialio import open_port
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, decode_all, read_emulated
 
 # protocols-research.md 4.2 (checksums verified there)
 LICON_LLK = b"$GPLLK,153254.00,111414,546628.909,M,5250781.888,M,1,09,1.8,366.582,M*15\r\n"
@@ -118,14 +115,7 @@ def test_emulator_through_a_pty():
     pytest.importorskip("serial")
     inst = GPS500()
     records = inst.example(np.random.default_rng(5), 100)["grid"]
-    with serve_pty(inst.emulator(records=records, loop=False), speed=40.0) as port:
-        ser = open_port(port, inst.serial)
-        try:
-            got, t_end = b"", time.monotonic() + 0.5
-            while time.monotonic() < t_end:
-                got += ser.read(4096)
-        finally:
-            ser.close()
+    got = read_emulated(inst, inst.emulator(records=records, loop=False), 0.5, speed=40.0)
     recs, dec = decode_all(inst, got)
     g = recs["grid"]
     n = len(g["byte_end"])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -13,10 +12,8 @@ import pytest
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.nmea_log import NmeaLog, Options
 
-from ns1002_core.emulation import serve_pty
-from ns1002_core.serialio import open_port
 from ns1002_core.streams import KINDS
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, decode_all, read_emulated
 
 
 def _shared() -> Path:
@@ -162,14 +159,7 @@ def test_replay_emulator_through_a_pty():
     pytest.importorskip("serial")
     inst = NmeaLog()
     records = inst.example(np.random.default_rng(4), 200)["attitude"]
-    with serve_pty(inst.emulator(records=records, stream="attitude"), speed=4.0) as port:
-        ser = open_port(port, inst.serial)
-        try:
-            got, t_end = b"", time.monotonic() + 0.5
-            while time.monotonic() < t_end:
-                got += ser.read(4096)
-        finally:
-            ser.close()
+    got = read_emulated(inst, inst.emulator(records=records, stream="attitude"), 0.5, speed=4.0)
     recs, dec = decode_all(inst, got)
     att = recs["attitude"]
     n = len(att["byte_end"])

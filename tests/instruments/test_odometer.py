@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,10 +9,8 @@ from hypothesis import strategies as st
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.odometer import NMI_M, Odometer, Options
 
-from ns1002_core.emulation import serve_pty
 from ns1002_core.options import build_options
-from ns1002_core.serialio import open_port
-from ns1002_core.testing import check_instrument, decode_all
+from ns1002_core.testing import check_instrument, decode_all, read_emulated
 
 NOAA = b"$VDVLW,47702.775,N,46487.665,N*50\r\n"  # 2-distance form, research 5.2
 BUNDG = b"$SDVLW,,N,545.6,N,1109.4,N,393.6,N*44\r\n"  # 4-distance form, gpsd bundg_zeus_9.log
@@ -107,14 +103,7 @@ def test_emulator_through_a_pty():
     pytest.importorskip("serial")
     inst = Odometer()
     records = inst.example(np.random.default_rng(2), 300)["distance"]
-    with serve_pty(inst.emulator(records=records), speed=20.0) as port:
-        ser = open_port(port, inst.serial)
-        try:
-            got, t_end = b"", time.monotonic() + 0.4
-            while time.monotonic() < t_end:
-                got += ser.read(4096)
-        finally:
-            ser.close()
+    got = read_emulated(inst, inst.emulator(records=records), 0.4, speed=20.0)
     recs, dec = decode_all(inst, got)
     d = recs["distance"]
     n = len(d["byte_end"])
