@@ -22,8 +22,8 @@ Noise per direction follows the original's table 6.1: the spread of the correcte
 heading sector; the filter uses the maximum, as the original did (option: the mean).
 
 Declination is an option or, with ``declination_source = "wmm"``, the World Magnetic Model
-through the optional package ``pygeomag``; meridian convergence comes from pyproj for the
-site's CRS (both in the ``geo`` extra: ``pip install ns1002[geo]``).
+through the optional package ``pygeomag`` (the ``geo`` extra: ``pip install 'ns1002[geo]'``);
+meridian convergence comes from pyproj (a dependency) for the site's CRS.
 """
 
 from __future__ import annotations
@@ -197,15 +197,15 @@ def interval_circular_mean(t_read_s: np.ndarray, angle_rad: np.ndarray, t_epoch_
     return mean, count, resultant
 
 
-# --- geodesy (optional extra "geo") ----------------------------------------------------------
+# --- geodesy -------------------------------------------------------------------------
 
 def _pyproj():
     try:
         import pyproj
     except ImportError:
         raise ProcessingError("meridian convergence and the magnetic model need pyproj: "
-                              "`pip install ns1002[geo]`, or give convergence_rad and "
-                              "declination_rad as options") from None
+                              "reinstall ns1002 (it depends on pyproj), or give "
+                              "convergence_rad and declination_rad as options") from None
     return pyproj
 
 
@@ -243,7 +243,7 @@ def declination_wmm_rad(lon_deg: float, lat_deg: float, height_m: float, decimal
         from pygeomag import GeoMag
     except ImportError:
         raise ProcessingError("declination_source = 'wmm' needs the package pygeomag "
-                              "(`pip install ns1002[geo]`); or give declination_rad") from None
+                              "(`pip install 'ns1002[geo]'`); or give declination_rad") from None
     # the model of the epoch covering the date (pygeomag ships WMM 2010-2025); before 2010
     # the 2010 model is run backwards, which its secular variation allows for a few years
     base = max([b for b in WMM_EPOCHS if b <= decimal_year] or [WMM_EPOCHS[0]])

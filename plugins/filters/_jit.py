@@ -1,4 +1,4 @@
-"""Compile the filters' inner loops with numba when it is installed (``ns1002[fast]``).
+"""Compile the filters' inner loops with numba (a dependency of ns1002).
 
 The loops are plain Python over scalars and small arrays, so they also run, about 1000 times
 slower, without numba; set ``NS1002_NO_NUMBA=1`` to force that (tests run both ways).
@@ -26,7 +26,7 @@ def jit(fn: Callable) -> Callable:
             import numba
         except ImportError:
             log.info("numba is not installed: the Kalman filter runs as plain Python "
-                     "(pip install ns1002[fast] for about 1000x the speed)")
+                     "(reinstall ns1002 to get numba back: about 1000x the speed)")
         else:
             out = numba.njit(cache=True, nogil=True)(fn)
     _compiled[fn] = out

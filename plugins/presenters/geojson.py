@@ -2,7 +2,7 @@
 with the uncertainty of each epoch).
 
 RFC 7946 requires WGS 84 longitude/latitude (sec. 4), so grid coordinates in a real CRS are
-transformed with pyproj (the optional extra ``ns1002[geo]``). A track in the ``"local"``
+transformed with pyproj (a dependency of ns1002). A track in the ``"local"``
 grid (offsets from the start point, no map projection) cannot be placed on the earth: its
 file holds the grid E/N in metres and a top-level ``"crs"`` member (the GeoJSON 2008 form)
 naming the non-standard grid, which RFC 7946 sec. 6.1 allows as a foreign member but
@@ -43,7 +43,7 @@ def to_lon_lat(enu_m: np.ndarray, crs: str) -> np.ndarray:
         import pyproj  # optional: only for tracks in a real CRS
     except ImportError:
         raise PluginError(f"geojson: the track is in {crs}; GeoJSON needs WGS 84 lon/lat and "
-                          f"the transformation needs pyproj: pip install 'ns1002[geo]'") from None
+                          f"the transformation needs pyproj, a dependency of ns1002: reinstall ns1002 (pip install ns1002)") from None
     try:
         tr = pyproj.Transformer.from_crs(crs, WGS84, always_xy=True)
     except pyproj.exceptions.CRSError as exc:
