@@ -56,3 +56,11 @@ def test_plugin_guide_source_example_runs():
                   site=Site("local", (10.0, 20.0, 0.0), start_heading_rad=np.pi / 2))
     tr = namespace["Straight"]().compute(ctx)
     np.testing.assert_allclose(tr.enu_m[-1], [12.0, 20.0, 0.0], atol=1e-12)
+
+
+def test_api_example_runs(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    exec(python_blocks("api.md")[0], {})
+    out = capsys.readouterr().out
+    assert re.search(r"\((\d+),\) \(\1, 3\) \(\1, 3, 3\)", out), out  # t_s, enu_m, cov
+    assert "end sigma E/N [m]:" in out and "route.png" in out
