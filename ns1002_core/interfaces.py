@@ -362,6 +362,22 @@ class Propagator(Protocol):
         ...
 
 
+class LiveSource(Protocol):
+    """The causal form of a position source or filter, run while recording.
+
+    It is built from a :class:`Context` whose inputs carry the instruments' facts (spec,
+    mounting) but whose records may be empty: records arrive later, in time order per input,
+    through :meth:`update`. Nothing may look ahead.
+    """
+
+    def update(self, ref: str, records: Any) -> Track | None:
+        """New input for the slot item ``ref``: an ``"instrument.stream"`` reference with a
+        batch of its records (columnar, with ``t_s``), or a source's name with a
+        :class:`Track` of its new epochs. Returns the epochs this input completed (a Track,
+        possibly empty) or None when it changed nothing."""
+        ...
+
+
 class PositionSource(_Processing):
     """Synchronised streams + calibration + options -> a :class:`Track`."""
 
@@ -372,12 +388,22 @@ class PositionSource(_Processing):
         """A restartable, step-by-step form of :meth:`compute` (optional)."""
         raise NotImplementedError(f"{self.name} cannot be restarted")
 
+    def live(self, ctx: Context) -> LiveSource:
+        """A causal form of :meth:`compute` for live processing (optional); it must share
+        the plugin's numerics, so batch and live give the same positions."""
+        raise NotImplementedError(f"{self.name} has no live (causal) form")
+
 
 class Filter(_Processing):
     """One or more tracks and/or streams -> a :class:`FusedResult`."""
 
     @abc.abstractmethod
     def fuse(self, ctx: Context) -> FusedResult: ...
+
+    def live(self, ctx: Context) -> LiveSource:
+        """A causal form of :meth:`fuse` (optional): tracks' new epochs in, filtered epochs
+        out (:meth:`LiveSource.update` gets the source name and a Track)."""
+        raise NotImplementedError(f"{self.name} has no live (causal) form")
 
 
 class Presenter(_Processing):

@@ -37,7 +37,7 @@ SPEC_VERSION = 1
 # section -> plugin kind
 SECTIONS = {"instruments": "instruments", "calibration": "calibration",
             "sources": "positioning", "filters": "filters", "presenters": "presenters"}
-TOP_KEYS = ("version", "session", "site", *SECTIONS)
+TOP_KEYS = ("version", "session", "site", "live", *SECTIONS)  # [live]: ns1002_core.livenav
 ENTRY_KEYS = {
     "instruments": ("plugin", "port", "serial", "mounting", "options", "description"),
     "calibration": ("plugin", "inputs", "session", "window_s", "options", "description"),

@@ -367,6 +367,9 @@ class Kalman(Filter):
             extras.update(x_smooth=(x_s, STATE_UNIT), cov_smooth=(cov_s, COV_UNIT))
         return FusedResult(filtered, smoothed, extras)
 
+    def live(self, ctx: Context) -> KalmanLive:
+        return KalmanLive(self, ctx)
+
     def _propagators(self, ctx: Context, name: str, names: tuple[str, ...],
                      tracks: list[Track], anchor: np.ndarray) -> dict[int, object]:
         """Index -> Propagator of the sources this method restarts."""
@@ -443,3 +446,120 @@ def _slice(track: Track, lo: float, hi: float) -> Track:
     k = (track.t_s > lo) & (track.t_s <= hi)
     return Track(track.t_s[k], track.enu_m[k], track.cov_enu_m2[k], producer=track.producer,
                  plugin=track.plugin, crs=track.crs)
+
+
+class KalmanLive:
+    """The forward pass causally (:class:`ns1002_core.interfaces.LiveSource`): tracks' new
+    epochs in, filtered epochs out, through the same :func:`kalman_forward`.
+
+    Observations reach it out of time order across tracks (a GPS fix, hence its DR-AK
+    epoch, arrives after IMU epochs later than it). The filter keeps its epochs of the last
+    ``history_s`` seconds with the state after each; an older observation is merged into
+    them and the pass re-run from the state before it, so the current state is exactly the
+    batch pass's ("reprocessing" of out-of-sequence measurements, Bar-Shalom, Li &
+    Kirubarajan 2001, 8.7; Bar-Shalom, IEEE TAES 38(3), 2002). Each epoch is emitted once,
+    when first filtered: the live track is what was known at the time. Method 1 only:
+    methods 2 and 3 restart the sources, which the live runner does not do (it logs that).
+    """
+
+    def __init__(self, plugin: Kalman, ctx: Context, history_s: float = 5.0):
+        o: KalmanOptions = plugin.options
+        self.options, self.name, self.site = o, ctx.name or plugin.name, ctx.site
+        tracks = list(ctx.inputs.get("tracks", ()))
+        self.refs = [t if isinstance(t, str) else t.producer for t in tracks]
+        if not self.refs:
+            raise ProcessingError(f"{self.name}: no tracks to fuse")
+        if o.method != 1:
+            log.warning("%s: live processing runs the forward pass of method 1 (the sources "
+                        "are not restarted); method %d is for batch runs", self.name, o.method)
+        self.history_s = history_s
+        self._origin = np.asarray(self.site.start_enu_m[:2], float)
+        self._sw = process_noise(o.sigma_w_mps2)
+        m = len(self.refs)
+        self._t, self._z = np.empty(0), np.empty((0, m, 2))
+        self._r, self._present = np.empty((0, m, 2, 2)), np.empty((0, m), dtype=bool)
+        self._x, self._p = np.empty((0, 4)), np.empty((0, 4, 4))
+        # the state before the first kept epoch; its time is the earliest observation so far
+        # while nothing is trimmed (batch starts at the first epoch of any track)
+        self._x0 = np.zeros(4)
+        self._p0 = np.diag([o.initial_sigma_m**2] * 2 + [o.initial_sigma_mps**2] * 2)
+        self._t0: float | None = None
+        self._trimmed = False
+        self._t_emitted = -math.inf
+        self.late = 0  # observations older than the history, dropped
+        self._options = attrs.asdict(o)
+        self.t_s = math.nan
+
+    def update(self, ref: str, records) -> Track | None:
+        if ref not in self.refs or not isinstance(records, Track) or not len(records):
+            return None
+        j = self.refs.index(ref)
+        t_new = records.t_s
+        if self._t0 is None or (not self._trimmed and t_new[0] < self._t0):
+            self._t0 = float(t_new[0])
+        old = t_new < self._t0
+        if old.any():
+            self.late += int(old.sum())
+            log.warning("%s: %d observations of %s older than the %.0f s history dropped",
+                        self.name, int(old.sum()), ref, self.history_s)
+            records = _slice(records, self._t0 - 1e-9, math.inf)
+            t_new = records.t_s
+            if not len(t_new):
+                return None
+        i = int(np.searchsorted(self._t, t_new[0]))  # re-run from the first epoch it touches
+        t = np.union1d(self._t[i:], t_new)
+        m = len(self.refs)
+        z, r = np.zeros((len(t), m, 2)), np.zeros((len(t), m, 2, 2))
+        r[:, :, 0, 0] = r[:, :, 1, 1] = 1.0  # placeholders where absent (never read)
+        present = np.zeros((len(t), m), dtype=bool)
+        k = np.searchsorted(t, self._t[i:])
+        z[k], r[k], present[k] = self._z[i:], self._r[i:], self._present[i:]
+        k = np.searchsorted(t, t_new)
+        z[k, j] = records.enu_m[:, :2] - self._origin
+        r[k, j] = records.cov_enu_m2[:, :2, :2]
+        r[k, j, 0, 0] += self.options.obs_sigma_floor_m**2  # as fuse() does
+        r[k, j, 1, 1] += self.options.obs_sigma_floor_m**2
+        present[k, j] = True
+        x0, p0, t0 = (self._x[i - 1], self._p[i - 1], self._t[i - 1]) if i else \
+            (self._x0, self._p0, self._t0)
+        fp = kalman_forward(t, z, r, present, x0, p0, self._sw, t0, names=tuple(self.refs))
+        self._t = np.concatenate([self._t[:i], t])
+        self._z = np.concatenate([self._z[:i], z])
+        self._r = np.concatenate([self._r[:i], r])
+        self._present = np.concatenate([self._present[:i], present])
+        self._x = np.concatenate([self._x[:i], fp.x_filt])
+        self._p = np.concatenate([self._p[:i], fp.cov_filt])
+        self._trim()
+        new = t > self._t_emitted
+        if not new.any():
+            return None
+        self._t_emitted = float(t[-1])
+        self.t_s = self._t_emitted
+        return self._track(t[new], fp.x_filt[new], fp.cov_filt[new])
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The filtered epochs kept (times, states (n, 4) in grid E/N, covariances), with
+        every observation received so far applied."""
+        x = self._x.copy()
+        x[:, :2] += self._origin
+        return self._t.copy(), x, self._p.copy()
+
+    def _trim(self) -> None:
+        cut = int(np.searchsorted(self._t, self._t[-1] - self.history_s))
+        if cut > 0:
+            self._x0, self._p0, self._t0 = self._x[cut - 1], self._p[cut - 1], \
+                float(self._t[cut - 1])
+            self._trimmed = True
+            for name in ("_t", "_z", "_r", "_present", "_x", "_p"):
+                setattr(self, name, getattr(self, name)[cut:])
+
+    def _track(self, t: np.ndarray, x: np.ndarray, cov: np.ndarray) -> Track:
+        n = len(t)
+        enu = np.empty((n, 3))
+        enu[:, :2], enu[:, 2] = x[:, :2] + self._origin, self.site.start_enu_m[2]
+        cov3 = np.zeros((n, 3, 3))
+        cov3[:, :2, :2] = cov[:, :2, :2]
+        vel = np.zeros((n, 3))
+        vel[:, :2] = x[:, 2:]
+        return Track(t, enu, cov3, vel_enu_mps=vel, producer=self.name, plugin="kalman",
+                     options=self._options, crs=self.site.crs)

@@ -222,6 +222,9 @@ class DrAk(PositionSource):
     def propagator(self, ctx: Context) -> DrAkPropagator:
         return DrAkPropagator(self, ctx)
 
+    def live(self, ctx: Context) -> DrAkLive:
+        return DrAkLive(self, ctx)
+
 
 class DrAkPropagator:
     """DR-AK step by step (:class:`ns1002_core.interfaces.Propagator`).
@@ -350,3 +353,100 @@ class DrAkPropagator:
         self._k = max(self._k, int(np.searchsorted(self._t, t_s, side="right")))
         self.t_s = float(t_s)
         self._emitted_first = True
+
+
+class DrAkLive:
+    """DR-AK causally (:class:`ns1002_core.interfaces.LiveSource`): the batch chain
+    (:func:`corrections`, :func:`accepted_steps`, :func:`step_bearings`,
+    :func:`step_covariance`) run one distance epoch at a time.
+
+    A distance epoch is processed once a compass reading later than it has arrived (each
+    input comes in time order), so its interval mean is exactly batch's; that waits at most
+    one compass period. It starts at the first distance epoch at or after ``t_start_s``
+    (default: the first it gets), at the site's start point.
+    """
+
+    def __init__(self, plugin: DrAk, ctx: Context):
+        o: DrAkOptions = plugin.options
+        self.options, self.name, self.site = o, ctx.name or plugin.name, ctx.site
+        heading: StreamInput = ctx.one("heading")
+        distance: StreamInput = ctx.one("distance")
+        if heading is None or distance is None:
+            raise ProcessingError(f"{self.name}: needs a heading and a distance input")
+        self.heading_ref, self.distance_ref = heading.ref, distance.ref
+        (self._coeffs, self._decl, self._conv, self._sigma_a, self._sigma_s,
+         self.facts) = corrections(ctx, o, heading, distance)
+        self._t_h = np.empty(0)   # corrected readings after the last kept epoch, and the
+        self._grid = np.empty(0)  # last one before it (batch's fallback for empty steps)
+        self._pending: list[tuple[float, np.ndarray]] = []
+        self._ref: tuple[float, np.ndarray] | None = None  # the last kept epoch
+        self._t_last = -math.inf
+        self._pos = np.asarray(self.site.start_enu_m, float).copy()
+        self._cov = np.zeros((3, 3))
+        self._cov[0, 0] = self._cov[1, 1] = o.initial_sigma_m**2
+        self._options = attrs.asdict(o)
+        self.t_s = math.nan
+
+    def update(self, ref: str, records) -> Track | None:
+        if ref == self.heading_ref:
+            t, h = np.asarray(records["t_s"], float), heading_of(records)
+            ok = np.isfinite(t) & np.isfinite(h)
+            if ok.any():
+                self._t_h = np.concatenate([self._t_h, t[ok]])
+                self._grid = np.concatenate([self._grid, grid_bearing_rad(
+                    h[ok], self._coeffs, self._decl, self._conv)])  # spec 5: correct, average
+        elif ref == self.distance_ref:
+            t = np.asarray(records["t_s"], float)
+            if "distance_m" in records:
+                pos = np.asarray(records["distance_m"], float)[:, None]
+            else:
+                pos = np.stack([np.asarray(records["e_m"], float),
+                                np.asarray(records["n_m"], float)], axis=1)
+            t0 = -math.inf if self.options.t_start_s is None else self.options.t_start_s
+            for k in np.flatnonzero(np.isfinite(t) & np.all(np.isfinite(pos), axis=1)):
+                if t[k] > self._t_last and t[k] >= t0:  # same-time epochs: the first counts
+                    self._pending.append((float(t[k]), pos[k]))
+                    self._t_last = float(t[k])
+        else:
+            return None
+        return self._process(final=False)
+
+    def finish(self) -> Track | None:
+        """At the end of the input: the epochs still waiting for a later compass reading."""
+        return self._process(final=True)
+
+    def _ready(self, final: bool) -> bool:
+        """Whether the first pending epoch can be processed: the start needs no heading;
+        a step needs the compass readings up to its time, i.e. one later than it."""
+        if self._ref is None:
+            return True
+        return len(self._t_h) > 0 and (final or self._t_h[-1] > self._pending[0][0])
+
+    def _process(self, final: bool) -> Track | None:
+        rows = []
+        o = self.options
+        while self._pending and self._ready(final):
+            t, p = self._pending.pop(0)
+            if self._ref is None:
+                self._ref = (t, p)
+                rows.append((t, self._pos.copy(), self._cov.copy()))
+                continue
+            t_ref, p_ref = self._ref
+            idx, step = accepted_steps(np.array([t_ref, t]), np.stack([p_ref, p]),
+                                       o.min_distance_m)
+            if len(idx) == 2:  # kept: a step from the last kept epoch (spec 5)
+                epochs = np.array([t_ref, t])
+                bearing, _ = step_bearings(self._t_h, self._grid, epochs, o.heading_mode)
+                self._pos[:2] += step[0] * np.array([np.sin(bearing[0]), np.cos(bearing[0])])
+                self._cov[:2, :2] += step_covariance(step, bearing, self._sigma_s,
+                                                     self._sigma_a)[0]
+                self._ref = (t, p)
+                keep = max(int(np.searchsorted(self._t_h, t, side="right")) - 1, 0)
+                self._t_h, self._grid = self._t_h[keep:], self._grid[keep:]
+            rows.append((t, self._pos.copy(), self._cov.copy()))
+        if not rows:
+            return None
+        self.t_s = rows[-1][0]
+        return Track(np.array([r[0] for r in rows]), np.stack([r[1] for r in rows]),
+                     np.stack([r[2] for r in rows]), producer=self.name, plugin="dr_ak",
+                     options=self._options, crs=self.site.crs)

@@ -1,0 +1,410 @@
+"""Live navigation: the pipeline run causally while recording.
+
+:class:`LiveNavigator` takes each instrument's decoded records as the recorder receives them
+(:class:`~ns1002_core.pipeline.LivePipeline` output) and pushes them through the *live forms*
+of the spec's sources and filters (``PositionSource.live(ctx)`` / ``Filter.live(ctx)``, see
+:class:`~ns1002_core.interfaces.LiveSource`), in the spec's order. Every output epoch of the
+shown track (the last filter, else the first source fed by an inertial stream, else the first
+source; ``[live] output`` chooses) is checked against the boundary polygons
+(:mod:`ns1002_core.boundaries`) and timed: *latency* is host time when the position is
+updated minus the reception time of the chunk that completed it (the chunk holding the
+packet's last byte).
+
+Calibrations, in this order of preference, per ``[calibration.X]`` entry:
+
+1. given to the navigator (``ns1002 live --calibration SESSION``: the results stored by
+   ``ns1002 record --calibration``);
+2. computed at start from the entry's ``session`` (as a batch run does);
+3. computed from the standstill at the start of this recording: the navigator buffers
+   ``[live] standstill_s`` seconds (default 60, the original's minute; or the entry's
+   ``window_s`` end), calibrates, then starts the sources at the calibration's ``t1_s`` with
+   the buffered records from there on.
+
+Events (positions, alerts, latency figures) are kept in memory and written to the session
+when recording ends (``/events/positions``, ``/events/alerts``, attributes of ``/events/live``):
+SWMR forbids new datasets while the file is open for writing, and the positions can always
+be recomputed from ``/raw``.
+
+Spec table (all optional)::
+
+    [live]
+    boundaries = "parcels.geojson"      # relative to the spec
+    boundaries_crs = "EPSG:4326"        # when the file is WGS84 lon/lat without a "crs"
+    confirm_probability = 0.95
+    output = "kalman"
+    standstill_s = 60.0
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import attrs
+import numpy as np
+
+from ns1002_core.errors import Problem, ProcessingError, SpecError
+from ns1002_core.interfaces import CalibrationResult, Context, StreamInput
+from ns1002_core.options import build_options, option
+from ns1002_core.spec import Spec, assign_inputs
+from ns1002_core.streams import Records, concat, select
+from ns1002_core.track import Track
+
+log = logging.getLogger(__name__)
+
+
+@attrs.frozen
+class LiveOptions:
+    boundaries: str = option("", doc="GeoJSON file of polygons to watch (relative to the spec)")
+    boundaries_crs: str = option(
+        "", doc="CRS of the boundary coordinates when the file names none (default: the "
+        "site's); e.g. EPSG:4326 for RFC 7946 lon/lat")
+    confirm_probability: float = option(
+        0.95, doc="A crossing is confirmed when the probability that it really crossed "
+        "reaches this", validator=[attrs.validators.ge(0.5), attrs.validators.lt(1.0)])
+    output: str = option("", doc="Source or filter whose track is shown and watched (default: "
+                         "the last filter, else the IMU source)")
+    standstill_s: float = option(
+        60.0, unit="s", validator=attrs.validators.gt(0),
+        doc="Standstill at the start used for calibrations without a session")
+    history_s: float = option(
+        5.0, unit="s", validator=attrs.validators.gt(0),
+        doc="How far back a filter re-runs for a late observation")
+
+
+def live_options(spec: Spec, **overrides: Any) -> LiveOptions:
+    """The spec's ``[live]`` table (with CLI overrides), every problem reported at once."""
+    values = dict(tomllib.loads(spec.text).get("live", {}) if spec.text else {})
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    opts, problems = build_options(LiveOptions, values, "live")
+    if problems:
+        raise SpecError([Problem(str(spec.path), 1, p.key, p.message, p.fix)
+                         for p in problems])
+    return opts
+
+
+def percentiles(x: np.ndarray) -> dict[str, float]:
+    """p50, p99 and max of latencies (s); NaN when there are none."""
+    if not len(x):
+        return {"p50_s": math.nan, "p99_s": math.nan, "max_s": math.nan, "n": 0}
+    p50, p99 = np.percentile(x, [50, 99])
+    return {"p50_s": float(p50), "p99_s": float(p99), "max_s": float(np.max(x)), "n": len(x)}
+
+
+class LiveNavigator:
+    """Causal processing of a spec's sources and filters (module docstring).
+
+    >>> nav = LiveNavigator(spec)                                   # doctest: +SKIP
+    >>> nav.feed("imu", live_pipeline.feed("imu", chunk, t), t, clock)  # doctest: +SKIP
+    """
+
+    def __init__(self, spec: Spec, *, calibration: Mapping[str, CalibrationResult] | None = None,
+                 options: LiveOptions | None = None, site=None,
+                 on_event: Callable[[Any], None] | None = None):
+        self.spec = spec
+        self.options = options or live_options(spec)
+        self.site = site or spec.site
+        self.on_event = on_event
+        self.calibration: dict[str, CalibrationResult] = dict(calibration or {})
+        self.steps = {n: spec.sources.get(n) or spec.filters[n] for n in spec.order}
+        if not self.steps:
+            raise SpecError([Problem(str(spec.path), 1, "sources", "no sources to run live",
+                                     "add a [sources.X] entry (e.g. dr_imu)")])
+        self.output = self.options.output or self._default_output()
+        if self.output not in self.steps:
+            raise SpecError([Problem(str(spec.path), 1, "live.output",
+                                     f"{self.output!r} is not a source or filter",
+                                     f"use one of {', '.join(self.steps)}")])
+        self.monitor = None
+        if self.options.boundaries:
+            from ns1002_core.boundaries import BoundaryMonitor, load_polygons
+
+            path = Path(self.options.boundaries)
+            path = path if path.is_absolute() else spec.path.parent / path
+            self.monitor = BoundaryMonitor(load_polygons(path, self.site.crs,
+                                                         self.options.boundaries_crs),
+                                           self.options.confirm_probability)
+        self._from_sessions()
+        self._waiting = [n for n in spec.calibration if n not in self.calibration]
+        self._buffer: dict[str, list[Records]] = {}
+        self._t_first: float | None = None
+        self.live: dict[str, Any] = {}
+        self.started = False
+        self._positions: list[tuple[np.ndarray, ...]] = []
+        self._latency: list[np.ndarray] = []
+        self.events: list[Any] = []
+        self.distance_m = 0.0
+        self.last: Track | None = None
+        self.counts = dict.fromkeys(self.steps, 0)
+        if not self._waiting:
+            self._start()
+
+    # --- set-up ---------------------------------------------------------------------------------
+    def _default_output(self) -> str:
+        filters = [n for n in self.spec.order if n in self.spec.filters]
+        if filters:
+            return filters[-1]
+        for n in self.spec.order:
+            for ref in self.spec.sources[n].inputs:
+                if self.spec.kinds.get(ref) == "inertial":
+                    return n
+        return self.spec.order[0]
+
+    def _from_sessions(self) -> None:
+        from ns1002_core.pipeline import _first_time, _step, _streams_of, _window
+
+        for name, entry in self.spec.calibration.items():
+            if name in self.calibration or not entry.session:
+                continue
+            path = Path(entry.session)
+            path = path if path.is_absolute() else self.spec.path.parent / path
+            streams = _streams_of(self.spec, path)
+            t0 = _first_time(streams)
+            window = entry.window_s
+            inputs = self._slots(entry, lambda r, s=streams, w=window, t0=t0: attrs.evolve(
+                s[r], records=_window(s[r].records, w, t0)))
+            with _step("calibration", name):
+                self.calibration[name] = entry.create().calibrate(
+                    Context(inputs=inputs, site=self.site, name=name))
+            log.info("live: calibration %s computed from %s", name, path)
+
+    def _slots(self, entry, resolve) -> dict[str, list]:
+        assigned, _ = assign_inputs(entry.cls.inputs, entry.inputs, self.spec.kinds)
+        return {slot: [resolve(r) for r in refs] for slot, refs in assigned.items()}
+
+    def _stream_input(self, ref: str, records: Records | None = None) -> StreamInput:
+        inst, stream = ref.split(".", 1)
+        entry = self.spec.instruments[inst]
+        sspec = entry.create().stream(stream)
+        return StreamInput(ref, sspec, sspec.empty() if records is None else records,
+                           entry.mounting, entry.plugin, dict(sspec.attrs))
+
+    def _standstill_end(self) -> float:
+        """Seconds from the first record after which the waiting calibrations can run."""
+        ends = [w[1] if (w := self.spec.calibration[n].window_s) is not None
+                else self.options.standstill_s for n in self._waiting]
+        return max(ends, default=0.0)
+
+    def _calibrate_standstill(self) -> float | None:
+        """Calibrate from the buffered start; returns the start time of navigation."""
+        from ns1002_core.pipeline import _step, _window
+
+        t1 = None
+        for name in self._waiting:
+            entry = self.spec.calibration[name]
+
+            def resolve(ref, entry=entry):
+                recs = concat(self._buffer.get(ref, []), self._stream_input(ref).spec)
+                return self._stream_input(ref, _window(recs, entry.window_s, self._t_first))
+
+            inputs = self._slots(entry, resolve)
+            with _step("calibration", name):
+                cal = entry.create().calibrate(Context(inputs=inputs, site=self.site, name=name))
+            self.calibration[name] = cal
+            if "t1_s" in cal.values:
+                t1 = max(t1 or -math.inf, float(cal["t1_s"]))
+            log.info("live: calibration %s from the standstill at the start", name)
+        self._waiting = []
+        return t1
+
+    def _start(self) -> None:
+        for name, entry in self.steps.items():
+            def resolve(ref):
+                if ref in self.steps:
+                    return Track(np.empty(0), np.empty((0, 3)), np.empty((0, 3, 3)),
+                                 producer=ref)
+                return self._stream_input(ref)
+
+            ctx = Context(inputs=self._slots(entry, resolve), site=self.site, name=name,
+                          calibration={c: self.calibration[c] for c in entry.calibration})
+            try:
+                self.live[name] = entry.create().live(ctx)
+            except NotImplementedError as exc:
+                raise ProcessingError(f"{entry.section}.{name}: {exc}; it cannot run live — "
+                                      f"leave it out of the live spec") from None
+        self.started = True
+
+    # --- running ---------------------------------------------------------------------------------
+    def feed(self, instrument: str, streams: Mapping[str, Records], t_rx_s: float,
+             clock: Callable[[], float] | None = None) -> Track | None:
+        """Records of one received chunk -> the new epochs of the shown track (or None).
+
+        t_rx_s : reception time of the chunk; clock : the same clock now (for latency)."""
+        out: list[Track] = []
+        for stream, recs in streams.items():
+            if not len(recs["t_s"]):
+                continue
+            ref = f"{instrument}.{stream}"
+            if not self.started:
+                self._buffer.setdefault(ref, []).append(recs)
+                t = float(np.nanmin(recs["t_s"]))
+                self._t_first = t if self._t_first is None else min(self._t_first, t)
+                if float(np.nanmax(recs["t_s"])) - self._t_first >= self._standstill_end():
+                    out.extend(self._begin_after_standstill())
+                continue
+            track = self._dispatch(ref, recs)
+            if track is not None:
+                out.append(track)
+        if not out:
+            return None
+        track = out[0] if len(out) == 1 else _concat_tracks(out)
+        done = clock() if clock is not None else math.nan
+        self._emit(track, np.full(len(track), done - t_rx_s))
+        return track
+
+    def _begin_after_standstill(self) -> list[Track]:
+        t1 = self._calibrate_standstill()
+        self._start()
+        out = []
+        buffered, self._buffer = self._buffer, {}
+        for ref, parts in buffered.items():
+            recs = concat(parts, self._stream_input(ref).spec)
+            if t1 is not None:
+                recs = select(recs, recs["t_s"] >= t1)
+            if len(recs["t_s"]):
+                track = self._dispatch(ref, recs)
+                if track is not None:
+                    out.append(track)
+        return out
+
+    def _dispatch(self, ref: str, recs: Any) -> Track | None:
+        produced = [(ref, recs)]
+        for name, entry in self.steps.items():
+            live = self.live[name]
+            for r, value in list(produced):
+                if r in entry.inputs:
+                    track = live.update(r, value)
+                    if track is not None and len(track):
+                        produced.append((name, track))
+                        self.counts[name] += len(track)
+        shown = [v for r, v in produced if r == self.output]
+        return (shown[0] if len(shown) == 1 else _concat_tracks(shown)) if shown else None
+
+    def finish(self) -> None:
+        """At the end of recording: what the sources still hold (e.g. DR-AK's last epochs)."""
+        for name, live in self.live.items():
+            fin = getattr(live, "finish", None)
+            track = fin() if fin is not None else None
+            if track is not None and len(track):
+                produced = [(name, track)]
+                for later, entry in self.steps.items():
+                    for r, value in list(produced):
+                        if r in entry.inputs and later != name:
+                            t = self.live[later].update(r, value)
+                            if t is not None and len(t):
+                                produced.append((later, t))
+                for r, v in produced:
+                    if r == self.output:
+                        self._emit(v, np.full(len(v), math.nan))
+
+    def _emit(self, track: Track, latency_s: np.ndarray) -> None:
+        if self.last is not None and len(self.last):
+            prev = self.last.enu_m[-1:, :2]
+        else:
+            prev = track.enu_m[:1, :2]
+        steps = np.diff(np.concatenate([prev, track.enu_m[:, :2]]), axis=0)
+        self.distance_m += float(np.sum(np.hypot(steps[:, 0], steps[:, 1])))
+        self.last = track
+        self._positions.append((track.t_s, track.enu_m, track.cov_enu_m2, latency_s))
+        if np.isfinite(latency_s).any():
+            self._latency.append(latency_s[np.isfinite(latency_s)])
+        if self.monitor is not None:
+            for ev in self.monitor.update(track.t_s, track.enu_m, track.cov_enu_m2):
+                self.events.append(ev)
+                log.warning("boundary: %s", ev.describe())
+                if self.on_event is not None:
+                    self.on_event(ev)
+
+    # --- figures and storage ------------------------------------------------------------------
+    def latency(self, last: int | None = None) -> dict[str, float]:
+        x = np.concatenate(self._latency) if self._latency else np.empty(0)
+        return percentiles(x[-last:] if last else x)
+
+    def positions(self) -> dict[str, np.ndarray]:
+        if not self._positions:
+            return {"t_s": np.empty(0), "enu_m": np.empty((0, 3)),
+                    "cov_enu_m2": np.empty((0, 3, 3)), "latency_s": np.empty(0)}
+        cols = list(zip(*self._positions, strict=True))
+        return {"t_s": np.concatenate(cols[0]), "enu_m": np.concatenate(cols[1]),
+                "cov_enu_m2": np.concatenate(cols[2]), "latency_s": np.concatenate(cols[3])}
+
+    def speed_mps(self) -> float:
+        tr = self.last
+        if tr is None or not len(tr):
+            return math.nan
+        if tr.vel_enu_mps is not None:
+            return float(np.hypot(*tr.vel_enu_mps[-1, :2]))
+        return math.nan
+
+    def status_line(self) -> str:
+        """Position, sigma, distance, speed, latency of the shown track."""
+        if not self.started:
+            return f"calibrating: standstill {self._standstill_end():.0f} s, keep still"
+        tr = self.last
+        if tr is None or not len(tr):
+            return "navigating: waiting for the first position"
+        e, n, _ = tr.enu_m[-1]
+        cov = tr.cov_enu_m2[-1]
+        lat = self.latency(last=2000)
+        alerts = sum(1 for ev in self.events if not ev.kind.startswith("confirmed"))
+        return (f"{self.output} t={tr.t_s[-1]:.2f}s E={e:.2f} N={n:.2f} "
+                f"sigma E/N {math.sqrt(cov[0, 0]):.2f}/{math.sqrt(cov[1, 1]):.2f} m "
+                f"dist {self.distance_m:.1f} m speed {self.speed_mps():.2f} m/s "
+                f"latency p50/p99 {lat['p50_s'] * 1e3:.2f}/{lat['p99_s'] * 1e3:.2f} ms"
+                + (f" alerts {alerts}" if self.monitor is not None else ""))
+
+    def store(self, path: str | Path) -> None:
+        """Write ``/events/positions``, ``/events/alerts`` and ``/events/live`` (attrs)."""
+        from ns1002_core.session import Session
+
+        pos = self.positions()
+        with Session.open(path, "a") as s:
+            g = s.h5.require_group("events")
+            for name in ("positions", "alerts", "live"):
+                if name in g:
+                    del g[name]
+            gp = g.create_group("positions")
+            for key, unit in (("t_s", "s"), ("enu_m", "m"), ("cov_enu_m2", "m^2"),
+                              ("latency_s", "s")):
+                gp.create_dataset(key, data=pos[key]).attrs["unit"] = unit
+            gp.attrs.update({"producer": self.output, "crs": self.site.crs})
+            ga = g.create_group("alerts")
+            ev = self.events
+            ga.create_dataset("kind", data=np.array([e.kind for e in ev], dtype="S"))
+            ga.create_dataset("t_s", data=np.array([e.t_s for e in ev], float)
+                              ).attrs["unit"] = "s"
+            ga.create_dataset("en_m", data=np.array([e.en_m for e in ev], float).reshape(-1, 2)
+                              ).attrs["unit"] = "m"
+            ga.create_dataset("polygon_id", data=np.array([e.polygon_id for e in ev], dtype="S"))
+            ga.create_dataset("polygon_name", data=np.array([e.polygon_name for e in ev],
+                                                            dtype="S"))
+            ga.create_dataset("probability", data=np.array([e.probability for e in ev], float))
+            ga.create_dataset("sigma_m", data=np.array([e.sigma_m for e in ev], float)
+                              ).attrs["unit"] = "m"
+            gl = g.create_group("live")
+            lat = self.latency()
+            gl.attrs.update({f"latency_{k}": v for k, v in lat.items()})
+            gl.attrs["output"] = self.output
+            gl.attrs["epochs"] = len(pos["t_s"])
+            gl.attrs["distance_m"] = self.distance_m
+
+
+def _concat_tracks(tracks: list[Track]) -> Track:
+    """Epochs of several updates, in time order (later duplicates of a time dropped)."""
+    t = np.concatenate([tr.t_s for tr in tracks])
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    idx = order[keep]
+
+    def col(name):
+        vals = [getattr(tr, name) for tr in tracks]
+        return None if any(v is None for v in vals) else np.concatenate(vals)[idx]
+
+    first = tracks[0]
+    return Track(t[keep], col("enu_m"), col("cov_enu_m2"), vel_enu_mps=col("vel_enu_mps"),
+                 producer=first.producer, plugin=first.plugin, crs=first.crs)
