@@ -213,6 +213,7 @@ def _named(track: Track, name: str, entry: StepEntry) -> Track:
 
 def _decode_all(spec: Spec, session, result: RunResult, registry: Registry, bar) -> None:
     have = session.raw_instruments()
+    chunk_ends: dict[str, np.ndarray] = {}
     starts = [session.raw(n)[1][:1] for n in have]
     result.t0_s = float(np.min(np.concatenate(starts))) if any(len(s) for s in starts) else 0.0
     for name, entry in spec.instruments.items():
@@ -230,18 +231,56 @@ def _decode_all(spec: Spec, session, result: RunResult, registry: Registry, bar)
                 streams, counters, clocks = decode_bytes(inst, data, chunk_t, chunk_end,
                                                          baudrate=entry.serial.baudrate)
         result.counters[name] = counters
+        chunk_ends[name] = chunk_end
         for sname, fit in clocks.items():
             result.clocks[f"{name}.{sname}"] = fit
+            if fit.gaps or fit.reversals:
+                log.warning("%s.%s: the device clock has %d gaps and %d steps back; they are "
+                            "kept as they are, not bridged", name, sname, fit.gaps,
+                            fit.reversals)
         for sspec in inst.streams:
             recs = streams.get(sspec.name)
-            if recs is None:
-                continue
-            session.write_stream(name, sspec, recs, counters)
-            result.streams[f"{name}.{sspec.name}"] = StreamInput(
-                f"{name}.{sspec.name}", sspec, recs, entry.mounting, entry.plugin,
-                dict(sspec.attrs))
-            registry.hooks.records_decoded(name, sspec.name, recs)
+            if recs is not None and entry.latency_s:
+                recs["t_s"] = recs["t_s"] - entry.latency_s
+            if recs is not None:
+                result.streams[f"{name}.{sspec.name}"] = StreamInput(
+                    f"{name}.{sspec.name}", sspec, recs, entry.mounting, entry.plugin,
+                    dict(sspec.attrs))
         bar.update()
+    if spec.session.time_sync == "original":
+        _original_sync(spec, result, chunk_ends)
+    for ref, s in result.streams.items():
+        inst_name = ref.split(".", 1)[0]
+        extra = {"time_sync": spec.session.time_sync}
+        if ref in result.clocks:
+            c = result.clocks[ref]
+            extra.update(clock_offset_s=c.offset_s, clock_drift=c.drift,
+                         clock_jitter_s=c.jitter_s, clock_latency_p99_s=c.latency_p99_s,
+                         clock_gaps=c.gaps, clock_reversals=c.reversals)
+        session.write_stream(inst_name, s.spec, s.records, result.counters[inst_name], extra)
+        registry.hooks.records_decoded(inst_name, s.spec.name, s.records)
+
+
+def _original_sync(spec: Spec, result: RunResult, chunk_ends: dict[str, np.ndarray]) -> None:
+    """The original's time base (spec section 8): the IMU's own timer, with every other
+    reception time mapped onto it through the "true" IMU packets, those read when the rest
+    of the buffer was empty (the record that ends its chunk)."""
+    ref = next((r for r, s in result.streams.items()
+                if s.spec.kind == "inertial" and "t_dev_s" in s.records
+                and len(s.records["t_dev_s"])), None)
+    if ref is None:
+        raise ProcessingError(f"{spec.path}: session.time_sync = 'original' needs an IMU "
+                              f"stream with its own timer (t_dev_s); none was decoded")
+    imu = result.streams[ref].records
+    ends = chunk_ends[ref.split(".", 1)[0]]
+    true = np.isin(imu["byte_end"], ends)
+    t_pc, t_imu = imu["t_rx_s"][true], imu["t_dev_s"][true]
+    offset = t_pc[0] - t_imu[0]  # keep the session clock's origin
+    for r, s in result.streams.items():
+        rec = s.records
+        rec["t_s"] = (rec["t_dev_s"] + offset if r == ref
+                      else timebase.original_sync(rec["t_rx_s"], t_pc, t_imu) + offset)
+        result.clocks.pop(r, None)
 
 
 def _calibrate_all(spec: Spec, result: RunResult, bar) -> None:

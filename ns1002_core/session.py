@@ -294,7 +294,8 @@ class Session:
         return self.h5.require_group(path)
 
     def write_stream(self, instrument: str, spec, records: Mapping[str, np.ndarray],
-                     counters: Mapping[str, Any] | None = None) -> None:
+                     counters: Mapping[str, Any] | None = None,
+                     extra_attrs: Mapping[str, Any] | None = None) -> None:
         g = self._fresh(f"streams/{instrument}/{spec.name}")
         units = {c.name: c.unit for c in spec.all_columns}
         units.update(t_s="s", t_rx_s="s")
@@ -304,7 +305,7 @@ class Session:
             ds.attrs["unit"] = units.get(col, "")
         g.attrs.update({"kind": spec.kind, "doc": spec.doc, "frame": spec.frame,
                         "signs": spec.signs, "n": len(next(iter(records.values()), []))})
-        for k, v in spec.attrs.items():
+        for k, v in {**spec.attrs, **(extra_attrs or {})}.items():
             g.attrs[k] = v
         if counters is not None:
             g.parent.attrs["counters"] = json.dumps(dict(counters))

@@ -23,7 +23,7 @@ import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import attrs
 
@@ -39,7 +39,8 @@ SECTIONS = {"instruments": "instruments", "calibration": "calibration",
             "sources": "positioning", "filters": "filters", "presenters": "presenters"}
 TOP_KEYS = ("version", "session", "site", "live", *SECTIONS)  # [live]: ns1002_core.livenav
 ENTRY_KEYS = {
-    "instruments": ("plugin", "port", "serial", "mounting", "options", "description"),
+    "instruments": ("plugin", "port", "serial", "mounting", "latency_s", "options",
+                    "description"),
     "calibration": ("plugin", "inputs", "session", "window_s", "options", "description"),
     "sources": ("plugin", "inputs", "calibration", "options", "description"),
     "filters": ("plugin", "inputs", "calibration", "options", "description"),
@@ -53,6 +54,10 @@ class SessionSection:
     input: str = option("", doc="Session file to process (relative to the spec file)")
     operator: str = option("", doc="Who recorded it")
     live: bool = option(False, doc="Record/process from the instruments' ports")
+    time_sync: Literal["clock-model", "original"] = option(
+        "clock-model", doc="One time base: device clocks fitted under the reception times "
+        "(ns1002_core/timebase.py), or the original's mapping onto the IMU timer through "
+        "'true' packets and linear interpolation (spec section 8), to compare the two")
 
 
 @attrs.frozen
@@ -88,6 +93,7 @@ class InstrumentEntry:
     port: str
     serial: SerialSettings
     mounting: Mounting
+    latency_s: float = 0.0  # the device's own delay from measurement to its first byte
 
     def create(self):
         return self.cls(self.options)
@@ -305,10 +311,15 @@ def check_spec_text(text: str, path: Path, registry: Registry | None = None
         if session is not None and session.live and not port:
             c.add(key, "a live session needs a port for every instrument",
                   'add `port = "/dev/ttyUSB0"` (or a pyserial URL such as "socket://host:4001")')
+        latency = entry.get("latency_s", 0.0)
+        if isinstance(latency, bool) or not isinstance(latency, int | float) or latency < 0:
+            c.add(f"{key}.latency_s", f"must be a number of seconds >= 0, got {latency!r}",
+                  "give the delay from measurement to the first byte from the device's manual")
+            latency = 0.0
         if None not in (opts, serial, mnt) or (opts is None and cls.Options is None
                                                and serial is not None and mnt is not None):
             instruments[name] = InstrumentEntry(name, cls.name, cls, opts, port, serial,
-                                                mnt.mounting())
+                                                mnt.mounting(), float(latency))
 
     # what each reference resolves to: a stream kind, or "track"
     kinds: dict[str, str] = {}
