@@ -186,9 +186,18 @@ def _deviation_swing() -> str:
                                                        "speed_mps = 0.5000")
 
 
+def _static_50min() -> str:
+    """The original's recording for the IMU random-error growth (spec 7.2, thesis 6.2.2): the
+    IMU standing still for about 50 minutes (the calibration minute plus 49 min of stop)."""
+    return _original("Static50min", "IMU random-error growth recording: 50 minutes standing "
+                     "still on the start point (spec 7.2, interval method)", 0.0,
+                     [("stop", 2940.0)], seed=50)
+
+
 def builtin_texts() -> dict[str, str]:
     """Name -> scenario TOML text of every built-in scenario."""
-    return {**_originals(), "TVInspection": _inspection(), "DeviationSwing": _deviation_swing()}
+    return {**_originals(), "TVInspection": _inspection(), "DeviationSwing": _deviation_swing(),
+            "Static50min": _static_50min()}
 
 
 def builtin_names() -> list[str]:

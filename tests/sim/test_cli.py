@@ -12,8 +12,8 @@ def test_list_shows_the_original_runs_and_the_inspection(capsys):
     assert main(["simulate", "--list"]) == 0
     out = capsys.readouterr().out.splitlines()
     names = [line.split()[0] for line in out]
-    assert len(names) == 13 and "KloakStik22" in names and "TVInspection" in names
-    assert "DeviationSwing" in names
+    assert len(names) == 14 and "KloakStik22" in names and "TVInspection" in names
+    assert "DeviationSwing" in names and "Static50min" in names
 
 
 def test_simulate_builtin_with_seed_and_force(tmp_path, capsys):

@@ -64,7 +64,8 @@ def test_merge_streams_interleaves_whole_records_by_time(streams):
     assert sorted(zip(pieces, t, strict=True)) == sorted((r[0], r[1]) for r in records)
 
 
-ORIGINALS = [n for n in builtin_names() if n not in ("TVInspection", "DeviationSwing")]
+ORIGINALS = [n for n in builtin_names()
+             if n not in ("TVInspection", "DeviationSwing", "Static50min")]
 
 
 def test_builtin_list_has_the_eleven_runs_and_the_inspection():

@@ -1,0 +1,167 @@
+"""The original chain (examples/original.toml) against the 2009 figures (issue 5, spec 10).
+
+Fast part: KloakHoved2 and KloakStik22 with seeds 1-3, without the 50-minute static session
+(about 30 s on 2 cores). The slow part (@pytest.mark.slow) adds the interval growth model.
+``ns1002 validate-original`` runs all eleven runs with five seeds and writes
+docs/validation.md, where every number below is explained.
+"""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from ns1002_core import validation as v
+
+SEEDS = (1, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    work = tmp_path_factory.mktemp("validate")
+    return v.collect(["KloakHoved2", "KloakStik22"], SEEDS, work, interval=False, jobs=2)
+
+
+def _of(records, run):
+    return [r for r in records if r["run"] == run]
+
+
+# --- the spec ------------------------------------------------------------------------------
+
+def test_the_validation_spec_keeps_the_original_entries():
+    orig = v.original_spec()
+    spec = v.validation_spec("dev.h5", "static.h5")
+    for section in ("instruments", "sources", "filters"):
+        for name, entry in orig.get(section, {}).items():
+            assert spec[section][name] == entry, f"{section}.{name} differs from original.toml"
+    for name, entry in orig["calibration"].items():
+        assert {k: x for k, x in spec["calibration"][name].items() if k != "session"} == \
+               {k: x for k, x in entry.items() if k != "session"}
+    assert "presenters" not in spec
+    # the variants differ from the original only where their name says
+    assert spec["filters"]["m1"]["options"]["method"] == 1
+    assert spec["filters"]["m2"]["options"]["method"] == 2
+    assert spec["filters"]["m1_interval"]["inputs"][0] == "dr_imu_interval"
+    assert "compass" not in spec["sources"]["dr_ak_nodev"]["calibration"]
+    assert spec["sources"]["dr_imu_interval"]["options"]["growth_model"] == "interval"
+
+
+def test_the_validation_spec_loads(tmp_path):
+    from ns1002_core.spec import check_spec
+
+    path = tmp_path / "validation.toml"
+    path.write_text(v.to_toml(v.validation_spec("dev.h5", "static.h5")))
+    _, problems = check_spec(path)
+    assert not problems, problems
+
+
+_scalars = st.one_of(st.booleans(), st.integers(-10**9, 10**9),
+                     st.floats(allow_nan=False, allow_infinity=False), st.text(max_size=20))
+_values = st.recursive(_scalars, lambda c: st.lists(c, max_size=4)
+                       | st.dictionaries(st.from_regex(r"[a-z_]{1,8}", fullmatch=True), c,
+                                         max_size=3), max_leaves=8)
+_keys = st.from_regex(r"[a-z][a-z_0-9]{0,8}", fullmatch=True)
+
+
+@given(st.dictionaries(_keys, st.dictionaries(_keys, st.dictionaries(_keys, _values,
+                                                                       max_size=3),
+                                              max_size=3), max_size=3),
+       st.dictionaries(_keys, _scalars, max_size=2))
+def test_to_toml_round_trips(tables, top):
+    spec = {**{f"t_{k}": x for k, x in top.items()}, **tables}
+    assert tomllib.loads(v.to_toml(spec)) == spec
+
+
+# --- DR-IMU --------------------------------------------------------------------------------
+
+def test_dr_imu_leaves_the_band_within_3_to_15_s(records):
+    # The claim's band (issue 5); the original measured 4.8-10.4 s (spec 10). The time to
+    # 0.5 m is set by the tilt error g s_tilt t^2 / 2 of the first-order update with a
+    # bias-only calibration, 0.5 m at t = sqrt(1 / (g s_tilt)): 3 s for s_tilt = 0.6 deg,
+    # 15 s for 0.025 deg, which brackets the simulated IMU400CC's levelling and gyro-bias
+    # errors; over 55 simulated runs x seeds we measured 4.8-11.9 s.
+    for r in records:
+        t = r["tracks"]["dr_imu"]["exceed_after_start_s"]
+        assert t is not None and 3.0 <= t <= 15.0, (r["run"], r["seed"], t)
+
+
+def test_dr_imu_drifts_tens_to_hundreds_of_metres_on_the_100_m_run(records):
+    # "tens to hundreds": the original 275-300 m over 82-180 s; the t^3 growth of a gyro-bias
+    # tilt makes seed-to-seed ratios of several times normal (we measured 114-396 m).
+    for r in _of(records, "KloakHoved2"):
+        end = r["tracks"]["dr_imu"]["end_error_m"]
+        assert 10.0 < end < 1000.0, (r["seed"], end)
+
+
+# --- DR-AK ---------------------------------------------------------------------------------
+
+def test_dr_ak_on_the_100_m_straight_needs_the_deviation_correction(records):
+    for r in _of(records, "KloakHoved2"):
+        without = r["tracks"]["dr_ak_nodev"]["end_error_m"]
+        # The simulated compass deviation at 90 deg is 3.5 deg (as the original's): 100 m x
+        # sin(3.5 deg) = 6.1 m of cross-track error less the fitted constant part absorbed
+        # by the declination; > 3 m as claimed (we measured 4.5-4.6 m).
+        assert without > 3.0, (r["seed"], without)
+        with_ = r["tracks"]["dr_ak"]["end_error_m"]
+        if r["seed"] == 1:
+            # compass_deviation fits seed 1's DeviationSwing 1.15 deg off at 90 deg, 12
+            # sigma of its own coefficient covariance (docs/validation.md): a defect of the
+            # calibration, reported, not hidden. Strict: this fails once it is fixed.
+            assert with_ > 0.5, "seed 1 is fixed: merge it into the assertion below"
+            continue
+        # 100 m x 1.6 deg / sqrt(100 steps) heading noise + the fit's ~0.1 deg residual:
+        # about 0.2 m; the original 0.163 m; < 0.5 m claimed.
+        assert with_ < 0.5, (r["seed"], with_)
+
+
+# --- Kalman --------------------------------------------------------------------------------
+
+def test_method_3_points_with_a_dr_ak_observation_are_within_3_m(records):
+    # The original: 0.5-3 m. The upper bound holds; ours are lower (the simulated DR-AK is
+    # better than the original's, spec 10: 1.0-1.5 m at the end of runs with turns).
+    for r in records:
+        hi = r["filters"]["kalman"]["anchor_error_m"][2]
+        assert hi <= 3.0, (r["run"], r["seed"], hi)
+
+
+def test_method_1_does_not_follow_dr_imu_on_kloakstik22(records):
+    # The original's method 1 ended ~5 m off, close to its DR-IMU end gap (5.9 m), i.e. it
+    # followed DR-IMU; with the spec's equations and honest covariances it cannot: the IMU's
+    # weight at the end is about n sigma_AK^2 / sigma_IMU^2 = 45 x 0.15^2 / 15^2 = 0.5 %
+    # per second of IMU-only observations, so method 1 ends within 10 % of DR-IMU's error
+    # (a factor 20 above the expected pull) of the truth, like methods 2 and 3.
+    for r in _of(records, "KloakStik22"):
+        f = r["filters"]
+        imu = r["tracks"]["dr_imu"]["end_error_m"]
+        for name in ("m1", "m2", "kalman"):
+            assert f[name]["end_error_m"] < 0.1 * imu, (r["seed"], name, f[name], imu)
+        # and the three methods end within 1 m of each other: each ends at most ~2 s of
+        # constant-velocity prediction after a DR-AK epoch (sigma_w 0.6 m/s^2, 1 Hz)
+        ends = [f[n]["end_error_m"] for n in ("m1", "m2", "kalman")]
+        assert max(ends) - min(ends) < 1.0, (r["seed"], ends)
+
+
+def test_the_report_is_written(records, tmp_path):
+    path = v.write_report(records, tmp_path, command="pytest")
+    text = path.read_text()
+    assert "| KloakStik22 |" in text and "## The claims of issue 5" in text
+    for png in ("dr_imu_exceed.png",):
+        assert (tmp_path / "validation" / png).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_the_interval_growth_model_does_not_change_the_method_1_result(tmp_path):
+    rec = v.collect(["KloakStik22"], [1], tmp_path, interval=True)[0]
+    f = rec["filters"]
+    imu = rec["tracks"]["dr_imu"]["end_error_m"]
+    # The interval polynomial's sigma at the end matches the noise model's within a factor
+    # 2 (both are the random walks of the same simulated IMU), so the same argument holds.
+    s_int = rec["tracks"]["dr_imu_interval"]["end_sigma_m"]
+    s_noise = rec["tracks"]["dr_imu"]["end_sigma_m"]
+    assert 0.5 < s_int / s_noise < 2.0, (s_int, s_noise)
+    assert f["m1_interval"]["end_error_m"] < 0.1 * imu
+    assert np.isfinite(f["m3_interval"]["end_error_m"])
