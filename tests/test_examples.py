@@ -53,3 +53,29 @@ def test_gx1_odometer_example_runs(tmp_path):
     assert metrics["dr_ak"].end_error_m < 1.0
     assert any(p.suffix == ".geojson" for p in result.files)
     assert any(p.name.endswith(".csv") for p in result.files)
+
+
+def test_original_spec_runs_on_a_raw_only_session(tmp_path):
+    """A session holding only /raw and /session (as any recorder may write it)."""
+    import h5py
+
+    from ns1002_core.demo import example_spec
+    from ns1002_core.sim import simulate_builtin
+
+    spec = tmp_path / "original.toml"
+    spec.write_text(example_spec("original"))
+    simulate_builtin("DeviationSwing", 3, tmp_path / "deviation.h5")
+    full = simulate_builtin("KloakStik2", 3, tmp_path / "full.h5")
+    raw_only = tmp_path / "raw.h5"
+    with h5py.File(full) as src, h5py.File(raw_only, "w") as dst:
+        src.copy(src["raw"], dst, name="raw")
+        dst.create_group("session")
+        for k in ("crs", "start_enu_m", "latitude_deg", "start_heading_deg"):
+            dst["session"].attrs[k] = src["session"].attrs[k]
+    result = run(spec, raw_only, out_dir=tmp_path / "out", progress=False)
+    assert {"dr_imu", "dr_ak", "rtk"} <= set(result.tracks) and "kalman" in result.fused
+    names = {p.name for p in result.files}
+    assert {"route.png", "deviation.png", "sigma.png", "summary.md"} <= names
+    with h5py.File(raw_only) as f:
+        assert {"raw", "streams", "calibration", "tracks", "fused"} <= set(f)
+        assert "truth" not in f
