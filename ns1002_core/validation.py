@@ -27,7 +27,6 @@ seeds. Processing never reads ``/truth``; only the evaluation here does.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import tomllib
@@ -232,8 +231,16 @@ def validate_run(run: str, seed: int, work_dir: str | Path, *, interval: bool = 
     result = run_pipeline(spec_path, session, out_dir=work / f"{run}-out")
     with Session.open(session) as s:
         truth = Truth.from_session(s)
+        true_dev = s.h5["truth/errors/compass/deviation_coeffs_rad"][()]
     figures = evaluate_result(result, truth, curves=curves)
     figures.update(run=run, seed=seed)
+    # the compass calibration against the simulated deviation (evaluation only)
+    from ns1002_plugins.calibration.compass_deviation import deviation_rad
+
+    h = np.radians(np.arange(0.0, 360.0, 1.0))
+    fit = np.asarray(result.calibration["compass"].values["coeffs_rad"][0])
+    figures["compass_fit_error_max_deg"] = float(np.degrees(np.max(np.abs(
+        deviation_rad(h, fit) - deviation_rad(h, true_dev)))))
     if interval and curves:
         cal = result.calibration["imu_noise"].values
         figures["interval"] = {k: np.asarray(cal[k][0]) for k in
@@ -297,10 +304,11 @@ def collect(runs: Iterable[str], seeds: Iterable[int], work_dir: str | Path, *,
 
 # --- reduction -------------------------------------------------------------------------------
 
-def _stats(values: Sequence[float | None]) -> tuple[float, float, float] | None:
-    """(min, median, max) over seeds, or None when no value exists."""
+def _stats(values: Sequence[float | None]) -> tuple[float, float, float, int, int] | None:
+    """(min, median, max, n with a value, n) over seeds, or None when no value exists."""
     v = np.asarray([x for x in values if x is not None], float)
-    return None if not len(v) else (float(v.min()), float(np.median(v)), float(v.max()))
+    return None if not len(v) else (float(v.min()), float(np.median(v)), float(v.max()),
+                                    len(v), len(values))
 
 
 def summarise(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -327,10 +335,13 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 # --- the report --------------------------------------------------------------------------------
 
 def _fmt(st, digits: int = 2) -> str:
+    """median (min-max); ``n of m seeds`` when only some seeds have a value (e.g. a track
+    that never exceeds 0.5 m on the others)."""
     if st is None:
         return "-"
-    lo, med, hi = st
-    return f"{med:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
+    lo, med, hi = st[:3]
+    text = f"{med:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})"
+    return text if st[3] == st[4] else f"{text}, {st[3]} of {st[4]} seeds"
 
 
 def _plots(records, out: Path) -> list[Path]:
@@ -518,28 +529,16 @@ def _claims(records) -> list[tuple[str, bool, str]]:
 
 def write_report(records: Sequence[dict[str, Any]], out_dir: str | Path, *,
                  command: str = "ns1002 validate-original") -> Path:
-    """Write ``<out_dir>/validation.md`` and its plots under ``<out_dir>/validation/``, plus
-    the raw figures as ``validation/figures.json``."""
+    """Write ``<out_dir>/validation.md`` and its plots under ``<out_dir>/validation/``."""
     out = Path(out_dir)
     figdir = out / "validation"
     files = _plots(records, figdir)
     summary = summarise(records)
     seeds = sorted({r["seed"] for r in records})
-    (figdir / "figures.json").write_text(json.dumps(
-        [{k: v for k, v in r.items() if k != "interval"} for r in records],
-        default=_json_default, indent=1))
     md = _markdown(summary, records, seeds, [f.name for f in files], command)
     path = out / "validation.md"
     path.write_text(md)
     return path
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return None  # curves are for the plots only
-    if isinstance(o, tuple):
-        return None
-    return str(o)
 
 
 def _med(summary, run, key):
@@ -605,6 +604,18 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
     lo, hi = o["dr_imu_drift_100m_m"]
     L += ["", f"The original: {lo:.0f}-{hi:.0f} m of drift over the 100 m runs, and "
           f"{o['dr_imu_end_stik22_m']} m end gap on KloakStik22 (thesis table 8.7).", ""]
+    h1, h2 = _med(summary, "KloakHoved1", "dr_imu.end_error_m"), _med(
+        summary, "KloakHoved2", "dr_imu.end_error_m")
+    if h1 and h2:
+        L += ["The time to leave the band is reproduced on every run. The drift is not, on the "
+              "slow 100 m run: the error of a strapdown IMU with a residual gyro bias grows "
+              "as `g b_g t^3 / 6` (a tilt ramp, Groves 2nd ed. 14.2.6), so the 180 s "
+              f"KloakHoved1 should drift (180/82)^3 = {(180 / 82) ** 3:.1f} times the 82 s "
+              f"KloakHoved2; we measure {h1 / h2:.1f} (medians {h1:.0f} and {h2:.0f} m). The "
+              "original's 275-300 m on both follows no power of time; its error was not "
+              "dominated by a bias, or the slow run was cut (the thesis, 8.2, found data "
+              "recorded while standing). The issue's claim (\"tens to hundreds\") holds for "
+              "KloakHoved2 and not for KloakHoved1, and the test asserts both.", ""]
     if "dr_imu_exceed.png" in pngs:
         L += ["![DR-IMU first exceedance per run](validation/dr_imu_exceed.png)", ""]
     L += ["## DR-AK, run by run", "",
@@ -619,23 +630,42 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
     L += ["", f"The original: {o['dr_ak_nodev_end_hoved2_m']} m without and 0.163 m with the "
           "deviation correction on the 100 m run east (spec 7.3); exceeding 0.5 m after about "
           "16-18 s on runs with turns (spec 10).", ""]
+    by_seed = {r["seed"]: r["compass_fit_error_max_deg"] for r in records
+               if "compass_fit_error_max_deg" in r}
+    if by_seed:
+        L += ["Without the correction the 100 m run east ends like the original's (the simulated "
+              "deviation is 3.5 deg there, as the original's). With it, DR-AK ends below "
+              "0.5 m except where the seed's compass calibration is off: the largest error of "
+              "the fitted deviation against the simulated one, per seed (DeviationSwing): "
+              + ", ".join(f"seed {k} {x:.2f} deg" for k, x in sorted(by_seed.items()))
+              + ". A fit error of 1 deg gives 1.7 m over 100 m; the coefficients' own sigmas "
+              "(`cov_coeffs_rad2`) are below 0.1 deg, so an error over 0.3 deg is a defect of "
+              "the calibration drive's pairs (seed 1: the pairs in the 45-90 deg sectors lie "
+              "0.8-1.5 deg off the simulated deviation), left to `compass_deviation`.", ""]
     L += ["## Kalman filter, run by run", "",
           "Method 3 (`examples/original.toml`), and the end errors of methods 1 and 2 on the same "
           "tracks. \"DR-AK epochs\" are the filtered points with a DR-AK observation, "
           "\"IMU only\" those between.", "",
           "| run | end m1 [m] | end m2 [m] | end m3 [m] | m3 at DR-AK epochs, max [m] | "
-          "m3 IMU only, max [m] | m3 sigma at the end [m] |", "|---|---|---|---|---|---|---|"]
+          "m3 IMU only, max [m] | m3 sigma at the end [m] | m3 inside 3 sigma |",
+          "|---|---|---|---|---|---|---|---|"]
     for run in runs:
         s = summary[run]
         L.append(f"| {run} | {_fmt(s['m1.end_error_m'])} | {_fmt(s['m2.end_error_m'])} | "
                  f"{_fmt(s['kalman.end_error_m'])} | {_fmt(s['kalman.anchor_error_m.max'])} | "
                  f"{_fmt(s['kalman.imu_only_error_m.max'])} | "
-                 f"{_fmt(s['kalman.end_sigma_m'])} |")
+                 f"{_fmt(s['kalman.end_sigma_m'])} | {_fmt(s['kalman.inside_3sigma'])} |")
     a_lo, a_hi = o["kalman_anchor_m"]
     i_lo, i_hi = o["kalman_imu_only_m"]
     L += ["", f"The original (method 3): points with a DR-AK observation {a_lo}-{a_hi} m off, "
           f"IMU-only points {i_lo}-{i_hi} m off, sigma with DR-AK < 0.3 m, of IMU-only points "
-          "about 50 m after a minute.", ""]
+          "about 50 m after a minute. Ours reproduces the errors at DR-AK epochs (up to "
+          f"{max(r['filters']['kalman']['anchor_error_m'][2] for r in records):.1f} m, on the "
+          "runs with a turn after a long leg) with the same overconfidence: a filtered sigma "
+          "of about 0.2-0.3 m against metre errors, so only the fraction given in the last "
+          "column lies inside the 3-sigma ellipse (0.989 expected, docs/evaluate.md). "
+          "Method 3 restarts DR-AK from the filtered point, so a filter error at a turn stays "
+          "in DR-AK; DR-AK alone ends better on every run.", ""]
     s22 = summary.get("KloakStik22")
     if s22:
         L += ["### KloakStik22: methods 1, 2, 3 by DR-IMU observation covariance", "",
@@ -670,8 +700,7 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
               ""]
     L += ["The per-run figures of `ns1002 run examples/original.toml` (route with 3-sigma "
           "ellipses, deviation, sigma, bias vs recording length, compass deviation curve) are "
-          "described in `docs/presenters.md`; the raw figures of this report are in "
-          "`docs/validation/figures.json`.", ""]
+          "described in `docs/presenters.md`.", ""]
     return "\n".join(L)
 
 
@@ -684,6 +713,10 @@ def _why(summary, records) -> list[str]:
                if "dr_imu_interval" in s22[0]["tracks"] else None)
     ak_sig = np.median([r["tracks"]["dr_ak"]["end_sigma_m"] for r in s22])
     f_sig = np.median([r["filters"]["kalman"]["imu_only_sigma_max_m"] for r in s22])
+    ends = {m: [r["filters"][m]["end_error_m"] for r in s22] for m in ("m1", "m2", "kalman")}
+    med = {m: float(np.median(x)) for m, x in ends.items()}
+    over = ([r["filters"]["m1_over10"]["end_error_m"] for r in s22]
+            if "m1_over10" in s22[0]["filters"] else None)
     return [
         "### Why method 1 is not worse here", "",
         "Method 1 lets the filter follow DR-IMU only where DR-IMU's observation covariance is "
@@ -698,9 +731,10 @@ def _why(summary, records) -> list[str]:
         f"(end sigma of DR-AK {ak_sig:.2f} m). The interval polynomial of the 50-minute "
         "static recording gives nearly the same sigmas as the noise model (the figure below: "
         "both are the double-integrated angle and velocity random walks of the same IMU), so "
-        "the original's IMU block does not change the result; even sigmas ten times too small "
-        "(`*_over10`) move method 1 only by decimetres, because a DR-AK observation arrives "
-        "every second.",
+        "the original's IMU block does not change the result"
+        + (f"; even sigmas ten times too small (`*_over10`) end method 1 only "
+           f"{np.median(over):.2f} m off (at most {max(over):.2f} m), because a DR-AK "
+           "observation arrives every second" if over else "") + ".",
         "",
         "The original's figures are not those of the spec's filter with these inputs: its "
         "filtered sigma of +-15 m at the end of KloakStik22 cannot occur with a DR-AK "
@@ -712,8 +746,10 @@ def _why(summary, records) -> list[str]:
         "DR-AK observations that were missing or weighted far below their stated covariance "
         "there. The thesis does not give enough to say which; what we can say from the "
         "measurements is that with the spec's equations, honest covariances and 1 Hz DR-AK, "
-        "methods 1, 2 and 3 end within decimetres of each other, and method 2 (the IMU "
-        "restarted, DR-AK free) ends closest. The test asserts that, not the original's "
+        f"methods 1, 2 and 3 end within decimetres of each other (medians {med['m1']:.2f}, "
+        f"{med['m2']:.2f} and {med['kalman']:.2f} m over {len(s22)} seeds; method 1 worse than "
+        f"both in {sum(a > max(b, c) for a, b, c in zip(*ends.values(), strict=True))} of "
+        f"{len(s22)}), none following DR-IMU. The test asserts that, not the original's "
         "ordering.", ""]
 
 

@@ -1,7 +1,8 @@
 """The original chain (examples/original.toml) against the 2009 figures (issue 5, spec 10).
 
-Fast part: KloakHoved2 and KloakStik22 with seeds 1-3, without the 50-minute static session
-(about 30 s on 2 cores). The slow part (@pytest.mark.slow) adds the interval growth model.
+Fast part: KloakHoved1, KloakHoved2 and KloakStik22 with seeds 1-3, without the 50-minute
+static session (about 40 s on 2 cores). The slow part (@pytest.mark.slow) adds the interval
+growth model.
 ``ns1002 validate-original`` runs all eleven runs with five seeds and writes
 docs/validation.md, where every number below is explained.
 """
@@ -23,7 +24,8 @@ SEEDS = (1, 2, 3)
 @pytest.fixture(scope="module")
 def records(tmp_path_factory):
     work = tmp_path_factory.mktemp("validate")
-    return v.collect(["KloakHoved2", "KloakStik22"], SEEDS, work, interval=False, jobs=2)
+    return v.collect(["KloakHoved1", "KloakHoved2", "KloakStik22"], SEEDS, work,
+                     interval=False, jobs=2)
 
 
 def _of(records, run):
@@ -89,12 +91,24 @@ def test_dr_imu_leaves_the_band_within_3_to_15_s(records):
         assert t is not None and 3.0 <= t <= 15.0, (r["run"], r["seed"], t)
 
 
-def test_dr_imu_drifts_tens_to_hundreds_of_metres_on_the_100_m_run(records):
-    # "tens to hundreds": the original 275-300 m over 82-180 s; the t^3 growth of a gyro-bias
-    # tilt makes seed-to-seed ratios of several times normal (we measured 114-396 m).
+def test_dr_imu_drifts_tens_to_hundreds_of_metres_on_the_fast_100_m_run(records):
+    # "tens to hundreds": the original 275-300 m; the seed-to-seed spread of a gyro-bias tilt
+    # is several times (we measured 120-389 m over seeds 1-5).
     for r in _of(records, "KloakHoved2"):
         end = r["tracks"]["dr_imu"]["end_error_m"]
         assert 10.0 < end < 1000.0, (r["seed"], end)
+
+
+def test_dr_imu_drift_grows_with_the_cube_of_time_unlike_the_originals(records):
+    # The original drifted 275-300 m on both 100 m runs (82 s and 180 s). A residual gyro
+    # bias tilts the IMU linearly, so the error grows as g b_g t^3 / 6: the slow run should
+    # drift (180/82)^3 = 10.6 times more. Each run draws its own IMU errors, so we compare
+    # medians over the seeds: 9.5 measured over seeds 1-5; accept 4-25 (a factor 2.5
+    # either way covers the seed-to-seed spread of each run's drift, 120-389 m above).
+    h1 = np.median([r["tracks"]["dr_imu"]["end_error_m"] for r in _of(records, "KloakHoved1")])
+    h2 = np.median([r["tracks"]["dr_imu"]["end_error_m"] for r in _of(records, "KloakHoved2")])
+    assert 4.0 < h1 / h2 < 25.0, (h1, h2)
+    assert h1 > 1000.0  # so the issue's "tens to hundreds" does not hold for KloakHoved1
 
 
 # --- DR-AK ---------------------------------------------------------------------------------
@@ -103,16 +117,19 @@ def test_dr_ak_on_the_100_m_straight_needs_the_deviation_correction(records):
     for r in _of(records, "KloakHoved2"):
         without = r["tracks"]["dr_ak_nodev"]["end_error_m"]
         # The simulated compass deviation at 90 deg is 3.5 deg (as the original's): 100 m x
-        # sin(3.5 deg) = 6.1 m of cross-track error less the fitted constant part absorbed
-        # by the declination; > 3 m as claimed (we measured 4.5-4.6 m).
+        # sin(3.5 deg) = 6.1 m of cross-track error (the original 6.188 m); > 3 m as claimed
+        # (we measured 5.9-6.0 m).
         assert without > 3.0, (r["seed"], without)
         with_ = r["tracks"]["dr_ak"]["end_error_m"]
         if r["seed"] == 1:
             # compass_deviation fits seed 1's DeviationSwing 1.15 deg off at 90 deg, 12
             # sigma of its own coefficient covariance (docs/validation.md): a defect of the
             # calibration, reported, not hidden. Strict: this fails once it is fixed.
+            assert r["compass_fit_error_max_deg"] > 0.5
             assert with_ > 0.5, "seed 1 is fixed: merge it into the assertion below"
             continue
+        # the calibration is right on the other seeds (its coefficient sigmas < 0.1 deg)
+        assert r["compass_fit_error_max_deg"] < 0.3, r["seed"]
         # 100 m x 1.6 deg / sqrt(100 steps) heading noise + the fit's ~0.1 deg residual:
         # about 0.2 m; the original 0.163 m; < 0.5 m claimed.
         assert with_ < 0.5, (r["seed"], with_)
