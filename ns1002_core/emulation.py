@@ -37,6 +37,11 @@ class PtyServer:
         self._thread = threading.Thread(target=self._loop, name=f"pty {self.port}", daemon=True)
         self.t0 = time.monotonic()
         self.bytes_out = 0
+        # with a baud rate the bytes leave one character time (10 bits, 8N1) apart, queued
+        # behind each other, as on a UART: the host then sees a record's last byte when a
+        # real device's would arrive (the time base counts back from it)
+        self._pending = bytearray()
+        self._line_free = 0.0  # monotonic time up to which the line is busy
 
     def start(self) -> PtyServer:
         self.t0 = time.monotonic()
@@ -67,6 +72,27 @@ class PtyServer:
 
     def _write(self, data: bytes) -> None:
         data = self._garble(data)
+        if not self.baudrate:
+            self._put(data)
+            return
+        if not self._pending:
+            self._line_free = max(self._line_free, time.monotonic())
+        self._pending += data
+        self._drain()
+
+    def _drain(self) -> None:
+        if self.silent.is_set():  # a pulled cable: what was on the way is lost
+            self._pending.clear()
+        if not self._pending:
+            return
+        char_s = 10.0 / (self.baudrate * self.speed)
+        n = min(len(self._pending), int((time.monotonic() - self._line_free) / char_s))
+        if n > 0:
+            self._put(bytes(self._pending[:n]))
+            del self._pending[:n]
+            self._line_free += n * char_s
+
+    def _put(self, data: bytes) -> None:
         view = memoryview(data)
         while view and not self._stop.is_set():
             try:
@@ -93,6 +119,7 @@ class PtyServer:
             out = self.emulator.poll(self.now())
             if out and not self.silent.is_set():
                 self._write(out)
+            self._drain()
 
     def close(self) -> None:
         self._stop.set()

@@ -105,10 +105,22 @@ def cmd_record(args) -> int:
 
     spec = load_spec(args.spec)
     tty = sys.stderr.isatty()
+    nav = _navigator(spec, args) if getattr(args, "live", False) else None
+    drawn = [False]
 
     def show(status, now):
         line = format_status(status, now)
-        if tty:
+        if nav is not None:
+            view = nav.status_line() if not rec.navigator_error else \
+                f"live stopped: {rec.navigator_error}"
+            if tty:  # a two-line view, redrawn in place
+                up = "\x1b[1A" if drawn[0] else ""
+                print(f"{up}\r\x1b[2K{view[:200]}\n\x1b[2K{line[:200]}", end="",
+                      file=sys.stderr, flush=True)
+                drawn[0] = True
+            else:
+                print(f"{view} | {line}", file=sys.stderr, flush=True)
+        elif tty:
             print("\r" + line[:200], end="", file=sys.stderr, flush=True)
         elif int(now) % 10 == 0:
             log.info("%s", line)
@@ -117,7 +129,7 @@ def cmd_record(args) -> int:
                 print(f"\nns1002: warning: {st.name}: {st.hint}", file=sys.stderr)
                 st.hint = ""
 
-    rec = Recorder(spec, args.output, overwrite=args.force, on_status=show)
+    rec = Recorder(spec, args.output, overwrite=args.force, on_status=show, navigator=nav)
     signal.signal(signal.SIGTERM, lambda *_: rec.stop())
     duration = args.duration
     if args.calibration and duration is None:
@@ -135,9 +147,54 @@ def cmd_record(args) -> int:
               f"{st.bad_checksums} bad checksums"
               + (f", gaps {gaps}, {st.reconnects} reconnects" if st.gaps else ""))
     print(f"{report.path}: recorded {report.duration_s:.1f} s")
+    if nav is not None:
+        _live_summary(nav, rec.navigator_error)
     if args.calibration:
         _calibrate(spec, report.path)
     return 0
+
+
+def _navigator(spec, args):
+    """The live runner for ``record --live`` / ``live``, with the CLI's overrides."""
+    from ns1002_core.livenav import LiveNavigator, live_options
+
+    calibration = {}
+    if args.use_calibration:
+        from ns1002_core.session import Session
+
+        with Session.open(args.use_calibration) as s:
+            names = s.calibrations()
+            missing = [n for n in spec.calibration if n not in names]
+            if missing:
+                raise UsageError(f"{args.use_calibration}: holds no calibration "
+                                 f"{', '.join(missing)} (it has {', '.join(names) or 'none'}); "
+                                 f"record one with `ns1002 record SPEC --calibration`")
+            calibration = {n: s.read_calibration(n) for n in spec.calibration}
+    options = live_options(spec, boundaries=args.boundaries and str(Path(args.boundaries)
+                                                                     .resolve()))
+
+    def alert(ev):
+        print(f"\nalert: {ev.describe()}", file=sys.stderr, flush=True)
+
+    return LiveNavigator(spec, calibration=calibration, options=options, on_event=alert)
+
+
+def _live_summary(nav, error: str) -> None:
+    lat = nav.latency()
+    pos = nav.positions()
+    print(f"live: {len(pos['t_s'])} positions of {nav.output}, {nav.distance_m:.1f} m, latency "
+          f"p50 {lat['p50_s'] * 1e3:.2f} ms p99 {lat['p99_s'] * 1e3:.2f} ms "
+          f"(max {lat['max_s'] * 1e3:.2f} ms, {lat['n']} updates)")
+    for ev in nav.events:
+        print(f"alert: {ev.describe()}")
+    if error:
+        print(f"live: stopped early: {error}")
+
+
+def cmd_live(args) -> int:
+    args.live = True
+    args.calibration = False
+    return cmd_record(args)
 
 
 def _calibrate(spec, path: Path) -> None:
@@ -168,6 +225,14 @@ def _short(v) -> str:
     return "[" + ", ".join(f"{x:.6g}" for x in a) + "]" if a.size > 1 else f"{a[0]:.6g}"
 
 
+def _live_arguments(q) -> None:
+    q.add_argument("--use-calibration", metavar="SESSION",
+                   help="live: take the spec's calibrations from SESSION (recorded with "
+                   "--calibration) instead of the standstill at the start")
+    q.add_argument("--boundaries", metavar="GEOJSON",
+                   help="live: polygons to watch (overrides [live] boundaries)")
+
+
 def add_commands(sub) -> None:
     q = sub.add_parser("record", help="record from the spec's serial instruments")
     q.add_argument("spec")
@@ -176,7 +241,18 @@ def add_commands(sub) -> None:
     q.add_argument("--calibration", action="store_true",
                    help="static calibration: record 60 s (or --duration) and compute it")
     q.add_argument("--force", action="store_true", help="overwrite an existing session")
+    _live_arguments(q)
+    q.add_argument("--live", action="store_true",
+                   help="also compute positions live (as `ns1002 live`)")
     q.set_defaults(func=cmd_record)
+
+    q = sub.add_parser("live", help="record and compute positions live, with boundary alerts")
+    q.add_argument("spec")
+    q.add_argument("-o", "--output", required=True, help="session file to create")
+    q.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    q.add_argument("--force", action="store_true", help="overwrite an existing session")
+    _live_arguments(q)
+    q.set_defaults(func=cmd_live)
 
     q = sub.add_parser("emulate", help="emulated instruments on pseudo-terminals")
     q.add_argument("source", help="a scenario file, a built-in scenario name or a session .h5")

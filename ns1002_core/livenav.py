@@ -21,9 +21,11 @@ Calibrations, in this order of preference, per ``[calibration.X]`` entry:
    the buffered records from there on.
 
 Events (positions, alerts, latency figures) are kept in memory and written to the session
-when recording ends (``/events/positions``, ``/events/alerts``, attributes of ``/events/live``):
-SWMR forbids new datasets while the file is open for writing, and the positions can always
-be recomputed from ``/raw``.
+when recording ends (``/live/positions``, ``/live/alerts``, attributes of ``/live``): SWMR
+forbids new datasets while the file is open for writing (after a ``kill -9`` they are lost;
+``/raw`` is not, and batch runs recompute positions from it). They are facts of the
+recording, what was known at the time, so they are not under ``/events``, which a batch run
+clears and rewrites.
 
 Spec table (all optional)::
 
@@ -128,6 +130,10 @@ class LiveNavigator:
             self.monitor = BoundaryMonitor(load_polygons(path, self.site.crs,
                                                          self.options.boundaries_crs),
                                            self.options.confirm_probability)
+        for entry in self.steps.values():  # optional: one-time costs now, not mid-drive
+            warm_up = getattr(entry.cls, "warm_up", None)
+            if warm_up is not None:
+                warm_up()
         self._from_sessions()
         self._waiting = [n for n in spec.calibration if n not in self.calibration]
         self._buffer: dict[str, list[Records]] = {}
@@ -212,6 +218,8 @@ class LiveNavigator:
         return t1
 
     def _start(self) -> None:
+        from ns1002_core.pipeline import _step
+
         for name, entry in self.steps.items():
             def resolve(ref):
                 if ref in self.steps:
@@ -221,11 +229,12 @@ class LiveNavigator:
 
             ctx = Context(inputs=self._slots(entry, resolve), site=self.site, name=name,
                           calibration={c: self.calibration[c] for c in entry.calibration})
-            try:
-                self.live[name] = entry.create().live(ctx)
-            except NotImplementedError as exc:
-                raise ProcessingError(f"{entry.section}.{name}: {exc}; it cannot run live — "
-                                      f"leave it out of the live spec") from None
+            with _step(entry.section, name):
+                try:
+                    self.live[name] = entry.create().live(ctx)
+                except NotImplementedError as exc:
+                    raise ProcessingError(f"{entry.section}.{name}: {exc}; it cannot run live "
+                                          f"— leave it out of the live spec") from None
         self.started = True
 
     # --- running ---------------------------------------------------------------------------------
@@ -358,21 +367,20 @@ class LiveNavigator:
                 + (f" alerts {alerts}" if self.monitor is not None else ""))
 
     def store(self, path: str | Path) -> None:
-        """Write ``/events/positions``, ``/events/alerts`` and ``/events/live`` (attrs)."""
+        """Write ``/live/positions``, ``/live/alerts`` and the figures as ``/live`` attrs."""
         from ns1002_core.session import Session
 
         pos = self.positions()
         with Session.open(path, "a") as s:
-            g = s.h5.require_group("events")
-            for name in ("positions", "alerts", "live"):
-                if name in g:
-                    del g[name]
-            gp = g.create_group("positions")
+            if "live" in s.h5:
+                del s.h5["live"]
+            gl = s.h5.create_group("live")
+            gp = gl.create_group("positions")
             for key, unit in (("t_s", "s"), ("enu_m", "m"), ("cov_enu_m2", "m^2"),
                               ("latency_s", "s")):
                 gp.create_dataset(key, data=pos[key]).attrs["unit"] = unit
             gp.attrs.update({"producer": self.output, "crs": self.site.crs})
-            ga = g.create_group("alerts")
+            ga = gl.create_group("alerts")
             ev = self.events
             ga.create_dataset("kind", data=np.array([e.kind for e in ev], dtype="S"))
             ga.create_dataset("t_s", data=np.array([e.t_s for e in ev], float)
@@ -385,7 +393,6 @@ class LiveNavigator:
             ga.create_dataset("probability", data=np.array([e.probability for e in ev], float))
             ga.create_dataset("sigma_m", data=np.array([e.sigma_m for e in ev], float)
                               ).attrs["unit"] = "m"
-            gl = g.create_group("live")
             lat = self.latency()
             gl.attrs.update({f"latency_{k}": v for k, v in lat.items()})
             gl.attrs["output"] = self.output

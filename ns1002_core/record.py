@@ -186,7 +186,8 @@ class Recorder:
 
     def __init__(self, spec: Spec, path: str | Path, *, overwrite: bool = False,
                  flush_s: float = 1.0, silence_s: float = 2.0, reconnect_s: float = 0.5,
-                 on_status: Callable[[dict[str, InstrumentStatus], float], None] | None = None):
+                 on_status: Callable[[dict[str, InstrumentStatus], float], None] | None = None,
+                 navigator=None):
         if not spec.instruments:
             raise UsageError(f"{spec.path}: no [instruments.*] to record from")
         for name, e in spec.instruments.items():
@@ -196,6 +197,9 @@ class Recorder:
         self.spec, self.path, self.overwrite = spec, Path(path), overwrite
         self.flush_s, self.silence_s, self.reconnect_s = flush_s, silence_s, reconnect_s
         self.on_status = on_status
+        self.navigator = navigator  # a livenav.LiveNavigator: live positions while recording
+        self.navigator_error = ""
+        self._failed_navigator = None
         self.stop_event = threading.Event()
         self.status = {n: InstrumentStatus(n, e.port) for n, e in spec.instruments.items()}
 
@@ -231,13 +235,14 @@ class Recorder:
                                  operator=self.spec.session.operator, crs=self.spec.site.crs,
                                  start_enu_m=self.spec.site.start_enu_m,
                                  spec_text=self.spec.text, overwrite=self.overwrite,
-                                 extra={"clock": "host monotonic, s since recording start"})
+                                 extra={"clock": "host monotonic, s since recording start",
+                                        **_site_attrs(self.spec.site)})
         writers = {n: session.add_raw(n, plugin=e.plugin, serial=e.serial, mounting=e.mounting,
                                       options=insts[n].options, port=e.port)
                    for n, e in self.spec.instruments.items()}
         session.start_swmr()
         live = LivePipeline(self.spec)
-        t0 = time.monotonic()
+        self.t0_monotonic = t0 = time.monotonic()  # session time 0 on the host clock
 
         def clock() -> float:
             return time.monotonic() - t0
@@ -263,8 +268,11 @@ class Recorder:
                 except queue.Empty:
                     name = None
                 if name is not None:
+                    out = live.feed(name, data, t)
+                    if self.navigator is not None:  # before storing: storage adds latency
+                        self._navigate(name, out, t, clock)
                     writers[name].append(data, t)
-                    self._account(name, t, data, live.feed(name, data, t), live, window)
+                    self._account(name, t, data, out, live, window)
                 if now - last_flush >= self.flush_s:
                     for w in writers.values():
                         w.flush()
@@ -287,7 +295,21 @@ class Recorder:
             duration = clock()
             session.close()
             self._store_events()
+            if self.navigator is not None:
+                self.navigator.finish()
+            if (self.navigator or self._failed_navigator) is not None:
+                (self.navigator or self._failed_navigator).store(self.path)
         return RecordReport(self.path, duration, self.status)
+
+    def _navigate(self, name, out, t, clock) -> None:
+        """Live positions; a failure there stops the live view, never the recording."""
+        try:
+            self.navigator.feed(name, out, t, clock)
+        except Exception as exc:  # any plugin error: the raw data matter more
+            log.error("live processing stopped, recording goes on: %s", exc,
+                      exc_info=log.isEnabledFor(logging.DEBUG))
+            self.navigator_error = str(exc)
+            self.navigator, self._failed_navigator = None, self.navigator
 
     def _account(self, name, t, data, out, live, window) -> None:
         st = self.status[name]
@@ -332,6 +354,19 @@ class Recorder:
             for n, st in self.status.items():
                 if st.hint:
                     g.attrs[f"hint_{n}"] = st.hint
+
+
+def _site_attrs(site) -> dict[str, float]:
+    """The site facts `pipeline.site_of` reads back, so a batch run of the recording needs
+    no [site] table (degrees, as the simulator writes them)."""
+    import math
+
+    out = {"height_m": float(site.height_m)}
+    if site.latitude_rad is not None:
+        out["latitude_deg"] = math.degrees(site.latitude_rad)
+    if site.start_heading_rad is not None:
+        out["start_heading_deg"] = math.degrees(site.start_heading_rad)
+    return out
 
 
 def format_status(status: dict[str, InstrumentStatus], now: float) -> str:

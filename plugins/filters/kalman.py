@@ -370,6 +370,12 @@ class Kalman(Filter):
     def live(self, ctx: Context) -> KalmanLive:
         return KalmanLive(self, ctx)
 
+    @staticmethod
+    def warm_up() -> None:
+        """Compile (or load) the numba loop now, not on the first live epoch (~0.5 s)."""
+        kalman_forward(np.zeros(1), np.zeros((1, 1, 2)), np.eye(2)[None, None],
+                       np.ones((1, 1), bool), np.zeros(4), np.eye(4), np.eye(2))
+
     def _propagators(self, ctx: Context, name: str, names: tuple[str, ...],
                      tracks: list[Track], anchor: np.ndarray) -> dict[int, object]:
         """Index -> Propagator of the sources this method restarts."""
