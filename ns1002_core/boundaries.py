@@ -159,8 +159,9 @@ class BoundaryMonitor:
         changed = np.any(inside != before_all, axis=1)
         t_before = np.concatenate([[self._last[0]], np.asarray(t_s[:-1], float)])
         p_before = np.vstack([self._last[1], en[:-1]])
-        rows = range(len(t_s)) if self._pending else np.flatnonzero(changed)
-        for k in rows:
+        # from the first crossing on every estimate counts (a pending crossing may confirm)
+        first = 0 if self._pending else int(np.argmax(changed)) if changed.any() else len(t_s)
+        for k in range(first, len(t_s)):
             if not changed[k] and not self._pending:
                 continue
             t0, p0, t1 = float(t_before[k]), p_before[k], float(t_s[k])

@@ -311,12 +311,19 @@ class LiveNavigator:
                         self._emit(v, np.full(len(v), math.nan))
 
     def _emit(self, track: Track, latency_s: np.ndarray) -> None:
-        if self.last is not None and len(self.last):
-            prev = self.last.enu_m[-1:, :2]
+        # distance travelled: speed x time where the track has a velocity (a filter's is
+        # smoother than its position steps, whose noise and late-fix jumps would add up),
+        # else the position steps
+        prev = self.last if self.last is not None and len(self.last) else None
+        if track.vel_enu_mps is not None:
+            t = np.concatenate([prev.t_s[-1:] if prev is not None else track.t_s[:1],
+                                track.t_s])
+            self.distance_m += float(np.sum(np.hypot(*track.vel_enu_mps[:, :2].T)
+                                            * np.diff(t)))
         else:
-            prev = track.enu_m[:1, :2]
-        steps = np.diff(np.concatenate([prev, track.enu_m[:, :2]]), axis=0)
-        self.distance_m += float(np.sum(np.hypot(steps[:, 0], steps[:, 1])))
+            p0 = prev.enu_m[-1:, :2] if prev is not None else track.enu_m[:1, :2]
+            steps = np.diff(np.concatenate([p0, track.enu_m[:, :2]]), axis=0)
+            self.distance_m += float(np.sum(np.hypot(steps[:, 0], steps[:, 1])))
         self.last = track
         self._positions.append((track.t_s, track.enu_m, track.cov_enu_m2, latency_s))
         if np.isfinite(latency_s).any():

@@ -1,0 +1,209 @@
+"""The live (causal) forms give the batch numbers: records fed in the order they were received,
+chunk by chunk, through LiveNavigator and the plugins' live forms."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from ns1002_core.errors import SpecError
+from ns1002_core.livenav import LiveNavigator, _concat_tracks, live_options
+from ns1002_core.pipeline import run
+from ns1002_core.sim.record import simulate
+from ns1002_core.sim.scenario import parse_scenario
+from ns1002_core.spec import load_spec
+from ns1002_core.streams import select
+from ns1002_core.track import Track
+
+SCENARIO = """
+name = "LiveTurn"
+description = "4 s standstill, 6 m, right turn, 3 m"
+seed = 11
+route = [{go = 6.0, speed_mps = 1.0}, {turn = 90.0, rate_dps = 30.0}, {go = 3.0, speed_mps = 1.0}]
+
+[site]
+crs = "EPSG:25832"
+start_e_m = 559000.0
+start_n_m = 6319500.0
+start_heading_deg = 90.0
+
+[motion]
+static_s = 4.0
+end_s = 1.0
+
+[instruments.imu]
+plugin = "imu400cc"
+
+[instruments.compass]
+plugin = "azimuth1000"
+
+[instruments.gps]
+plugin = "gps500"
+"""
+
+SPEC = """
+version = 1
+[session]
+name = "live"
+[instruments.imu]
+plugin = "imu400cc"
+[instruments.compass]
+plugin = "azimuth1000"
+[instruments.gps]
+plugin = "gps500"
+[calibration.imu_bias]
+plugin = "imu_static"
+inputs = ["imu.inertial"]
+options = { min_duration_s = 2.0 }
+[sources.dr_imu]
+plugin = "dr_imu"
+inputs = ["imu.inertial"]
+calibration = ["imu_bias"]
+options = { attitude_update = "first_order", decimate = 3 }
+[sources.dr_ak]
+plugin = "dr_ak"
+inputs = ["compass.heading", "gps.grid"]
+calibration = ["imu_bias"]
+[filters.kalman]
+plugin = "kalman"
+inputs = ["dr_imu", "dr_ak"]
+options = { method = 1 }
+"""
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("livenav")
+    session = folder / "turn.h5"
+    simulate(parse_scenario(SCENARIO), session, seed=11)
+    (folder / "spec.toml").write_text(SPEC)
+    return run(load_spec(folder / "spec.toml"), session, progress=False)
+
+
+def chunks(result, t_from: float = -math.inf):
+    """The decoded records cut at their reception times, in reception order (each stream's
+    records stay in time order)."""
+    items = []
+    for ref, si in result.streams.items():
+        r = si.records
+        if not len(r["t_s"]):
+            continue
+        t_rx = np.maximum.accumulate(r["t_rx_s"])
+        cuts = [0, *(np.flatnonzero(np.diff(t_rx) > 0) + 1), len(t_rx)]
+        for a, b in itertools.pairwise(cuts):
+            part = select({k: v[a:b] for k, v in r.items()}, r["t_s"][a:b] >= t_from)
+            if len(part["t_s"]):
+                items.append((float(t_rx[a]), *ref.split("."), part))
+    items.sort(key=lambda x: x[0])
+    return items
+
+
+def feed_all(nav, items):
+    """Feed, keeping every live step's output."""
+    got = {n: [] for n in nav.steps}
+    for t, inst, stream, recs in items:
+        if not nav.started:
+            nav.feed(inst, {stream: recs}, t)
+            continue
+        produced = [(f"{inst}.{stream}", recs)]
+        for name, entry in nav.steps.items():
+            for ref, value in list(produced):
+                if ref in entry.inputs:
+                    out = nav.live[name].update(ref, value)
+                    if out is not None and len(out):
+                        produced.append((name, out))
+                        got[name].append(out)
+    return {n: _concat_tracks(v) for n, v in got.items() if v}
+
+
+def test_live_sources_equal_batch(batch):
+    # the batch calibration, records from its end on: batch sources start there too
+    t1 = float(batch.calibration["imu_bias"]["t1_s"])
+    nav = LiveNavigator(batch.spec, calibration=batch.calibration)
+    live = feed_all(nav, chunks(batch, t1))
+    for name in ("dr_imu", "dr_ak"):
+        a, b = live[name], batch.tracks[name]
+        assert len(a) == len(b), name
+        np.testing.assert_array_equal(a.t_s, b.t_s)
+        # the same equations on the same samples; only summation order differs (sequential
+        # adds live, cumsum in batch): rounding of 6e6 m coordinates, ~1e-9 m
+        np.testing.assert_allclose(a.enu_m, b.enu_m, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(a.cov_enu_m2, b.cov_enu_m2, rtol=1e-9, atol=1e-15)
+    assert len(live["dr_ak"]) >= 8  # ~1 Hz GPS over the drive
+
+
+def test_live_kalman_state_equals_batch_and_emits_each_epoch_once(batch):
+    t1 = float(batch.calibration["imu_bias"]["t1_s"])
+    nav = LiveNavigator(batch.spec, calibration=batch.calibration)
+    live = feed_all(nav, chunks(batch, t1))
+    kf = nav.live["kalman"]
+    fused = batch.fused["kalman"].filtered
+    # after reprocessing the late DR-AK epochs, the kept history is batch's forward pass
+    t, x, p = kf.state()
+    k = np.searchsorted(fused.t_s, t)
+    np.testing.assert_array_equal(fused.t_s[k], t)
+    np.testing.assert_allclose(x[:, :2], fused.enu_m[k, :2], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(p[:, :2, :2], fused.cov_enu_m2[k, :2, :2], rtol=1e-9,
+                               atol=1e-15)
+    # the emitted (causal) track: every epoch once, in order; those filtered before a late
+    # GPS fix came differ from batch, by at most what the fix corrects (DR-IMU drift in
+    # the ~0.1 s a fix is late), the others are batch's
+    out = live["kalman"]
+    assert np.all(np.diff(out.t_s) > 0) and len(out) >= len(batch.tracks["dr_imu"]) - 1
+    k = np.searchsorted(fused.t_s, out.t_s)
+    d = np.hypot(*(fused.enu_m[k, :2] - out.enu_m[:, :2]).T)
+    assert np.median(d) < 1e-6 and np.max(d) < 1.0
+
+
+def test_kalman_fed_in_time_order_is_the_batch_pass(batch):
+    """Without late observations the live filter's output is batch's, epoch by epoch."""
+    spec = batch.spec
+    nav = LiveNavigator(spec, calibration=batch.calibration)
+    kf = nav.live["kalman"]
+    tracks = [batch.tracks["dr_imu"], batch.tracks["dr_ak"]]
+    rows = sorted((float(t), j, i) for j, tr in enumerate(tracks) for i, t in enumerate(tr.t_s))
+    outs = []
+    for _, j, i in rows:
+        tr = tracks[j]
+        one = Track(tr.t_s[i:i + 1], tr.enu_m[i:i + 1], tr.cov_enu_m2[i:i + 1],
+                    producer=tr.producer)
+        out = kf.update(("dr_imu", "dr_ak")[j], one)
+        if out is not None:
+            outs.append(out)
+    out, fused = _concat_tracks(outs), batch.fused["kalman"].filtered
+    np.testing.assert_array_equal(out.t_s, fused.t_s)
+    np.testing.assert_allclose(out.enu_m[:, :2], fused.enu_m[:, :2], rtol=0, atol=1e-8)
+
+
+def test_standstill_at_the_start_calibrates_then_navigates(batch):
+    nav = LiveNavigator(batch.spec, options=live_options(batch.spec, standstill_s=3.5))
+    assert not nav.started and "calibrating" in nav.status_line()
+    last = None
+    for t, inst, stream, recs in chunks(batch):
+        out = nav.feed(inst, {stream: recs}, t, clock=lambda t=t: t + 0.001)
+        last = out if out is not None else last
+    assert nav.started and "imu_bias" in nav.calibration
+    cal = nav.calibration["imu_bias"]
+    assert 2.0 <= float(cal["t1_s"]) <= 3.6  # from the 3.5 s it waited for
+    # biases of 3.5 s against batch's 4 s: equal within their own sigma
+    np.testing.assert_allclose(cal["gyro_bias_radps"], batch.calibration["imu_bias"][
+        "gyro_bias_radps"], atol=3 * float(np.max(cal["sigma_gyro_bias_radps"])))
+    pos = nav.positions()
+    assert len(pos["t_s"]) > 100 and np.all(np.diff(pos["t_s"]) > 0)
+    np.testing.assert_allclose(pos["latency_s"][np.isfinite(pos["latency_s"])], 0.001,
+                               atol=1e-9)
+    # 6 m + 3 m (the turn is on the spot): the shown distance sums the filtered steps
+    assert 8.0 < nav.distance_m < 11.0
+    assert "E=" in nav.status_line() and "latency" in nav.status_line()
+
+
+def test_bad_live_table_is_a_spec_error(batch, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(SPEC + "[live]\nconfirm_probability = 1.5\nstandstill = 3\n")
+    with pytest.raises(SpecError) as err:
+        LiveNavigator(load_spec(path))
+    msg = str(err.value)
+    assert "live.confirm_probability" in msg and "live.standstill" in msg
