@@ -199,6 +199,7 @@ def evaluate_result(result, truth, *, curves: bool = False) -> dict[str, Any]:
             "end_sigma_m": float(sig[-1]),
             "anchor_error_m": [float(e[a].min()), float(np.median(e[a])), float(e[a].max())],
             "last_anchor_error_m": float(e[a][-1]),
+            "error_at_3s_m": float(e[np.searchsorted(t, t0 + 3.0)]),
             "imu_only_error_m": [float(e[b].min()), float(np.median(e[b])), float(e[b].max())],
             "imu_only_sigma_max_m": float(sig[b].max()),
             "mean_nees": m.mean_nees, "inside_3sigma": m.inside_3sigma_fraction}
@@ -519,11 +520,10 @@ def _claims(records) -> list[tuple[str, bool, str]]:
             out.append((f"... with {label}", all(worse),
                         f"in {sum(worse)} of {len(worse)} seeds; ends m1/m2/m3 median "
                         + " / ".join(f"{np.median(x):.2f}" for x in e) + " m"))
-        an = [r["filters"]["kalman"]["anchor_error_m"] for r in records]
-        out.append(("Kalman method 3: filtered points with a DR-AK observation within 0.5-3 m",
-                    all(a[2] <= 3 for a in an),
-                    f"{min(a[0] for a in an):.2f}-{max(a[2] for a in an):.2f} m over all runs "
-                    f"(all below 3 m; below the original's 0.5 m lower bound too)"))
+    an = [r["filters"]["kalman"]["anchor_error_m"][2] for r in records]
+    out.append(("Kalman method 3: filtered points with a DR-AK observation within 0.5-3 m",
+                all(a <= 3 for a in an), f"the largest per run and seed: {min(an):.2f}-"
+                f"{max(an):.2f} m"))
     return out
 
 
@@ -690,6 +690,24 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
         if "kalman_stik22.png" in pngs:
             L += ["![KloakStik22, Kalman methods](validation/kalman_stik22.png)", ""]
         L += _why(summary, records)
+    e3 = {m: [r["filters"][m]["error_at_3s_m"] for r in records] for m in ("m1", "kalman")}
+    better = sum(r["tracks"]["dr_ak"]["end_error_m"] < min(
+        r["filters"][m]["end_error_m"] for m in ("m1", "m2", "kalman")) for r in records)
+    L += ["## Noticed, not resolved here", "",
+          "- Method 3 (`examples/original.toml`) is already "
+          f"{np.median(e3['kalman']):.2f} m ({min(e3['kalman']):.2f}-{max(e3['kalman']):.2f}) "
+          "off 3 s after the start on every run, where method 1 is "
+          f"{np.median(e3['m1']):.2f} m and both inputs are below 0.1 m (the figure above): "
+          "the restarted DR-IMU follows the filter's velocity, which lags the push-off "
+          "acceleration under the constant-velocity model. Restarting with the position only "
+          "(`reset_velocity = false`, closer to the spec's wording) did not help consistently "
+          "on a probe (KloakStik22 seed 1 ended worse, KloakStik32 better); left to the "
+          "kalman plugin.",
+          "- The compass calibration outlier of seed 1 (DR-AK above).",
+          f"- DR-AK alone ends closer to the truth than all three Kalman methods in {better} "
+          f"of {len(records)} runs x seeds: with the original's IMU (no levelling updates) "
+          "the fusion does not pay, as the original concluded (spec 10).",
+          ""]
     L += ["## Figures", ""]
     if "deviations.png" in pngs:
         L += ["Deviation from the true route over time, every run (seed 1):", "",
