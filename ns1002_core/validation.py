@@ -714,8 +714,13 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
               "![deviations](validation/deviations.png)", ""]
     if "interval_growth.png" in pngs:
         L += ["The calibration figure of the interval method (spec 7.2) on the simulated "
-              "50-minute recording (seed 1):", "", "![interval](validation/interval_growth.png)",
-              ""]
+              "50-minute recording (seed 1). The degree-17 polynomial follows the 18 points, "
+              "but between and beyond them it is free: below 1.5 s it bends away, and near "
+              "the last lengths it can fall to zero or below (drawn at 1e-6 m), which is why "
+              "the original warned against using it past 4.5 min and why `imu_growth` "
+              "defaults to degree 6 and `dr_imu` continues with the noise model after "
+              "`valid_until_s`. Over the runs' 37-180 s it agrees with the noise model.", "",
+              "![interval](validation/interval_growth.png)", ""]
     L += ["The per-run figures of `ns1002 run examples/original.toml` (route with 3-sigma "
           "ellipses, deviation, sigma, bias vs recording length, compass deviation curve) are "
           "described in `docs/presenters.md`.", ""]
