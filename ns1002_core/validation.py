@@ -13,7 +13,8 @@ shared its calibrations: ``DeviationSwing`` (the compass deviation drive, spec 7
 ``interval = True``, ``Static50min`` (the 50-minute static recording of the interval growth
 model, spec 7.2). The pipeline of one run (the original's entries unchanged, plus):
 
-- ``dr_ak_nodev``: DR-AK with declination only, no deviation (spec 7.3's "without");
+- ``dr_ak_nodev``: DR-AK with declination and convergence but no deviation (spec 7.3's
+  "without");
 - ``m1``, ``m2``: Kalman methods 1 and 2 (the file's ``kalman`` is method 3);
 - ``dr_imu_interval`` and ``m1/2/3_interval``: the IMU block from the interval polynomials of
   the 50-minute recording, degree 17 over the original's 18 lengths (thesis 6.2.2, 8.4.1);
@@ -21,8 +22,9 @@ model, spec 7.2). The pipeline of one run (the original's entries unchanged, plu
   smaller than the noise model's (ARW, VRW, residual biases and levelling all / 10): does a
   much more confident IMU give the original's method-1 result?
 
-Figures are plain dicts (JSON-ready), one per (run, seed); :func:`summarise` reduces them over
-seeds. Processing never reads ``/truth``; only the evaluation here does.
+Figures are plain dicts (error curves as arrays with ``curves``), one per (run, seed);
+:func:`summarise` reduces them over seeds. Processing never reads ``/truth``; only the
+evaluation here does.
 """
 
 from __future__ import annotations
@@ -184,7 +186,8 @@ def evaluate_result(result, truth, *, curves: bool = False) -> dict[str, Any]:
             "end_sigma_m": float(_sigma_m(tr)[-1])}
         if curves:
             t, e = _errors(tr, truth, name)
-            out["tracks"][name]["curve"] = (t - t0, e, _sigma_m(tr)[-len(t):] if len(t) else e)
+            keep = (tr.t_s >= truth.t_s[0]) & (tr.t_s <= truth.t_s[-1])
+            out["tracks"][name]["curve"] = (t - t0, e, _sigma_m(tr)[keep])
     for name, fused in result.fused.items():
         tr = fused.filtered
         m = evaluate_track(tr, truth, name=name)
