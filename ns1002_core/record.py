@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import queue
 import shutil
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -178,6 +179,30 @@ class _Reader(threading.Thread):
             self.status.gaps.append((self.status.gap_start, self.clock()))
 
 
+class _Batched:
+    """Chunks kept in memory and written at each flush, all at once: an HDF5 append costs
+    ~0.2 ms per dataset (resize + write), which at a thousand chunks a second would take
+    half a core and delay the live positions. What is on disk is unchanged: everything up
+    to the last flush (at least once a second)."""
+
+    def __init__(self, writer):
+        self.writer = writer
+        self._data: list[bytes] = []
+        self._t: list[float] = []
+
+    def append(self, data: bytes, t_s: float) -> None:
+        if data:
+            self._data.append(data)
+            self._t.append(t_s)
+
+    def flush(self) -> None:
+        if self._data:
+            ends = np.cumsum([len(d) for d in self._data])
+            self.writer.append_many(b"".join(self._data), np.asarray(self._t), ends)
+            self._data, self._t = [], []
+        self.writer.flush()
+
+
 class Recorder:
     """Record every instrument of ``spec`` into a new session file.
 
@@ -237,11 +262,17 @@ class Recorder:
                                  spec_text=self.spec.text, overwrite=self.overwrite,
                                  extra={"clock": "host monotonic, s since recording start",
                                         **_site_attrs(self.spec.site)})
-        writers = {n: session.add_raw(n, plugin=e.plugin, serial=e.serial, mounting=e.mounting,
-                                      options=insts[n].options, port=e.port)
+        writers = {n: _Batched(session.add_raw(n, plugin=e.plugin, serial=e.serial,
+                                               mounting=e.mounting, options=insts[n].options,
+                                               port=e.port))
                    for n, e in self.spec.instruments.items()}
         session.start_swmr()
         live = LivePipeline(self.spec)
+        # the readers stamp reception times and the writer updates live positions: a thread
+        # waiting for the GIL waits up to the switch interval (5 ms by default), which would
+        # be timing error and latency; 0.5 ms costs a little throughput
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, 0.0005))
         self.t0_monotonic = t0 = time.monotonic()  # session time 0 on the host clock
 
         def clock() -> float:
@@ -293,6 +324,7 @@ class Recorder:
             for w in writers.values():
                 w.flush()
             duration = clock()
+            sys.setswitchinterval(switch)
             session.close()
             self._store_events()
             if self.navigator is not None:
