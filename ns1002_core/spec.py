@@ -10,6 +10,7 @@ Layout (see ``docs/pipeline-spec.md`` and ``examples/``)::
     [sources.X]        plugin, inputs, calibration, options
     [filters.X]        plugin, inputs, calibration, options
     [presenters.X]     plugin, inputs, options
+    [live]             boundaries, confirm_probability, ... (ns1002_core.livenav)
 
 An input is ``"instrument.stream"`` (a decoded stream) or the name of a source or filter (its
 track). Problems are :class:`~ns1002_core.errors.Problem` objects:
