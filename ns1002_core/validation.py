@@ -642,9 +642,10 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
               "the fitted deviation against the simulated one, per seed (DeviationSwing): "
               + ", ".join(f"seed {k} {x:.2f} deg" for k, x in sorted(by_seed.items()))
               + ". A fit error of 1 deg gives 1.7 m over 100 m; the coefficients' own sigmas "
-              "(`cov_coeffs_rad2`) are below 0.1 deg, so an error over 0.3 deg is a defect of "
+              "(`cov_coeffs_rad2`) are below 0.1 deg, so an error over 0.3 deg is a defect in "
               "the calibration drive's pairs (seed 1: the pairs in the 45-90 deg sectors lie "
-              "0.8-1.5 deg off the simulated deviation), left to `compass_deviation`.", ""]
+              "0.8-1.5 deg off the simulated deviation; the simulation or the pairing in "
+              "`compass_deviation`, not diagnosed here).", ""]
     L += ["## Kalman filter, run by run", "",
           "Method 3 (`examples/original.toml`), and the end errors of methods 1 and 2 on the same "
           "tracks. \"DR-AK epochs\" are the filtered points with a DR-AK observation, "
@@ -699,11 +700,11 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
     L += ["## Noticed, not resolved here", "",
           "- Method 3 (`examples/original.toml`) is already "
           f"{np.median(e3['kalman']):.2f} m ({min(e3['kalman']):.2f}-{max(e3['kalman']):.2f}) "
-          "off 3 s after the start on every run, where method 1 is "
-          f"{np.median(e3['m1']):.2f} m and both inputs are below 0.1 m (the figure above): "
-          "the restarted DR-IMU follows the filter's velocity, which lags the push-off "
-          "acceleration under the constant-velocity model. Restarting with the position only "
-          "(`reset_velocity = false`, closer to the spec's wording) did not help consistently "
+          "off 3 s after the start (median over runs and seeds), where method 1 is "
+          f"{np.median(e3['m1']):.2f} m and both inputs are below 0.1 m (the KloakStik22 "
+          "figure): probably the restarted DR-IMU takes the filter's velocity, which lags "
+          "the push-off acceleration under the constant-velocity model. Restarting with the "
+          "position only (`reset_velocity = false`, closer to the spec's wording) did not help consistently "
           "on a probe (KloakStik22 seed 1 ended worse, KloakStik32 better); left to the "
           "kalman plugin.",
           "- The compass calibration outlier of seed 1 (DR-AK above).",
