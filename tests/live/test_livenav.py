@@ -207,3 +207,24 @@ def test_bad_live_table_is_a_spec_error(batch, tmp_path):
         LiveNavigator(load_spec(path))
     msg = str(err.value)
     assert "live.confirm_probability" in msg and "live.standstill" in msg
+
+
+def test_calibration_from_a_session_starts_at_once(batch, tmp_path):
+    """`ns1002 live --use-calibration SESSION`: the calibrations stored by an earlier run
+    (as `record --calibration` stores them); a missing one is a clear error."""
+    import argparse
+
+    from ns1002_core.errors import UsageError
+    from ns1002_core.live import _navigator
+
+    args = argparse.Namespace(use_calibration=str(batch.session_path), boundaries=None)
+    nav = _navigator(batch.spec, args)
+    assert nav.started
+    np.testing.assert_array_equal(nav.calibration["imu_bias"]["gyro_bias_radps"],
+                                  batch.calibration["imu_bias"]["gyro_bias_radps"])
+    path = tmp_path / "more.toml"
+    path.write_text(SPEC.replace("[sources.dr_imu]", "[calibration.other]\nplugin = "
+                                 "\"imu_static\"\ninputs = [\"imu.inertial\"]\n"
+                                 "[sources.dr_imu]"))
+    with pytest.raises(UsageError, match="holds no calibration other"):
+        _navigator(load_spec(path), args)
