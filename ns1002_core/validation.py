@@ -705,8 +705,8 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
           "figure): probably the restarted DR-IMU takes the filter's velocity, which lags "
           "the push-off acceleration under the constant-velocity model. Restarting with the "
           "position only (`reset_velocity = false`, closer to the spec's wording) did not "
-          "help consistently on a probe (KloakStik22 seed 1 ended worse, KloakStik32 better); left to the "
-          "kalman plugin.",
+          "help consistently on a probe (KloakStik22 seed 1 ended worse, KloakStik32 "
+          "better); left to the kalman plugin.",
           "- The compass calibration outlier of seed 1 (DR-AK above).",
           f"- DR-AK alone ends closer to the truth than all three Kalman methods in {better} "
           f"of {len(records)} runs x seeds: with the original's IMU (no levelling updates) "
