@@ -118,7 +118,7 @@ def test_present_one_file_per_track(scene):
 
 def test_missing_pyproj_is_an_error_saying_how_to_fix(monkeypatch):
     monkeypatch.setitem(sys.modules, "pyproj", None)  # import pyproj now raises ImportError
-    with pytest.raises(PluginError, match=r"pip install 'ns1002\[geo\]'"):
+    with pytest.raises(PluginError, match=r"needs pyproj, a dependency of ns1002: reinstall"):
         track_collection("t", _track([[555000.0, 6323000.0, 0.0]]))
     track_collection("t", _track([[0.0, 0.0, 0.0]], crs="local"))  # needs no pyproj
 
