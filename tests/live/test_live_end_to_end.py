@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import attrs
 import h5py
 import numpy as np
 import pytest
@@ -176,17 +177,25 @@ def test_recorded_track_matches_the_simulated_session(runs):
     # DR-AK: the same GPS fixes and compass readings; only their timing can differ
     d = compare(sim.tracks["dr_ak"], rec.tracks["dr_ak"])
     assert len(d) >= 4 and np.max(d) < v_max * SYNC_S, np.max(d)
-    # DR-IMU on the recorded stream with the simulated session's calibration, started at the
-    # same record (t1 moved onto the recording's clock by the IMU's own offset, 1 ms early:
-    # records are 7.5 ms apart), so decimation keeps the same samples: the same positions
+    # DR-IMU on both streams with the simulated session's calibration (its start moved onto
+    # the recording's clock by the IMU's own offset, 1 ms early: records are 7.5 ms apart),
+    # on every record (with decimation a record lost on the pty would shift which samples
+    # are kept, and the noise of different samples differs by cm): the same positions
     # within speed x sync tolerance
     cal = sim.calibration["imu_bias"]
     imu_offset = _offset(sim.streams["imu.inertial"].records,
                          rec.streams["imu.inertial"].records, "gyro_radps")
-    values = {**cal.values, "t1_s": (float(cal["t1_s"]) - imu_offset - 0.001, "s")}
-    ctx = Context(inputs={"imu": [rec.streams["imu.inertial"]]}, site=rec.spec.site,
-                  calibration={"imu_bias": CalibrationResult(values, cal.attrs)})
-    d = compare(sim.tracks["dr_imu"], spec.sources["dr_imu"].create().compute(ctx))
+    entry = spec.sources["dr_imu"]
+    plugin = entry.cls(attrs.evolve(entry.options, decimate=1))
+
+    def dr_imu(result, t1_s):
+        values = {**cal.values, "t1_s": (t1_s, "s")}
+        ctx = Context(inputs={"imu": [result.streams["imu.inertial"]]}, site=result.spec.site,
+                      calibration={"imu_bias": CalibrationResult(values, cal.attrs)})
+        return plugin.compute(ctx)
+
+    t1 = float(cal["t1_s"])
+    d = compare(dr_imu(sim, t1), dr_imu(rec, t1 - imu_offset - 0.001))
     assert np.max(d) < v_max * SYNC_S, np.max(d)
     # The whole spec (Kalman method 3) on each session with its own standstill calibration:
     # the two gyro-bias estimates (recorded: a shorter standstill) differ within their
