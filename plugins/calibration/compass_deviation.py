@@ -311,6 +311,10 @@ class CompassDeviationOptions:
                                doc="Shortest step of a reference track giving a bearing")
     max_spread_rad: float = option(math.radians(3.0), unit="rad",
                                    doc="Drop steps whose compass readings spread more (turns)")
+    qualities: tuple[int, ...] = option(
+        (3,), doc="Reference fixes kept, by their `quality` column (gps500 LLK/LLQ: 3 = RTK "
+        "ambiguities fixed; a float fix 10 cm off turns a 1.5 m step's bearing by 4 deg); "
+        "empty: all")
     max_gap_s: float = option(1.0, unit="s",
                               doc="Largest gap between a reference bearing and a compass reading")
     reject_sigma: float = option(
@@ -419,6 +423,8 @@ class CompassDeviation(Calibration):
             e = np.asarray(reference.records["e_m"], dtype=float)
             n = np.asarray(reference.records["n_m"], dtype=float)
             ok = np.isfinite(t_r) & np.isfinite(e) & np.isfinite(n)
+            if o.qualities and "quality" in reference.records:
+                ok &= np.isin(reference.records["quality"], o.qualities)
             t_r, e, n = t_r[ok], e[ok], n[ok]
         return _bearing_pairs(t_h, h, t_r, e, n, o.min_step_m, o.max_spread_rad)
 
