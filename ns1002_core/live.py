@@ -128,6 +128,7 @@ def cmd_record(args) -> int:
             if st.hint:
                 print(f"\nns1002: warning: {st.name}: {st.hint}", file=sys.stderr)
                 st.hint = ""
+                drawn[0] = False  # the view starts again below the warning
 
     rec = Recorder(spec, args.output, overwrite=args.force, on_status=show, navigator=nav)
     signal.signal(signal.SIGTERM, lambda *_: rec.stop())
