@@ -73,6 +73,8 @@ def start_device(name: str, entry: InstrumentEntry, inst):
     try:
         replies = run_commands(ser, inst.commands("open"), instrument=name)
         inst = inst.configured(replies)
+        # bytes a talking device sent before now would all get the first read's time stamp
+        ser.reset_input_buffer()
         run_commands(ser, inst.commands("start"), instrument=name)
     except DeviceError:
         ser.close()

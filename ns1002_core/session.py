@@ -33,7 +33,9 @@ log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 FORMAT = "ns1002-session"
-DERIVED = ("streams", "calibration", "tracks", "fused", "events")
+# what a run recomputes; /raw, /session, /truth and the recorder's /events and /live are
+# facts of the recording and are never removed
+DERIVED = ("streams", "calibration", "tracks", "fused")
 RAW_CHUNK = 1 << 16
 
 

@@ -118,3 +118,15 @@ def test_killed_recording_index_is_trimmed(tmp_path, caplog):
         _data, t, end, _ = s.raw("a")
     assert list(end) == [3, 6] and list(t) == [0.1, 0.2]
     assert "inconsistent" in caplog.text
+
+
+def test_rerun_keeps_what_the_recorder_wrote(tmp_path):
+    path = tmp_path / "s.h5"
+    with Session.create(path) as s:
+        s.add_raw("a", plugin="x").append(b"1", 0.0)
+        s.h5.create_group("events/gaps")
+        s.h5.create_group("live")
+        s.write_track("t", Track([0.0], [[0, 0, 0]], [np.eye(3)]))
+    with Session.open(path, "a") as s:
+        s.clear_derived()
+        assert {"raw", "session", "events", "live"} <= set(s.h5) and "tracks" not in s.h5
