@@ -43,7 +43,8 @@ def to_lon_lat(enu_m: np.ndarray, crs: str) -> np.ndarray:
         import pyproj  # optional: only for tracks in a real CRS
     except ImportError:
         raise PluginError(f"geojson: the track is in {crs}; GeoJSON needs WGS 84 lon/lat and "
-                          f"the transformation needs pyproj, a dependency of ns1002: reinstall ns1002 (pip install ns1002)") from None
+                          f"the transformation needs pyproj, a dependency of ns1002: "
+                          f"reinstall ns1002 (pip install ns1002)") from None
     try:
         tr = pyproj.Transformer.from_crs(crs, WGS84, always_xy=True)
     except pyproj.exceptions.CRSError as exc:
