@@ -287,9 +287,7 @@ def _calibrate_all(spec: Spec, result: RunResult, bar) -> None:
     for name, entry in spec.calibration.items():
         streams = result.streams
         if entry.session:
-            path = Path(entry.session)
-            path = path if path.is_absolute() else spec.path.parent / path
-            streams = _streams_of(spec, path)
+            streams = _streams_of(spec, calibration_session(spec, entry, result.session_path))
         inputs = {}
         assigned, _ = assign_inputs(entry.cls.inputs, entry.inputs, spec.kinds)
         for slot, refs in assigned.items():
@@ -305,6 +303,23 @@ def _calibrate_all(spec: Spec, result: RunResult, bar) -> None:
         with Session.open(result.session_path, "a") as s:
             s.write_calibration(name, cal)
         bar.update()
+
+
+def calibration_session(spec: Spec, entry: StepEntry, session_path: Path) -> Path:
+    """A calibration entry's separate session: a relative path is looked for beside the spec,
+    then beside the session being processed (calibrations are recorded with the runs)."""
+    path = Path(entry.session)
+    if path.is_absolute():
+        candidates = [path]
+    else:
+        candidates = [spec.path.parent / path, session_path.parent / path]
+    for c in candidates:
+        if c.exists():
+            return c
+    raise SessionError(f"{spec.path}: calibration.{entry.name}.session: no "
+                       f"{entry.session!r} beside the spec or the session "
+                       f"({', '.join(str(c) for c in candidates)}); record it (ns1002 record "
+                       f"--calibration) or simulate it (ns1002 simulate DeviationSwing)")
 
 
 def _first_time(streams: Mapping[str, StreamInput]) -> float:

@@ -113,3 +113,18 @@ def test_live_pipeline_times_records_by_byte_position(tmp_path, fake_dist):
     out = live.feed("odo", data[9:], t_s=5.1)
     np.testing.assert_allclose(out["distance"]["distance_m"], [0.1, 0.2, 0.3])
     assert live.counters["odo"]["records"] == 4
+
+
+def test_a_calibration_session_is_found_beside_the_session(tmp_path, fake_dist):
+    spec_dir, data = tmp_path / "specs", tmp_path / "data"
+    spec_dir.mkdir()
+    data.mkdir()
+    (spec_dir / "spec.toml").write_text(SPEC.replace('window_s = [0, 2]',
+                                                     'session = "still.h5"'))
+    write_counter_session(data / "run.h5")
+    with pytest.raises(SessionError, match=r"calibration\.still\.session: no 'still.h5' "
+                                           r"beside the spec or the session"):
+        run(spec_dir / "spec.toml", data / "run.h5", out_dir=tmp_path / "o")
+    write_counter_session(data / "still.h5", n=30)
+    result = run(spec_dir / "spec.toml", data / "run.h5", out_dir=tmp_path / "o")
+    assert result.calibration["still"].attrs["n"] == 30
