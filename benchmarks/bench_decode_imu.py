@@ -14,6 +14,7 @@ import sys
 import time
 
 import numpy as np
+
 from ns1002_plugins.instruments.imu400cc import IMU400CC
 
 

@@ -22,6 +22,7 @@ import time
 from functools import reduce
 
 import numpy as np
+
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.azimuth1000 import Azimuth1000
 from ns1002_plugins.instruments.nmea_log import NmeaLog

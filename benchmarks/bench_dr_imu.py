@@ -16,7 +16,6 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")  # one core, as the target says
 
 import numpy as np  # noqa: E402
-from ns1002_plugins.positioning.dr_imu import DrImu, Options  # noqa: E402
 
 from ns1002_core.interfaces import (  # noqa: E402
     CalibrationResult,
@@ -26,6 +25,7 @@ from ns1002_core.interfaces import (  # noqa: E402
     StreamInput,
 )
 from ns1002_core.streams import Column, StreamSpec  # noqa: E402
+from ns1002_plugins.positioning.dr_imu import DrImu, Options  # noqa: E402
 
 RATE_HZ = 134.0
 

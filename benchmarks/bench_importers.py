@@ -10,10 +10,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from ns1002_plugins.instruments.csv_import import CsvImport
-from ns1002_plugins.instruments.rosbag import RosBag
 
 from ns1002_core.testing import decode_all
+from ns1002_plugins.instruments.csv_import import CsvImport
+from ns1002_plugins.instruments.rosbag import RosBag
 
 
 def _best(fn, repeat: int = 3) -> float:

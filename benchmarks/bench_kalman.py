@@ -21,6 +21,7 @@ import importlib.util  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+
 from ns1002_plugins.filters import kalman as kmod  # noqa: E402
 from ns1002_plugins.filters import rts as rmod  # noqa: E402
 from ns1002_plugins.filters.kalman import kalman_forward, process_noise  # noqa: E402
@@ -58,10 +59,9 @@ def ours(t, z, r, present):
 
 
 def plugin_method_1(t, z, r, present):
-    from ns1002_plugins.filters.kalman import Kalman, KalmanOptions
-
     from ns1002_core.interfaces import Context
     from ns1002_core.track import Track
+    from ns1002_plugins.filters.kalman import Kalman, KalmanOptions
 
     tracks = []
     for j, (name, plugin) in enumerate((("imu", "dr_imu"), ("ak", "dr_ak"))):

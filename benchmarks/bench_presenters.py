@@ -15,13 +15,13 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+
+from ns1002_core.interfaces import Context
+from ns1002_core.track import FusedResult, Track
 from ns1002_plugins.presenters.csv import CSV
 from ns1002_plugins.presenters.geojson import GeoJSON
 from ns1002_plugins.presenters.plots import Plots
 from ns1002_plugins.presenters.summary import Summary
-
-from ns1002_core.interfaces import Context
-from ns1002_core.track import FusedResult, Track
 
 START = np.array([559000.0, 6319500.0, 5.0])
 

@@ -28,15 +28,15 @@ from typing import Literal
 
 import attrs
 import numpy as np
+
+from ns1002_core.interfaces import Calibration, CalibrationResult, Context, Slot
+from ns1002_core.options import option
 from ns1002_plugins.calibration.imu_static import (
     expected_specific_force,
     levelling_from_accel,
     static_part,
 )
 from ns1002_plugins.positioning.dr_imu import find_calibration, mechanise, site_gravity, start_state
-
-from ns1002_core.interfaces import Calibration, CalibrationResult, Context, Slot
-from ns1002_core.options import option
 
 log = logging.getLogger(__name__)
 

@@ -30,10 +30,10 @@ from typing import Literal
 
 import attrs
 import numpy as np
-from ns1002_plugins.positioning.dr_imu import DEG, site_gravity
 
 from ns1002_core.interfaces import Calibration, CalibrationResult, Context, Slot, StreamInput
 from ns1002_core.options import option
+from ns1002_plugins.positioning.dr_imu import DEG, site_gravity
 
 log = logging.getLogger(__name__)
 

@@ -35,13 +35,13 @@ from typing import Literal
 
 import attrs
 import numpy as np
-from ns1002_plugins.filters._jit import jit
-from ns1002_plugins.filters.rts import rts_backward, smoothed_track
 
 from ns1002_core.errors import ProcessingError
 from ns1002_core.interfaces import Context, Filter, Slot
 from ns1002_core.options import option
 from ns1002_core.track import FusedResult, Track
+from ns1002_plugins.filters._jit import jit
+from ns1002_plugins.filters.rts import rts_backward, smoothed_track
 
 log = logging.getLogger(__name__)
 

@@ -16,11 +16,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ns1002_plugins.filters._jit import jit
 
 from ns1002_core.errors import ProcessingError
 from ns1002_core.interfaces import Context, Filter, Slot
 from ns1002_core.track import FusedResult, Track
+from ns1002_plugins.filters._jit import jit
 
 
 def _rts_loop(t_s, x_pred, cov_pred, x_filt, cov_filt, x_s, cov_s, info):  # pragma: no cover

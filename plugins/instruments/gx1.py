@@ -25,7 +25,6 @@ from collections.abc import Sequence
 
 import attrs
 import numpy as np
-from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
 
 from ns1002_core.errors import DeviceError
 from ns1002_core.interfaces import (
@@ -39,6 +38,7 @@ from ns1002_core.interfaces import (
 )
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec, select
+from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
 
 #: data reply -> its fields in order (research 2.4); each is followed by the timer word
 PACKETS: dict[int, tuple[str, ...]] = {

@@ -22,7 +22,6 @@ from typing import Literal
 
 import attrs
 import numpy as np
-from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
 
 from ns1002_core.interfaces import (
     Command,
@@ -35,6 +34,7 @@ from ns1002_core.interfaces import (
 )
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec
+from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
 
 HEADER = 0xFF
 TIMER_MODULUS = 1 << 16

@@ -11,11 +11,11 @@ import logging
 
 import attrs
 import numpy as np
-from ns1002_plugins.positioning.dr_imu import find_calibration
 
 from ns1002_core.interfaces import Context, PositionSource, Slot
 from ns1002_core.options import option
 from ns1002_core.track import Track
+from ns1002_plugins.positioning.dr_imu import find_calibration
 
 log = logging.getLogger(__name__)
 

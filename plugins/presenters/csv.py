@@ -14,11 +14,11 @@ from typing import ClassVar
 
 import attrs
 import numpy as np
-from ns1002_plugins.presenters._common import RESULTS_SLOT, file_stem, out_dir, select_tracks
 
 from ns1002_core.interfaces import Context, Presenter, Slot
 from ns1002_core.options import option
 from ns1002_core.track import Track
+from ns1002_plugins.presenters._common import RESULTS_SLOT, file_stem, out_dir, select_tracks
 
 log = logging.getLogger(__name__)
 

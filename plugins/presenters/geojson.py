@@ -18,6 +18,11 @@ from typing import Any, ClassVar
 
 import attrs
 import numpy as np
+
+from ns1002_core.errors import PluginError
+from ns1002_core.interfaces import Context, Presenter, Slot
+from ns1002_core.options import option
+from ns1002_core.track import Track
 from ns1002_plugins.presenters._common import (
     RESULTS_SLOT,
     ellipse_axes,
@@ -25,11 +30,6 @@ from ns1002_plugins.presenters._common import (
     out_dir,
     select_tracks,
 )
-
-from ns1002_core.errors import PluginError
-from ns1002_core.interfaces import Context, Presenter, Slot
-from ns1002_core.options import option
-from ns1002_core.track import Track
 
 log = logging.getLogger(__name__)
 

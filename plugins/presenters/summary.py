@@ -17,6 +17,11 @@ from typing import Any, ClassVar
 
 import attrs
 import numpy as np
+
+from ns1002_core.errors import NS1002Error
+from ns1002_core.interfaces import CalibrationResult, Context, Presenter, Slot
+from ns1002_core.options import option
+from ns1002_core.track import Track
 from ns1002_plugins.presenters._common import (
     RESULTS_SLOT,
     TRUTH,
@@ -27,11 +32,6 @@ from ns1002_plugins.presenters._common import (
     reference,
     select_tracks,
 )
-
-from ns1002_core.errors import NS1002Error
-from ns1002_core.interfaces import CalibrationResult, Context, Presenter, Slot
-from ns1002_core.options import option
-from ns1002_core.track import Track
 
 log = logging.getLogger(__name__)
 

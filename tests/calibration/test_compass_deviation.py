@@ -10,6 +10,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
+from ns1002_core.options import build_options
+from ns1002_core.streams import Column, StreamSpec
+from ns1002_core.track import Track
 from ns1002_plugins.calibration.compass_deviation import (
     CompassDeviation,
     CompassDeviationOptions,
@@ -23,12 +29,6 @@ from ns1002_plugins.calibration.compass_deviation import (
     site_lonlat_deg,
     wrap_pi,
 )
-
-from ns1002_core.errors import ProcessingError
-from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
-from ns1002_core.options import build_options
-from ns1002_core.streams import Column, StreamSpec
-from ns1002_core.track import Track
 
 DEG = math.pi / 180
 TRUE_COEFFS = np.array([0.5, 2.8, -0.6, 0.4, -0.3]) * DEG

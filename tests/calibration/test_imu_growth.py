@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+
+from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
 from ns1002_plugins.calibration.imu_growth import (
     ImuGrowth,
     Options,
@@ -15,9 +18,6 @@ from ns1002_plugins.calibration.imu_growth import (
 from ns1002_plugins.calibration.imu_static import expected_specific_force
 from ns1002_plugins.positioning.dr_imu import DrImu, Growth, normal_gravity
 from ns1002_plugins.positioning.dr_imu import Options as DrOptions
-
-from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
-from ns1002_core.streams import Column, StreamSpec
 
 LAT = math.radians(57.0)
 G = normal_gravity(LAT)

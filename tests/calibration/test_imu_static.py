@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 import pytest
+
+from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
 from ns1002_plugins.calibration.imu_static import (
     ImuStatic,
     Options,
@@ -13,9 +16,6 @@ from ns1002_plugins.calibration.imu_static import (
     expected_specific_force,
 )
 from ns1002_plugins.positioning.dr_imu import normal_gravity
-
-from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
-from ns1002_core.streams import Column, StreamSpec
 
 RATE_HZ = 134.0
 LAT = math.radians(57.0)

@@ -7,6 +7,10 @@ import math
 
 import numpy as np
 import pytest
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import Context, PositionSource, Site
+from ns1002_core.track import Track
 from ns1002_plugins.filters import kalman as kmod
 from ns1002_plugins.filters.kalman import (
     Kalman,
@@ -15,10 +19,6 @@ from ns1002_plugins.filters.kalman import (
     process_noise,
     stack_observations,
 )
-
-from ns1002_core.errors import ProcessingError
-from ns1002_core.interfaces import Context, PositionSource, Site
-from ns1002_core.track import Track
 
 SW = process_noise(kmod.SIGMA_W_MPS2)
 R_IMU = np.diag([0.3**2, 0.4**2])

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ns1002_plugins.filters.kalman import Kalman, KalmanOptions, kalman_forward, process_noise
-from ns1002_plugins.filters.rts import Rts, _rts_loop, rts_backward
 
 from ns1002_core.errors import ProcessingError
 from ns1002_core.interfaces import Context, Site
 from ns1002_core.track import Track
+from ns1002_plugins.filters.kalman import Kalman, KalmanOptions, kalman_forward, process_noise
+from ns1002_plugins.filters.rts import Rts, _rts_loop, rts_backward
 
 SW = process_noise((0.469, 0.596))
 P0 = np.diag([0.01**2, 0.01**2, 0.5**2, 0.5**2])

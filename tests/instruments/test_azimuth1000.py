@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ns1002_plugins.instruments import _nmea
-from ns1002_plugins.instruments.azimuth1000 import HDG, HDM, HDT, THS, Azimuth1000, Options
 
 from ns1002_core.testing import check_instrument, decode_all, read_emulated
+from ns1002_plugins.instruments import _nmea
+from ns1002_plugins.instruments.azimuth1000 import HDG, HDM, HDT, THS, Azimuth1000, Options
 
 
 def _shared() -> Path:

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ns1002_plugins.instruments.csv_import import CsvImport, Options, unit_map
 
 from ns1002_core.errors import UsageError
 from ns1002_core.options import build_options
 from ns1002_core.testing import check_instrument, decode_all
+from ns1002_plugins.instruments.csv_import import CsvImport, Options, unit_map
 
 
 def _shared() -> Path:

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ns1002_plugins.instruments import _nmea
-from ns1002_plugins.instruments.gps500 import GPS500, LLK, LLQ, Options
 
 from ns1002_core.testing import check_instrument, decode_all, read_emulated
+from ns1002_plugins.instruments import _nmea
+from ns1002_plugins.instruments.gps500 import GPS500, LLK, LLQ, Options
 
 # protocols-research.md 4.2 (checksums verified there)
 LICON_LLK = b"$GPLLK,153254.00,111414,546628.909,M,5250781.888,M,1,09,1.8,366.582,M*15\r\n"

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ns1002_plugins.instruments.imu400cc import IMU400CC, Options
 
 from ns1002_core.emulation import serve_pty
 from ns1002_core.serialio import open_port, run_commands
 from ns1002_core.testing import check_instrument, check_silent_device, decode_all
+from ns1002_plugins.instruments.imu400cc import IMU400CC, Options
 
 VECTOR = bytes.fromhex("ff 0064 ff38 012c 4000 c000 2aab 0800 fde8 8a")  # research 1.5
 

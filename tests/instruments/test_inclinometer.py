@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ns1002_plugins.instruments.inclinometer import Inclinometer, Options
 
 from ns1002_core.emulation import serve_pty
 from ns1002_core.serialio import open_port, run_commands
 from ns1002_core.testing import check_instrument, check_silent_device, decode_all
+from ns1002_plugins.instruments.inclinometer import Inclinometer, Options
 
 
 def test_contract():

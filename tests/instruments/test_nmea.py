@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ns1002_core.testing import decode_all
 from ns1002_plugins.instruments import _nmea
 from ns1002_plugins.instruments.azimuth1000 import Azimuth1000
 from ns1002_plugins.instruments.azimuth1000 import Options as AzOptions
@@ -14,8 +16,6 @@ from ns1002_plugins.instruments.inclinometer import Inclinometer
 from ns1002_plugins.instruments.nmea_log import NmeaLog
 from ns1002_plugins.instruments.odometer import Odometer
 from ns1002_plugins.instruments.odometer import Options as OdoOptions
-
-from ns1002_core.testing import decode_all
 
 # verified vectors, protocols-research.md 5.2 / 5.3
 VECTORS = [b"$HCHDG,98.3,0.0,E,12.6,W*57", b"$HEHDT,341.8,T*21", b"$INHDG,180,5,W,10,W*6D",

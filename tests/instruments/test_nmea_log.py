@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ns1002_plugins.instruments import _nmea
-from ns1002_plugins.instruments.nmea_log import NmeaLog, Options
 
 from ns1002_core.streams import KINDS
 from ns1002_core.testing import check_instrument, decode_all, read_emulated
+from ns1002_plugins.instruments import _nmea
+from ns1002_plugins.instruments.nmea_log import NmeaLog, Options
 
 
 def _shared() -> Path:

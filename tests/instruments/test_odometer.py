@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ns1002_plugins.instruments import _nmea
-from ns1002_plugins.instruments.odometer import NMI_M, Odometer, Options
 
 from ns1002_core.options import build_options
 from ns1002_core.testing import check_instrument, decode_all, read_emulated
+from ns1002_plugins.instruments import _nmea
+from ns1002_plugins.instruments.odometer import NMI_M, Odometer, Options
 
 NOAA = b"$VDVLW,47702.775,N,46487.665,N*50\r\n"  # 2-distance form, research 5.2
 BUNDG = b"$SDVLW,,N,545.6,N,1109.4,N,393.6,N*44\r\n"  # 4-distance form, gpsd bundg_zeus_9.log

@@ -10,6 +10,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+
+from ns1002_core.errors import UsageError
+from ns1002_core.streams import KINDS
 from ns1002_plugins.instruments.rosbag import (
     IMU,
     Options,
@@ -19,9 +22,6 @@ from ns1002_plugins.instruments.rosbag import (
     ned_frd_from_ros,
     quat_to_matrix,
 )
-
-from ns1002_core.errors import UsageError
-from ns1002_core.streams import KINDS
 
 pytest.importorskip("rosbags", reason="rosbags not installed: pip install 'ns1002[rosbag]'")
 

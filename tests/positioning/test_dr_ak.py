@@ -8,6 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from ns1002_core.errors import ProcessingError
+from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
 from ns1002_plugins.calibration.compass_deviation import deviation_rad
 from ns1002_plugins.positioning.dr_ak import (
     DrAk,
@@ -16,10 +20,6 @@ from ns1002_plugins.positioning.dr_ak import (
     dead_reckon,
     step_covariance,
 )
-
-from ns1002_core.errors import ProcessingError
-from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
-from ns1002_core.streams import Column, StreamSpec
 
 DEG = math.pi / 180
 HEADING = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),

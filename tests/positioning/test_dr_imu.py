@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
+from ns1002_core.streams import Column, StreamSpec
 from ns1002_plugins.positioning.dr_imu import (
     DrImu,
     Options,
@@ -16,9 +19,6 @@ from ns1002_plugins.positioning.dr_imu import (
     quat_from_rotvec,
     quat_mul,
 )
-
-from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
-from ns1002_core.streams import Column, StreamSpec
 
 RATE_HZ = 134.0
 LAT = math.radians(57.0)  # Aalborg

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ns1002_plugins.positioning.gps_reference import GpsReference, Options
 
 from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
 from ns1002_core.streams import Column, StreamSpec
+from ns1002_plugins.positioning.gps_reference import GpsReference, Options
 
 GRID = StreamSpec("grid", "grid_position", (Column("e_m", "float64", "m"),
                                             Column("n_m", "float64", "m"),

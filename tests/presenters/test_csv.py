@@ -7,9 +7,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from ns1002_plugins.presenters.csv import CSV, track_table, write_track_csv
 
 from ns1002_core.track import Track
+from ns1002_plugins.presenters.csv import CSV, track_table, write_track_csv
 
 
 def _read(path):

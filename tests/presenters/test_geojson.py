@@ -13,10 +13,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from ns1002_plugins.presenters.geojson import GeoJSON, to_lon_lat, track_collection
 
 from ns1002_core.errors import PluginError
 from ns1002_core.track import Track
+from ns1002_plugins.presenters.geojson import GeoJSON, to_lon_lat, track_collection
 
 # GRS80 (the ellipsoid of ETRS89 / EPSG:25832)
 A_M, F = 6378137.0, 1 / 298.257222101

@@ -8,6 +8,10 @@ import xml.etree.ElementTree as ET
 
 import attrs
 import numpy as np
+
+from ns1002_core.interfaces import CalibrationResult
+from ns1002_core.options import build_options
+from ns1002_core.track import Track
 from ns1002_plugins.presenters import _common
 from ns1002_plugins.presenters.plots import (
     Plots,
@@ -19,10 +23,6 @@ from ns1002_plugins.presenters.plots import (
     growth_figure,
     route_figure,
 )
-
-from ns1002_core.interfaces import CalibrationResult
-from ns1002_core.options import build_options
-from ns1002_core.track import Track
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

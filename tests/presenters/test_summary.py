@@ -7,9 +7,9 @@ import math
 import attrs
 import numpy as np
 import pytest
-from ns1002_plugins.presenters.summary import Summary, markdown_table, track_metrics
 
 from ns1002_core.track import Track
+from ns1002_plugins.presenters.summary import Summary, markdown_table, track_metrics
 
 
 def _straight_truth():
@@ -96,9 +96,8 @@ def test_reference_falls_back_to_rtk_and_inputs_select(scene, tmp_path):
 
 def test_own_metrics_agree_with_ns1002_evaluate(scene):
     evaluate = pytest.importorskip("ns1002_core.evaluate")
-    from ns1002_plugins.presenters._common import read_truth, select_tracks
-
     from ns1002_core.session import Session
+    from ns1002_plugins.presenters._common import read_truth, select_tracks
 
     with Session.open(scene.session_path) as s:
         truth = evaluate.Truth.from_session(s)
