@@ -12,7 +12,7 @@ packet's last byte).
 
 Calibrations, in this order of preference, per ``[calibration.X]`` entry:
 
-1. given to the navigator (``ns1002 live --calibration SESSION``: the results stored by
+1. given to the navigator (``ns1002 live --use-calibration SESSION``: the results stored by
    ``ns1002 record --calibration``);
 2. computed at start from the entry's ``session`` (as a batch run does);
 3. computed from the standstill at the start of this recording: the navigator buffers
@@ -24,8 +24,7 @@ Events (positions, alerts, latency figures) are kept in memory and written to th
 when recording ends (``/live/positions``, ``/live/alerts``, attributes of ``/live``): SWMR
 forbids new datasets while the file is open for writing (after a ``kill -9`` they are lost;
 ``/raw`` is not, and batch runs recompute positions from it). They are facts of the
-recording, what was known at the time, so they are not under ``/events``, which a batch run
-clears and rewrites.
+recording, what was known at the time: batch runs never remove ``/live``.
 
 Spec table (all optional)::
 
