@@ -255,10 +255,9 @@ def validate_run(run: str, seed: int, work_dir: str | Path, *, interval: bool = 
 
 def _convergence_rad(session_path: Path) -> float:
     """Meridian convergence at the session's start point (pyproj, as compass_deviation)."""
-    from ns1002_plugins.calibration.compass_deviation import meridian_convergence_rad
-
     from ns1002_core.pipeline import site_of
     from ns1002_core.session import Session
+    from ns1002_plugins.calibration.compass_deviation import meridian_convergence_rad
 
     with Session.open(session_path) as s:
         site = site_of(s)
@@ -641,11 +640,12 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
               "0.5 m except where the seed's compass calibration is off: the largest error of "
               "the fitted deviation against the simulated one, per seed (DeviationSwing): "
               + ", ".join(f"seed {k} {x:.2f} deg" for k, x in sorted(by_seed.items()))
-              + ". A fit error of 1 deg gives 1.7 m over 100 m; the coefficients' own sigmas "
-              "(`cov_coeffs_rad2`) are below 0.1 deg, so an error over 0.3 deg is a defect in "
-              "the calibration drive's pairs (seed 1: the pairs in the 45-90 deg sectors lie "
-              "0.8-1.5 deg off the simulated deviation; the simulation or the pairing in "
-              "`compass_deviation`, not diagnosed here).", ""]
+              + ". A fit error of 1 deg gives 1.7 m over 100 m. The coefficients' own sigmas "
+              "(`cov_coeffs_rad2`) are below 0.1 deg each, about 0.15 deg for the curve at one "
+              "heading; the worst seed is 2-3 of those. (An earlier 1.2 deg outlier on seed 1 "
+              "came from RTK float fixes in the calibration drive, a 10 cm position error "
+              "turning a 1.5 m step's bearing by degrees: `compass_deviation` now keeps the "
+              "fixed solutions only, option `qualities`.)", ""]
     L += ["## Kalman filter, run by run", "",
           "Method 3 (`examples/original.toml`), and the end errors of methods 1 and 2 on the same "
           "tracks. \"DR-AK epochs\" are the filtered points with a DR-AK observation, "
@@ -707,7 +707,6 @@ def _markdown(summary, records, seeds, pngs, command) -> str:
           "position only (`reset_velocity = false`, closer to the spec's wording) did not "
           "help consistently on a probe (KloakStik22 seed 1 ended worse, KloakStik32 "
           "better); left to the kalman plugin.",
-          "- The compass calibration outlier of seed 1 (DR-AK above).",
           f"- DR-AK alone ends closer to the truth than all three Kalman methods in {better} "
           f"of {len(records)} runs x seeds: with the original's IMU (no levelling updates) "
           "the fusion does not pay, as the original concluded (spec 10).",
