@@ -293,3 +293,15 @@ class FramedDecoder(Decoder):
                offset: int) -> dict[str, Records]:
         """Records of the packets at ``starts`` (buffer offsets; ``offset`` makes them
         absolute) with their ``byte_end``."""
+
+
+def merge_timed(records: Mapping[str, Records], who: str) -> tuple[Records, np.ndarray]:
+    """An emulator's records: every stream's columns in one table (one packet carries them
+    all) and its ``t_s``, the emulator seconds at which each packet is due."""
+    cols: Records = {}
+    for recs in records.values():
+        cols.update(recs)
+    if "t_s" not in cols:
+        raise ValueError(f"{who} emulator: records need a t_s column (emulator seconds at "
+                         f"which each packet is due)")
+    return cols, np.asarray(cols["t_s"], dtype=np.float64)

@@ -38,7 +38,12 @@ from ns1002_core.interfaces import (
 )
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec, select
-from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
+from ns1002_plugins.instruments._binframe import (
+    FramedDecoder,
+    Timer16,
+    gather,
+    merge_timed,
+)
 
 #: data reply -> its fields in order (research 2.4); each is followed by the timer word
 PACKETS: dict[int, tuple[str, ...]] = {
@@ -362,14 +367,7 @@ class GX1Emulator(Emulator):
             n = 6000
             records = {"inertial": {"t_s": np.arange(n) * 0.01,
                                     "accel_mps2": np.tile([0.0, 0.0, -o.g_mps2], (n, 1))}}
-        cols: Records = {}
-        for recs in records.values():
-            cols.update(recs)
-        if "t_s" not in cols:
-            raise ValueError("gx1 emulator: records need a t_s column (emulator seconds at "
-                             "which each reply is due)")
-        self.cols = cols
-        self.t_s = np.asarray(cols["t_s"], dtype=np.float64)
+        self.cols, self.t_s = merge_timed(records, "gx1")
         self.firmware, self.serial_number = firmware, serial_number
         self.continuous = 0
         self._now = 0.0

@@ -34,7 +34,12 @@ from ns1002_core.interfaces import (
 )
 from ns1002_core.options import option
 from ns1002_core.streams import Column, Records, StreamSpec
-from ns1002_plugins.instruments._binframe import FramedDecoder, Timer16, gather
+from ns1002_plugins.instruments._binframe import (
+    FramedDecoder,
+    Timer16,
+    gather,
+    merge_timed,
+)
 
 HEADER = 0xFF
 TIMER_MODULUS = 1 << 16
@@ -359,14 +364,7 @@ class IMU400Emulator(Emulator):
             records = {"inertial": {"t_s": t, "gyro_radps": np.zeros((n, 3)),
                                     "accel_mps2": np.tile([0.0, 0.0, -inst.options.g_mps2], (n, 1)),
                                     "temp_C": np.full(n, 25.0)}}
-        cols: Records = {}
-        for recs in records.values():
-            cols.update(recs)
-        if "t_s" not in cols:
-            raise ValueError("imu400cc emulator: records need a t_s column (emulator seconds "
-                             "at which each packet is sent)")
-        self.cols = cols
-        self.t_s = np.asarray(cols["t_s"], dtype=np.float64)
+        self.cols, self.t_s = merge_timed(records, "imu400cc")
         self.mode = inst.options.mode
         self.streaming = False
         self.serial_number = serial_number
