@@ -45,6 +45,17 @@ def ns1002_add_commands(subparsers):
     """
 
 
+@hookspec
+def ns1002_spec_sections():
+    """Called when a spec is validated, to learn the top-level tables plugins read.
+
+    Returns a dict ``{table name: attrs options class}`` (see :mod:`ns1002_core.options`);
+    the table is then accepted in a spec and checked with the rest of it, every problem
+    with its line (the live room declares ``[live]`` this way). Built-in tables
+    (``session``, ``site``, ``instruments``, ...) cannot be redeclared.
+    """
+
+
 # --- a run ---------------------------------------------------------------------------------
 
 @hookspec

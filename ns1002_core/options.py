@@ -88,6 +88,9 @@ def _convert_unit(value: str, unit: str) -> float:
         raise ValueError(f"cannot read {value!r} as a quantity ({exc})") from None
 
 
+_PLAIN = {bool: "true or false", int: "an integer", str: "a string"}
+
+
 def _coerce(value: Any, tp: Any, unit: str) -> Any:
     """Check ``value`` against the annotation ``tp``; return it converted, or raise ValueError."""
     origin = typing.get_origin(tp)
@@ -121,23 +124,15 @@ def _coerce(value: Any, tp: Any, unit: str) -> Any:
         items = [_coerce(v, item_types[0] if len(item_types) == 1 else item_types[i], unit)
                  for i, v in enumerate(value)] if item_types else list(value)
         return tuple(items) if origin is tuple else items
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"must be true or false, got {value!r}")
-        return value
     if tp is float:
         if isinstance(value, str):
             return _convert_unit(value, unit)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"must be a number{f' in {unit}' if unit else ''}, got {value!r}")
         return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"must be an integer, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ValueError(f"must be a string, got {value!r}")
+    if tp in _PLAIN:  # TOML's bool is not an int here, though Python's is
+        if not isinstance(value, tp) or (tp is int and isinstance(value, bool)):
+            raise ValueError(f"must be {_PLAIN[tp]}, got {value!r}")
         return value
     if isinstance(tp, type) and isinstance(value, tp):
         return value

@@ -405,15 +405,8 @@ def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry,
         chunk_ends[name] = chunk_end
         for sname, fit in clocks.items():
             result.clocks[f"{name}.{sname}"] = fit
-            if fit.gaps:
-                shown = ", ".join(f"{d:.2f} s at t={t - result.t0_s:.1f} s"
-                                  for t, d in fit.gap_list[:5])
-                log.warning("%s.%s: %d gap%s in the data (%s%s); the clock is fitted in %d "
-                            "piece%s", name, sname, fit.gaps, "s" * (fit.gaps > 1), shown,
-                            ", ..." * (fit.gaps > 5), fit.pieces, "s" * (fit.pieces > 1))
-            if fit.reversals:
-                log.warning("%s.%s: the device clock steps back %d times; the clock is fitted "
-                            "in %d pieces", name, sname, fit.reversals, fit.pieces)
+            for problem in fit.problems(result.t0_s):
+                log.warning("%s.%s: %s", name, sname, problem)
         result.streams.update(entry.stream_inputs(inst, streams))
         bar.update()
     if spec.session.time_sync == "original":

@@ -79,6 +79,9 @@ class Hooks:
     def run_finished(self, result) -> None:
         self._h.ns1002_run_finished(result=result)
 
+    def spec_sections(self) -> dict[str, type]:
+        return {k: v for found in self._h.ns1002_spec_sections() for k, v in found.items()}
+
     def add_commands(self, subparsers) -> None:
         self._h.ns1002_add_commands(subparsers=subparsers)
 

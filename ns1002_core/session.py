@@ -73,13 +73,6 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def _int_or(v: Any, default: int) -> int:
-    try:
-        return int(v)
-    except (TypeError, ValueError):
-        return default
-
-
 def _writer_alive(path: Path) -> bool:
     """Does another process hold the file open for writing (HDF5 locks it with flock)?"""
     import fcntl
@@ -140,46 +133,38 @@ def _first(bad: np.ndarray) -> int:
     return int(np.flatnonzero(bad)[0])
 
 
+def _parses(value: Any, parse) -> bool:
+    """Whether ``parse(value)`` neither raises nor returns False."""
+    try:
+        return parse(value) is not False
+    except (TypeError, ValueError, IndexError):
+        return False
+
+
+def _finite(value: Any, n: int = 1) -> bool:
+    x = np.asarray(value, dtype=float).reshape(-1)
+    return x.size == n and bool(np.isfinite(x).all())
+
+
 def _check_root(h5, path: Path) -> list[str]:
-    out = []
+    where = f"{path}: /session attribute"
+    # (attribute, its test, what it must be and the fix)
+    checks = [(k, _finite,
+               "is not a finite number; set it, or delete it and give the value in the spec's "
+               "[site]") for k in _NUMERIC_ATTRS]
+    checks += [("start_enu_m", lambda v: _finite(v, 3),
+                "is not three finite numbers (e, n, u in m); fix it or give [site] "
+                "start_enu_m in the spec"),
+               ("known_points", json.loads,
+                "is not JSON; write it as a JSON list (docs/session-format.md)")]
     v = h5.attrs.get("schema_version")
-    if v is not None:
-        try:
-            int(v)
-        except (TypeError, ValueError):
-            out.append(f"{path}: attribute schema_version = {_show(v)!r} is not an integer; set it "
-                       f"to {SCHEMA_VERSION} (h5py: f.attrs['schema_version'] = "
-                       f"{SCHEMA_VERSION})")
-    if "session" in h5:
-        a = h5["session"].attrs
-        for key in _NUMERIC_ATTRS:
-            if key in a:
-                try:
-                    x = float(np.asarray(a[key]).reshape(-1)[0])
-                    ok = np.asarray(a[key]).size == 1 and np.isfinite(x)
-                except (TypeError, ValueError, IndexError):
-                    ok = False
-                if not ok:
-                    out.append(f"{path}: /session attribute {key} = {_show(a[key])!r} is not a "
-                               f"finite number; set it, or delete it and give the value in "
-                               f"the spec's [site]")
-        if "start_enu_m" in a:
-            try:
-                e = np.asarray(a["start_enu_m"], dtype=float)
-                ok = e.shape == (3,) and bool(np.isfinite(e).all())
-            except (TypeError, ValueError):
-                ok = False
-            if not ok:
-                out.append(f"{path}: /session attribute start_enu_m = "
-                           f"{_show(a['start_enu_m'])!r} is not three finite numbers "
-                           f"(e, n, u in m); fix it or give [site] start_enu_m in the spec")
-        if "known_points" in a:
-            try:
-                json.loads(a["known_points"])
-            except (TypeError, ValueError):
-                out.append(f"{path}: /session attribute known_points is not JSON; write it "
-                           f"as a JSON list (docs/session-format.md)")
-    return out
+    out = [] if v is None or _parses(v, int) else [
+        f"{path}: attribute schema_version = {_show(v)!r} is not an integer; set it to "
+        f"{SCHEMA_VERSION} (h5py: f.attrs['schema_version'] = {SCHEMA_VERSION})"]
+    a = h5["session"].attrs if "session" in h5 else {}
+    return out + [f"{where} {k} = {_show(a[k])!r} {what}" if k != "known_points" else
+                  f"{where} known_points {what}"
+                  for k, test, what in checks if k in a and not _parses(a[k], test)]
 
 
 def _check_raw(g, path: Path) -> list[str]:
@@ -209,13 +194,9 @@ def _check_raw(g, path: Path) -> list[str]:
         i = 0 if ev[0] <= 0 else _first(np.diff(ev) <= 0) + 1
         out.append(f"{where}/chunk_end[{i}] = {int(ev[i])} does not increase; each chunk ends "
                    f"after the previous one; {_FIX_RAW}")
-    for key in ("options",):
-        if key in g.attrs:
-            try:
-                json.loads(g.attrs[key])
-            except (TypeError, ValueError):
-                out.append(f"{where}: attribute options = {str(g.attrs[key])[:40]!r} is not "
-                           f"JSON; write it as a JSON object (e.g. '{{}}') or delete it")
+    if "options" in g.attrs and not _parses(g.attrs["options"], json.loads):
+        out.append(f"{where}: attribute options = {str(g.attrs['options'])[:40]!r} is not "
+                   f"JSON; write it as a JSON object (e.g. '{{}}') or delete it")
     if "plugin" in g.attrs and not isinstance(g.attrs["plugin"], str | bytes):
         out.append(f"{where}: attribute plugin = {_show(g.attrs['plugin'])!r} is not a name; "
                    f"set it to the driver's name (e.g. 'imu400cc')")
@@ -350,7 +331,7 @@ class Session:
                     if len(problems) > 1 else "")
             raise SessionError(problems[0] + more)
         version = f.attrs.get("schema_version")
-        if version is not None and _int_or(version, 0) > SCHEMA_VERSION:
+        if version is not None and _parses(version, lambda v: int(v) > SCHEMA_VERSION):
             f.close()
             raise SessionError(f"{path}: schema_version {int(version)} is newer than this "
                                f"ns1002 reads ({SCHEMA_VERSION}); upgrade ns1002")

@@ -11,7 +11,7 @@ Layout (see ``docs/pipeline-spec.md`` and ``examples/``)::
     [sources.X]        plugin, inputs, calibration, options
     [filters.X]        plugin, inputs, calibration, options
     [presenters.X]     plugin, inputs, options
-    [live]             boundaries, confirm_probability, ... (ns1002_core.live.livenav)
+    [live]             boundaries, ... (declared by the live room: ns1002_spec_sections)
 
 An input is ``"instrument.stream"`` (a decoded stream) or the name of a source or filter (its
 track). An instrument's streams are those its options define (a ``csv_import`` mapping
@@ -49,7 +49,7 @@ SPEC_VERSION = 1
 # section -> plugin kind
 SECTIONS = {"instruments": "instruments", "calibration": "calibration",
             "sources": "positioning", "filters": "filters", "presenters": "presenters"}
-TOP_KEYS = ("version", "session", "site", "live", *SECTIONS)  # [live]: ns1002_core.live.livenav
+TOP_KEYS = ("version", "session", "site", *SECTIONS)  # and the hooks' ns1002_spec_sections
 ENTRY_KEYS = {
     "instruments": ("plugin", "port", "file", "serial", "mounting", "stream_mounting",
                     "latency_s", "clock_offset_s", "options", "description"),
@@ -107,30 +107,6 @@ class KnownPointSection:
     t_s: float | None = option(None, unit="s", doc="Session time the vehicle is on it")
     at: str | None = option(None, doc="'end': when the vehicle has stopped at the end")
     distance_m: float | None = option(None, unit="m", doc="Chainage along the route")
-
-
-@attrs.frozen
-class LiveSection:
-    """``[live]``: read by ``ns1002 live`` (:mod:`ns1002_core.live.livenav`), checked here
-    with the rest of the spec."""
-
-    boundaries: str = option("", doc="GeoJSON file of polygons to watch (relative to the spec)")
-    boundaries_crs: str = option(
-        "", doc="CRS of the boundary coordinates when the file names none (default: the "
-        "site's); e.g. EPSG:4326 for RFC 7946 lon/lat")
-    confirm_probability: float = option(
-        0.95, doc="A crossing is confirmed when the probability that it really crossed "
-        "reaches this", validator=[attrs.validators.ge(0.5), attrs.validators.lt(1.0)])
-    output: str = option("", doc="Source or filter whose track is shown and watched (default: "
-                         "the last filter, else the IMU source)")
-    standstill_s: float = option(
-        60.0, unit="s", validator=attrs.validators.gt(0),
-        doc="Standstill at the start used for calibrations without a session")
-    history_s: float = option(
-        5.0, unit="s", validator=attrs.validators.gt(0),
-        doc="How far back a filter re-runs for a late observation")
-    coast_accel_mps2: float = option(0.5, unit="m/s^2", validator=attrs.validators.gt(0), doc=(
-        "Sigma of the unknown acceleration while an inertial stream is silent (coasting)"))
 
 
 @attrs.frozen
@@ -601,13 +577,14 @@ def check_spec_text(text: str, path: Path, registry: Registry | None = None, *,
     elif isinstance(version, bool) or version != SPEC_VERSION:  # true == 1 in Python
         c.add("version", f"unsupported spec version {version!r}",
               f"this ns1002 reads version {SPEC_VERSION}; convert the spec or upgrade ns1002")
+    extra = {k: v for k, v in registry.hooks.spec_sections().items() if k not in TOP_KEYS}
     for k in doc:
-        if k not in TOP_KEYS:
-            c.add(k, "unknown top-level key", closest(k, TOP_KEYS))
+        if k in extra:  # a plugin's table, checked with the rest though only it reads it
+            _options(c, extra[k], doc[k], k)
+        elif k not in TOP_KEYS:
+            c.add(k, "unknown top-level key", closest(k, (*TOP_KEYS, *extra)))
 
     session = _options(c, SessionSection, doc.get("session"), "session")
-    if "live" in doc:  # checked with the rest, though only `ns1002 live` reads it
-        _options(c, LiveSection, doc["live"], "live")
     if session_file is None and session is not None and session.input:
         session_file = expand_path(session.input, path.parent)
     site_doc = doc.get("site")

@@ -340,6 +340,13 @@ def add_commands(sub) -> None:
 
 
 @hookimpl
+def ns1002_spec_sections() -> dict[str, type]:
+    from ns1002_core.live.livenav import LiveSection
+
+    return {"live": LiveSection}
+
+
+@hookimpl
 def ns1002_add_commands(subparsers) -> None:
     """This room's commands, added through the project's own CLI hook (registered in
     pyproject.toml's ``ns1002.hooks`` entry points, as a third party's would be)."""

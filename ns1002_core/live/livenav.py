@@ -51,13 +51,37 @@ import numpy as np
 from ns1002_core.errors import Problem, ProcessingError, SpecError
 from ns1002_core.interfaces import CalibrationResult, Context, StreamInput
 from ns1002_core.nav.growth import unknown_motion_m2
-from ns1002_core.options import build_options
+from ns1002_core.options import build_options, option
 from ns1002_core.pipeline import site_latitude
-from ns1002_core.spec import LiveSection, Spec, assign_inputs, key_lines
+from ns1002_core.spec import Spec, assign_inputs, key_lines
 from ns1002_core.streams import Records, concat, select
 from ns1002_core.track import Track
 
 log = logging.getLogger(__name__)
+
+
+@attrs.frozen
+class LiveSection:
+    """``[live]``: read by ``ns1002 live`` (:mod:`ns1002_core.live.livenav`), checked with the
+    rest of the spec (declared by ``ns1002_spec_sections`` in :mod:`ns1002_core.live.cli`)."""
+
+    boundaries: str = option("", doc="GeoJSON file of polygons to watch (relative to the spec)")
+    boundaries_crs: str = option(
+        "", doc="CRS of the boundary coordinates when the file names none (default: the "
+        "site's); e.g. EPSG:4326 for RFC 7946 lon/lat")
+    confirm_probability: float = option(
+        0.95, doc="A crossing is confirmed when the probability that it really crossed "
+        "reaches this", validator=[attrs.validators.ge(0.5), attrs.validators.lt(1.0)])
+    output: str = option("", doc="Source or filter whose track is shown and watched (default: "
+                         "the last filter, else the IMU source)")
+    standstill_s: float = option(
+        60.0, unit="s", validator=attrs.validators.gt(0),
+        doc="Standstill at the start used for calibrations without a session")
+    history_s: float = option(
+        5.0, unit="s", validator=attrs.validators.gt(0),
+        doc="How far back a filter re-runs for a late observation")
+    coast_accel_mps2: float = option(0.5, unit="m/s^2", validator=attrs.validators.gt(0), doc=(
+        "Sigma of the unknown acceleration while an inertial stream is silent (coasting)"))
 
 
 def live_options(spec: Spec, **overrides: Any) -> LiveSection:

@@ -64,6 +64,20 @@ class ClockFit:
     def apply(self, t_dev_s: np.ndarray) -> np.ndarray:
         return self.offset_s + (1.0 + self.drift) * np.asarray(t_dev_s, dtype=float)
 
+    def problems(self, t0_s: float = 0.0) -> list[str]:
+        """What a user should hear about the fit: gaps (the first five, times from ``t0_s``)
+        and steps back of the device clock; [] when there are none."""
+        out = []
+        if self.gaps:
+            shown = ", ".join(f"{d:.2f} s at t={t - t0_s:.1f} s" for t, d in self.gap_list[:5])
+            out.append(f"{self.gaps} gap{'s' * (self.gaps > 1)} in the data ({shown}"
+                       f"{', ...' * (self.gaps > 5)}); the clock is fitted in {self.pieces} "
+                       f"piece{'s' * (self.pieces > 1)}")
+        if self.reversals:
+            out.append(f"the device clock steps back {self.reversals} times; the clock is "
+                       f"fitted in {self.pieces} pieces")
+        return out
+
     def as_attrs(self) -> dict[str, float | int | np.ndarray]:
         """The fit as a stream's ``clock_*`` attributes (docs/session-format.md)."""
         return {"clock_offset_s": self.offset_s, "clock_drift": self.drift,

@@ -14,12 +14,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 CORE = ROOT / "ns1002_core"
-# Issue 11 asks for under 3.5 k lines. The kernel grew to 4.3 k (spec and session validation,
-# known points, recordings in specs); the plugins/inspect/decode/import commands moved to the
-# tools room and the clock fits to nav/timebase.py brought it under 3.5 k again. What a
-# change adds to the kernel it must take out elsewhere. The issue's target is 3500; the results
-# file and the presenters' live form took it to 3528 (docs/architecture.md): a ratchet, not a goal.
-KERNEL_MAX_LINES = 3530
+# Issue 11 asks for under 3.5 k lines (docs/architecture.md tells how it got there). What a
+# change adds to the kernel it must take out elsewhere.
+KERNEL_MAX_LINES = 3500
 FUNCTION_MAX_LINES = 80   # issue 11: "no function over 80 lines in the kernel"
 
 

@@ -145,3 +145,38 @@ def test_live_session_needs_ports(tmp_path, fake_dist):
     text = SPEC.replace('input = "session.h5"', "live = true")
     _, problems = problems_of(tmp_path, text)
     assert any("instruments.odo: a live session needs a port" in p for p in problems)
+
+
+def test_a_plugin_declares_its_own_top_level_table(tmp_path, fake_dist):
+    """ns1002_spec_sections: a third party's table is checked with the rest (with its line),
+    a misspelt one is suggested, and the built-in tables cannot be taken over."""
+    import attrs
+
+    from ns1002_core import hookimpl
+    from ns1002_core.options import option
+    from ns1002_core.registry import Registry
+
+    @attrs.frozen
+    class Survey:
+        benchmark_m: float = option(0.0, unit="m", doc="height of the benchmark")
+
+    class Hooks:
+        @hookimpl
+        def ns1002_spec_sections(self):
+            return {"survey": Survey, "site": Survey}  # "site" is the kernel's: ignored
+
+    reg = Registry()
+    reg.pm.register(Hooks())
+    path = tmp_path / "spec.toml"
+    path.write_text(SPEC + '\n[survey]\nbenchmark_m = "12 cm"\n')
+    assert check_spec(path, reg)[1] == []
+    path.write_text(SPEC + '\n[survey]\nbenchmark_m = "12 s"\n')
+    problems = check_spec(path, reg)[1]
+    assert [p.key for p in problems] == ["survey.benchmark_m"]
+    assert path.read_text().splitlines()[problems[0].line - 1] == 'benchmark_m = "12 s"'
+    path.write_text(SPEC + '\n[survay]\nbenchmark_m = 1\n')
+    problems = check_spec(path, reg)[1]
+    assert [p.key for p in problems] == ["survay"] and "'survey'" in problems[0].fix
+    # without the hook, [survey] is not a table the spec knows
+    path.write_text(SPEC + '\n[survey]\nbenchmark_m = 1\n')
+    assert [p.key for p in check_spec(path, Registry())[1]] == ["survey"]

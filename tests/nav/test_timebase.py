@@ -192,3 +192,14 @@ def test_a_piece_of_min_points_records_stands_alone_and_one_fewer_joins(step_at,
     t_dev = np.where(np.arange(60) < step_at, t_rx, t_rx - 30) + 1000.0
     _, _, fit = timebase.sync_clock(t_dev, t_rx, name="gps.grid")
     assert fit.pieces == pieces
+
+
+def test_clock_fit_problems_name_each_gap_and_the_pieces():
+    fit = timebase.ClockFit(0.0, 0.0, 1e-4, 1e-3, 100, gaps=6, reversals=1,
+                            gap_list=tuple((10.0 * i + 100.0, 0.5 + i) for i in range(6)),
+                            pieces=8)
+    gaps, back = fit.problems(t0_s=100.0)
+    assert gaps.startswith("6 gaps in the data (0.50 s at t=0.0 s, 1.50 s at t=10.0 s")
+    assert "5.50 s" not in gaps and gaps.count(" at t=") == 5 and ", ...)" in gaps
+    assert gaps.endswith("fitted in 8 pieces") and "steps back 1 times" in back
+    assert timebase.ClockFit(0.0, 0.0, 1e-4, 1e-3, 100).problems() == []
