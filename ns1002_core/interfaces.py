@@ -451,12 +451,17 @@ class Site:
         if self.start_sigma_m is not None:
             out["start_sigma_m"] = float(self.start_sigma_m)
         if self.known_points:
-            out["known_points"] = json.dumps([
-                {"name": p.name, "e_m": p.enu_m[0], "n_m": p.enu_m[1], "u_m": p.enu_m[2],
-                 "sigma_m": p.sigma_m} | {k: getattr(p, k) for k in (
-                     "sigma_u_m", "t_s", "at", "distance_m") if getattr(p, k) is not None}
-                for p in self.known_points])
+            out["known_points"] = known_points_json(self.known_points)
         return out
+
+
+def known_points_json(points: Sequence[KnownPoint]) -> str:
+    """The one writer of the ``known_points`` session attribute, which
+    :func:`known_points_of` reads."""
+    return json.dumps([{"name": p.name, "e_m": p.enu_m[0], "n_m": p.enu_m[1], "u_m": p.enu_m[2],
+                        "sigma_m": p.sigma_m} | {k: getattr(p, k) for k in (
+                            "sigma_u_m", "t_s", "at", "distance_m") if getattr(p, k) is not None}
+                       for p in points])
 
 
 def known_points_of(text: str | None, where: Any = "session") -> tuple[KnownPoint, ...]:

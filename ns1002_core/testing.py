@@ -419,11 +419,17 @@ def check_live_timing(spec_path: str | Path, session_path: str | Path) -> None:
             for a, b, t in zip(starts, chunk_end, chunk_t, strict=True):
                 for stream, recs in live.feed(name, data[a:b], float(t)).items():
                     got.setdefault(f"{name}.{stream}", []).append(recs["t_s"])
+    compared = []
     for ref, si in batch.streams.items():
-        if ref in batch.clocks or ref not in got:
+        if ref in batch.clocks or not len(si.records["t_s"]):
             continue  # a device clock: the batch fit is not a live quantity
+        assert ref in got, (f"{ref}: the batch run decoded {len(si.records['t_s'])} records, "
+                            f"the live runner none")
         np.testing.assert_allclose(np.concatenate(got[ref]), si.records["t_s"], rtol=0,
                                    atol=1e-9, err_msg=f"{ref}: live and batch times differ")
+        compared.append(ref)
+    assert compared, (f"{session_path}: every stream is timed by its device clock, so there "
+                      f"is nothing to compare; give a session with a stream timed by reception")
 
 
 def mixed_stream(parts: list[tuple[Instrument, str, Records]], rng: np.random.Generator

@@ -27,7 +27,7 @@ import attrs
 import numpy as np
 
 from ns1002_core.errors import SpecError, UsageError
-from ns1002_core.interfaces import Instrument, Site, StreamOut
+from ns1002_core.interfaces import Instrument, KnownPoint, Site, StreamOut, known_points_json
 from ns1002_core.options import build_options, option
 from ns1002_core.sim.scenario import Scenario, _Problems
 from ns1002_core.sim.trajectory import Trajectory
@@ -287,17 +287,15 @@ def operator_inputs(traj: Trajectory, seed: int) -> tuple[dict[str, Any], list[d
                                         site.survey_sigma_u_m]
         if t_s == 0.0 and name == site.start_manhole:
             continue
-        e, n, u = (float(x) for x in noisy[name])
         when = {"at": "end"} if t_s == traj.t_end_s else {"t_s": t_s}
-        points.append({"name": name, "e_m": e, "n_m": n, "u_m": u,
-                       "sigma_m": site.survey_sigma_m, "sigma_u_m": site.survey_sigma_u_m,
-                       **when})
+        points.append(KnownPoint(name, noisy[name], site.survey_sigma_m, site.survey_sigma_u_m,
+                                 **when))
         truth.append({"name": name, "e_m": float(true[0]), "n_m": float(true[1]),
                       "u_m": float(true[2]), **when})
     out: dict[str, Any] = {"start_enu_m": noisy[site.start_manhole],
                            "start_sigma_m": site.survey_sigma_m}
     if points:
-        out["known_points"] = json.dumps(points)
+        out["known_points"] = known_points_json(points)
     if site.typed_heading:
         err = _rng(seed, _crc("typed heading")).standard_normal() * site.typed_heading_sigma_deg
         out["start_heading_deg"] = (site.start_heading_deg + err) % 360.0

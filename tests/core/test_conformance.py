@@ -179,6 +179,15 @@ def test_check_live_timing_catches_a_live_runner_without_latency(batch, monkeypa
         testing.check_live_timing(batch.spec.path, batch.session_path)
 
 
+def test_check_live_timing_catches_a_live_runner_that_produces_nothing(batch, monkeypatch):
+    from ns1002_core import pipeline
+
+    monkeypatch.setattr(pipeline.LivePipeline, "feed", lambda self, instrument, data, t_s: {})
+    with pytest.raises(AssertionError, match=r"compass\.heading: the batch run decoded \d+ "
+                       r"records, the live runner none"):
+        testing.check_live_timing(batch.spec.path, batch.session_path)
+
+
 def test_the_checks_fail_on_a_broken_source(batch):
     entry = batch.spec.sources["rtk"]
     ctx = step_context(batch.spec, entry, batch)
