@@ -184,13 +184,19 @@ def window(recs: Records, window_s: tuple[float, float] | None, t0_s: float) -> 
     return select(recs, (t >= window_s[0]) & (t <= window_s[1]))
 
 
-def _versions(spec: Spec, registry: Registry) -> dict[str, str]:
-    """Plugin -> "distribution version", from the registry's entry points (no file scan)."""
-    entries = [*spec.instruments.values(), *spec.calibration.values(),
-               *spec.sources.values(), *spec.filters.values(), *spec.presenters.values()]
-    found = {e.plugin: registry.find(e.plugin)[:1] for e in entries}
-    return {n: f"{i[0].distribution} {i[0].version}" if i else "(in-process)"
-            for n, i in found.items()}
+def plugin_versions(spec: Spec, registry: Registry | None = None) -> dict[str, str]:
+    """``kind:plugin -> "distribution version"`` of every plugin the spec uses, and ns1002's,
+    from the registry's entry points (no scan of the installed files)."""
+    from ns1002_core import __version__
+    from ns1002_core.spec import SECTIONS
+
+    registry, out = registry or default_registry(), {"ns1002": __version__}
+    for section, kind in SECTIONS.items():
+        for e in getattr(spec, section).values():
+            found = [i for i in registry.find(e.plugin) if i.kind == kind]
+            out[f"{kind}:{e.plugin}"] = (f"{found[0].distribution} {found[0].version}"
+                                         if found else "(in-process)")
+    return dict(sorted(out.items()))
 
 
 @contextlib.contextmanager
@@ -247,7 +253,7 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
     # the recording is only read: derived data go to the results file, which links it
     with Session.open(session_path) as raw, bar, Session.create_results(
             result.results_path, raw, spec=spec.text,
-            plugin_versions=_versions(spec, registry)) as session:
+            plugin_versions=plugin_versions(spec, registry)) as session:
         spec = attrs.evolve(spec, site=site_of(raw, spec))
         result.spec = spec
         registry.hooks.run_started(spec, session_path)

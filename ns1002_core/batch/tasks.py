@@ -41,26 +41,6 @@ def _evaluate(session_path: Path) -> list[dict[str, Any]]:
     return [m.as_dict() for m in evaluate_session(session_path)]
 
 
-SECTION_KINDS = {"instruments": "instruments", "calibration": "calibration",
-                 "sources": "positioning", "filters": "filters", "presenters": "presenters"}
-
-
-def plugin_versions(spec, registry=None) -> dict[str, str]:
-    """``kind:plugin -> "distribution version"`` for every plugin the spec uses, plus ns1002
-    (from the registry's entry points: no scan of the installed files)."""
-    from ns1002_core import __version__
-    from ns1002_core.registry import default_registry
-
-    registry = registry or default_registry()
-    out = {"ns1002": __version__}
-    for section, kind in SECTION_KINDS.items():
-        for entry in getattr(spec, section).values():
-            found = [i for i in registry.find(entry.plugin) if i.kind == kind]
-            out[f"{kind}:{entry.plugin}"] = (f"{found[0].distribution} {found[0].version}"
-                                             if found else "?")
-    return dict(sorted(out.items()))
-
-
 def result_key(spec_text: str, session_digest: str, versions: dict[str, str]) -> str:
     h = hashlib.sha256()
     for part in (spec_text, session_digest, json.dumps(versions, sort_keys=True)):
@@ -93,12 +73,12 @@ def process_session(spec_path: str, session_path: str, result_dir: str,
                     resume: bool = False) -> dict[str, Any] | Outcome:
     """Process ``session_path`` with the spec into ``result_dir`` (see the module docstring);
     return the ``result.json`` contents, or a ``skipped`` Outcome holding them."""
-    from ns1002_core.pipeline import run
+    from ns1002_core.pipeline import plugin_versions, run
     from ns1002_core.spec import load_spec
 
     session, final = Path(session_path), Path(result_dir)
     spec = load_spec(spec_path)
-    versions = plugin_versions(spec)
+    versions = plugin_versions(spec)  # what `run` stores in the results file too
     key = result_key(spec.text, file_sha256(Path(session)), versions)
     if resume:
         done = read_result(final)
