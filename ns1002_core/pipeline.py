@@ -169,11 +169,10 @@ def project_geodetic(streams: Mapping[str, StreamInput], site: Site) -> None:
 # --- running -------------------------------------------------------------------------------
 
 def _progress(total: int, enabled: bool | None):
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    from tqdm import tqdm
+    from tqdm import tqdm  # shown on a terminal unless told
 
-    return tqdm(total=total, disable=not enabled, unit="step", leave=False)
+    return tqdm(total=total, disable=not (sys.stderr.isatty() if enabled is None else enabled),
+                unit="step", leave=False)
 
 
 def window(recs: Records, window_s: tuple[float, float] | None, t0_s: float) -> Records:
