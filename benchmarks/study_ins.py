@@ -16,6 +16,8 @@ seed), and its compass rejections are scored against the simulated iron (/truth)
 
     python benchmarks/study_ins.py --seeds 20 --workers 2 --out /tmp/study
     python benchmarks/study_ins.py --seeds 2 --runs KloakStik22 TVInspection   # quick look
+    python benchmarks/study_ins.py --report /tmp/study/study.jsonl   # print a finished one
+    python benchmarks/study_ins.py --calibrations /tmp/study   # its compass calibrations
 
 Prints per-run max horizontal error (median and worst over seeds, seeds within 0.5 m),
 3-sigma coverage and mean NEES (2 dof, expected 2) pooled over the seeds' epochs, the NIS
@@ -158,6 +160,50 @@ def _disturbed(session: Path):
     return disturbed
 
 
+def calibration_scores(folders: list[Path]) -> str:
+    """Scoring only: each seed's compass calibration (its coefficients and covariance, from
+    any results file of the seed) against the deviation, declination and convergence the
+    simulator gave the compass (/truth of the calibration drive). Per seed the RMS over
+    headings of the corrected bearing's error, and the mean of (error / the calibration's
+    own sigma at that heading)^2: 1 where its covariance is honest."""
+    import h5py
+
+    from ns1002_core.nav.compass import deviation_rad
+
+    h = np.radians(np.arange(0.0, 360.0, 1.0))
+    basis = np.stack([np.ones_like(h), np.sin(h), np.cos(h), np.sin(2 * h), np.cos(2 * h)], 1)
+    lines = [f"{'seed':<8} {'curve rms (deg)':>15} {'calib sigma (deg)':>17} "
+             f"{'(err/sigma)^2':>13}"]
+    rms, z2 = [], []
+    for folder in folders:
+        results = sorted((folder / "out").glob("*.results.h5"))
+        if not results or not (folder / "deviation.h5").exists():
+            continue
+        with h5py.File(folder / "deviation.h5", "r") as f:
+            g = f["truth"]
+            true = (deviation_rad(h, g["errors/compass/deviation_coeffs_rad"][()])
+                    + g.attrs["declination_rad"] - g.attrs["convergence_rad"])
+        try:  # the newest may still be written by a running study
+            with h5py.File(results[0], "r") as f:
+                c = f["calibration/compass"]
+                fit = (basis @ c["coeffs_rad"][()] + c["declination_rad"][()]
+                       - c["convergence_rad"][()])
+                sigma = np.sqrt(np.einsum("ni,ij,nj->n", basis, c["cov_coeffs_rad2"][()],
+                                          basis))
+        except OSError:
+            continue
+        err = np.remainder(fit - true + np.pi, 2 * np.pi) - np.pi
+        rms.append(float(np.sqrt(np.mean(err ** 2))))
+        z2.append(float(np.mean((err / sigma) ** 2)))
+        lines.append(f"{folder.name:<8} {np.degrees(rms[-1]):15.3f} "
+                     f"{np.degrees(np.mean(sigma)):17.3f} {z2[-1]:13.2f}")
+    if rms:
+        lines.append(f"{len(rms)} seeds: curve rms median {np.degrees(np.median(rms)):.3f} deg, "
+                     f"worst {np.degrees(max(rms)):.3f} deg; mean (err/sigma)^2 "
+                     f"{np.mean(z2):.2f}")
+    return "\n".join(lines)
+
+
 def prepare(seed: int, root: Path, ablation: bool) -> Path:
     from ns1002_core.sim import simulate_builtin
 
@@ -271,7 +317,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("study-ins"))
     ap.add_argument("--report", type=Path, nargs="*",
                     help="only print the report of finished studies (their study.jsonl)")
+    ap.add_argument("--calibrations", type=Path, nargs="*",
+                    help="only score the compass calibrations of finished studies (their "
+                    "--out folders) against the simulated deviation")
     args = ap.parse_args(argv)
+    if args.calibrations:
+        print(calibration_scores(sorted((f for d in args.calibrations
+                                         for f in d.glob("seed*") if f.is_dir()),
+                                        key=lambda f: int(f.name[4:]))))
+        return 0
     if args.report:
         rows = [json.loads(line) for f in args.report for line in f.read_text().splitlines()]
         print(report(rows))
