@@ -6,6 +6,12 @@ rotation vector, velocity and position by the trapezoidal rule; Groves 2nd ed. s
 written as a scalar loop so numba compiles it (:mod:`._jit`), because the filter stops every
 few samples to correct the solution. The corrections are applied to the raw samples here:
 ``w = (w_raw - bg) / (1 + sg)``, ``f = f_raw - ba`` (body frame).
+
+A sample interval longer than ``gap_s`` is an IMU gap (a dropout): nothing is known of the
+rate and force inside it, so the solution coasts across it (attitude and velocity held,
+position advanced by the velocity) instead of integrating the two samples around it as if
+the motion were smooth; the filter adds the vehicle's possible motion over the gap to the
+covariance (errorstate.gap_noise, docs/estimator.md "IMU gaps").
 """
 
 from __future__ import annotations
@@ -29,8 +35,9 @@ from ns1002_plugins.filters._jit import jit
  S_PATH, S_PATH_COMPASS, S_SIZE) = range(24)
 
 
-def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, acc):  # pragma: no cover
-    """Mechanise samples ``a .. b-1`` in place.
+def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, gap_s,
+                    acc):  # pragma: no cover
+    """Mechanise samples ``a .. b-1`` in place, coasting over intervals longer than gap_s.
 
     t_s : (n,); w_raw, f_raw : (n, 3) body-frame rate and specific force, bias not removed
     nav : (17,) float64 state, updated in place: q_nb (0:4), v_n (4:7), p_n (7:10), the
@@ -39,7 +46,7 @@ def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, acc):  # 
     bg, ba, sg : (3,) current estimates of gyro bias, accelerometer bias, gyro scale factor
     acc : (11,) float64, filled with what the error model needs over the block: duration
     (0), the integrals of f_n (1:4) and w_b (4:7) over it, the signed forward body
-    distance (7) and the path length (8); 9 and 10 are spare
+    distance (7), the path length (8), the time coasted over gaps (9); 10 is spare
     """
     for i in range(11):
         acc[i] = 0.0
@@ -49,10 +56,11 @@ def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, acc):  # 
         wz = (w_raw[k, 2] - bg[2]) / (1.0 + sg[2])
         fx, fy, fz = f_raw[k, 0] - ba[0], f_raw[k, 1] - ba[1], f_raw[k, 2] - ba[2]
         dt = t_s[k] - nav[16]
+        gap = dt > gap_s  # coast: no rotation, no acceleration over the gap
         # rotation vector: the mean rate between the samples (spec 4 step 2)
-        tx = 0.5 * (wx + nav[10]) * dt
-        ty = 0.5 * (wy + nav[11]) * dt
-        tz = 0.5 * (wz + nav[12]) * dt
+        tx = 0.0 if gap else 0.5 * (wx + nav[10]) * dt
+        ty = 0.0 if gap else 0.5 * (wy + nav[11]) * dt
+        tz = 0.0 if gap else 0.5 * (wz + nav[12]) * dt
         ang = math.sqrt(tx * tx + ty * ty + tz * tz)
         c = math.cos(0.5 * ang)
         s = 0.5 - ang * ang / 48.0 if ang < 1e-6 else math.sin(0.5 * ang) / ang
@@ -81,9 +89,13 @@ def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, acc):  # 
         fn2 = c20 * fx + c21 * fy + c22 * fz
         an0, an1, an2 = fn0, fn1, fn2 + gravity
         v0, v1, v2 = nav[4], nav[5], nav[6]
-        u0 = v0 + 0.5 * (an0 + nav[13]) * dt
-        u1 = v1 + 0.5 * (an1 + nav[14]) * dt
-        u2 = v2 + 0.5 * (an2 + nav[15]) * dt
+        u0, u1, u2 = v0, v1, v2
+        if gap:
+            acc[9] += dt
+        else:
+            u0 += 0.5 * (an0 + nav[13]) * dt
+            u1 += 0.5 * (an1 + nav[14]) * dt
+            u2 += 0.5 * (an2 + nav[15]) * dt
         nav[7] += 0.5 * (v0 + u0) * dt
         nav[8] += 0.5 * (v1 + u1) * dt
         nav[9] += 0.5 * (v2 + u2) * dt
@@ -93,12 +105,13 @@ def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, acc):  # 
         nav[16] = t_s[k]
         # what the error model and the odometer need
         acc[0] += dt
-        acc[1] += fn0 * dt
-        acc[2] += fn1 * dt
-        acc[3] += fn2 * dt
-        acc[4] += wx * dt
-        acc[5] += wy * dt
-        acc[6] += wz * dt
+        if not gap:  # over a gap f_n and w_b integrate to nothing (coasting)
+            acc[1] += fn0 * dt
+            acc[2] += fn1 * dt
+            acc[3] += fn2 * dt
+            acc[4] += wx * dt
+            acc[5] += wy * dt
+            acc[6] += wz * dt
         fwd = c00 * u0 + c10 * u1 + c20 * u2  # forward body velocity (C_bn v)_x
         acc[7] += fwd * dt
         acc[8] += abs(fwd) * dt

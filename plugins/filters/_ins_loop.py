@@ -55,7 +55,8 @@ DONE, FULL, KNOWN = 0, 1, 2
  C_VRW, C_GYRO_BI, C_ACCEL_BI, C_TAU, C_GRAVITY, C_MOUNT_YAW, C_DECL, C_CONV, C_COMPASS_SIGMA,
  C_GATE1, C_GATE2, C_GATE3, C_PRIOR_USE, C_PRIOR_HEADING, C_PRIOR_SIGMA, C_T_MOTION,
  C_HAVE_HEADING, C_HAVE_DIST, C_HAVE_FIXES, C_HAVE_LEV, C_HAVE_LEVER, C_LEV_MOUNT0,
- C_LEV_MOUNT1, C_KP_DIST, C_DISTURB_SIGMA, C_DISTURB_LENGTH, C_SIZE) = range(43)
+ C_LEV_MOUNT1, C_KP_DIST, C_DISTURB_SIGMA, C_DISTURB_LENGTH, C_GAP_S, C_GAP_ACCEL, C_GAP_TILT,
+ C_GAP_YAW, C_SIZE) = range(47)
 NIS_ROOM = 8  # the updates of one epoch besides its odometer records and fixes
 
 _mech = kernel(mechanise_block)
@@ -118,7 +119,7 @@ def mechanise(imu, a, b, lever, xs, ws, cfg):  # pragma: no cover - compiled
     nav, bg, ba, sg, st = xs[0], xs[1], xs[2], xs[3], xs[7]
     acc = ws[8]
     if not cfg[C_HAVE_LEVER]:
-        _mech(t, w, f, a, b, nav, bg, ba, sg, cfg[C_GRAVITY], acc)
+        _mech(t, w, f, a, b, nav, bg, ba, sg, cfg[C_GRAVITY], cfg[C_GAP_S], acc)
     else:
         # f_o = f - w' x l - w x (w x l), w' by backward differences (Titterton & Weston 10.10)
         lo = max(a - 1, 0)
@@ -130,7 +131,8 @@ def mechanise(imu, a, b, lever, xs, ws, cfg):  # pragma: no cover - compiled
                 wd = (wk - (w[k - 1] - bg)) / max(t[k] - t[k - 1], 1e-9)
             wl = np.cross(wk, lever)
             fo[k - a] = f[k] - np.cross(wd, lever) - np.cross(wk, wl)
-        _mech(t[a:b], w[a:b], fo, 0, b - a, nav, bg, ba, sg, cfg[C_GRAVITY], acc)
+        _mech(t[a:b], w[a:b], fo, 0, b - a, nav, bg, ba, sg, cfg[C_GRAVITY], cfg[C_GAP_S],
+              acc)
     st[S_S_FWD] += acc[7]
     st[S_PATH] += acc[8]
     dt = acc[0]
@@ -317,6 +319,8 @@ def epoch(k, static, imu, inputs, kp_t, xs, ws, out, store, cfg):  # pragma: no 
         mdl.propagate(cov, phi, work, ws[9], ws[10], ws[11])
         mdl.add_process_noise(cov, c, dt, cfg[C_ARW], vrw, cfg[C_GYRO_BI], cfg[C_ACCEL_BI],
                               cfg[C_TAU])
+        if acc[9] > 0:  # an IMU gap coasted over: the motion inside it is unknown
+            mdl.add_gap_noise(cov, acc[9], cfg[C_GAP_ACCEL], cfg[C_GAP_TILT], cfg[C_GAP_YAW])
         mdl.symmetrise(cov)
     else:
         phi[:, :] = np.eye(N)

@@ -94,6 +94,22 @@ def add_process_noise(cov, c, dt, arw, vrw, gyro_bi, accel_bi, tau_s):  # pragma
 
 
 @kernel
+def add_gap_noise(cov, gap_s, accel_sigma, tilt_rate_sigma, yaw_rate_sigma):  # pragma: no cover
+    """cov += Q of an IMU gap coasted over (errorstate.gap_noise): per axis, an unknown
+    constant acceleration gives var p = s^2 T^4/4, cov p v = s^2 T^3/2, var v = s^2 T^2, an
+    unknown constant rate var psi = s_w^2 T^2."""
+    a2, t = accel_sigma * accel_sigma, gap_s
+    for i in range(3):
+        cov[i, i] += a2 * t ** 4 / 4
+        cov[i, 3 + i] += a2 * t ** 3 / 2
+        cov[3 + i, i] += a2 * t ** 3 / 2
+        cov[3 + i, 3 + i] += a2 * t * t
+    cov[6, 6] += (tilt_rate_sigma * t) ** 2
+    cov[7, 7] += (tilt_rate_sigma * t) ** 2
+    cov[8, 8] += (yaw_rate_sigma * t) ** 2
+
+
+@kernel
 def sparse_of(phi, rows, cols, vals):  # pragma: no cover - compiled
     """The entries of Phi - I that are not zero (a few dozen of 576) into rows, cols, vals
     (each (N * N,)); returns their number."""

@@ -128,6 +128,21 @@ class InsOptions:
         "(turn-on, a few mg: data sheet < 8.5 mg)")
     gyro_scale_sigma: float = option(0.003, validator=_gt0,
                                      doc="Prior sigma of the gyro scale-factor errors")
+    # IMU gaps (dropouts): coasted over, the vehicle's possible motion in the covariance
+    imu_gap_s: float = option(
+        0.1, unit="s", validator=_gt0, doc="A sample interval longer than this is an IMU gap "
+        "(13 samples of the 134 Hz IMU400CC): coasted over, not integrated through")
+    gap_accel_sigma_mps2: float = option(
+        0.3, unit="m/s^2", validator=_gt0, doc="The vehicle's acceleration inside an IMU gap, "
+        "1 sigma (assumed: a crawler or car starting or braking)")
+    gap_tilt_rate_sigma_radps: float = option(
+        math.radians(0.2), unit="rad/s", validator=_gt0,
+        doc="Its roll and pitch rate inside a gap, 1 sigma (assumed: 0.2 deg/s, a ground "
+        "vehicle; docs/estimator.md: at 1 deg/s the tilt, then unobserved for seconds, "
+        "takes up the velocity innovations and the track diverges)")
+    gap_yaw_rate_sigma_radps: float = option(
+        math.radians(5.0), unit="rad/s", validator=_gt0,
+        doc="Its turn rate inside a gap, 1 sigma (assumed: 5 deg/s)")
     # start
     start_sigma_m: float = option(0.005, unit="m", validator=_gt0,
                                   doc="Start point sigma per axis when the site gives none")
@@ -913,6 +928,9 @@ class InsForward:
                                  if kp.distance_m is not None), default=math.inf),
             loop.C_DISTURB_SIGMA: o.compass_disturbance_sigma_rad,
             loop.C_DISTURB_LENGTH: o.compass_disturbance_length_m,
+            loop.C_GAP_S: o.imu_gap_s, loop.C_GAP_ACCEL: o.gap_accel_sigma_mps2,
+            loop.C_GAP_TILT: o.gap_tilt_rate_sigma_radps,
+            loop.C_GAP_YAW: o.gap_yaw_rate_sigma_radps,
         }
         for i, v in values.items():
             cfg[i] = v
@@ -940,10 +958,10 @@ class InsForward:
         acc = np.zeros(11)
         if self._lever is None:
             self._kern(buf["t_s"], buf["w"], buf["f"], a, b, self.nav, self.bg, self.ba,
-                       self.sg, self.gravity, acc)
+                       self.sg, self.gravity, self.o.imu_gap_s, acc)
         else:
             self._kern(buf["t_s"][a:b], buf["w"][a:b], self._lever_force(a, b), 0, b - a,
-                       self.nav, self.bg, self.ba, self.sg, self.gravity, acc)
+                       self.nav, self.bg, self.ba, self.sg, self.gravity, self.o.imu_gap_s, acc)
         self._acc = acc
         self._s_fwd += acc[7]
         self._path += acc[8]
@@ -975,6 +993,9 @@ class InsForward:
             vrw = self.noise.vrw if static or not o.vibration else self._moving_vrw(k)
             q = es.process_noise(c_nb, dt, self.noise.arw, vrw, self.noise.gyro_bi,
                                  self.noise.tau_s, self.noise.accel_bi, self.noise.tau_s)
+            if acc[9] > 0:  # an IMU gap coasted over (docs/estimator.md, IMU gaps)
+                q = q + es.gap_noise(acc[9], o.gap_accel_sigma_mps2,
+                                     o.gap_tilt_rate_sigma_radps, o.gap_yaw_rate_sigma_radps)
             self.cov = phi @ self.cov @ phi.T + q
             self.cov = 0.5 * (self.cov + self.cov.T)
         else:
@@ -1273,6 +1294,9 @@ class InsForward:
         out = dict(self._facts)
         out["aiding"] = {k: {"accepted": v.accepted, "rejected": v.rejected}
                          for k, v in self.stats.items() if v.accepted or v.rejected}
+        t = self.buf["imu"]["t_s"] if "imu" in self.buf else np.zeros(0)
+        gaps = np.diff(t)[np.diff(t) > self.o.imu_gap_s]
+        out["imu_gaps"] = {"count": len(gaps), "coasted_s": float(np.sum(gaps))}
         out["estimated"] = {"gyro_bias_dps": (self.bg / DEG).tolist(),
                             "accel_bias_mps2": self.ba.tolist(),
                             "gyro_scale": self.sg.tolist(), "odometer_scale": self.k_odo}
@@ -1376,6 +1400,11 @@ class Ins(Filter):
         if not fwd._aligned:
             raise ProcessingError(f"{fwd.name}: fewer than 50 IMU records; nothing to do")
         fwd.finish()
+        gaps = fwd.facts()["imu_gaps"]
+        if gaps["count"]:
+            log.warning("%s: %d IMU gap(s) longer than %.2f s, %.1f s in all, coasted over "
+                        "(the covariance grows with them)", fwd.name, gaps["count"],
+                        self.options.imu_gap_s, gaps["coasted_s"])
         arr = fwd.arrays(copy=False)  # fwd ends here
         options = attrs.asdict(self.options)
         filtered = make_track(arr["t"], arr["q"], arr["v"], arr["p"], arr["pp"], fwd.site,

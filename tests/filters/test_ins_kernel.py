@@ -36,8 +36,8 @@ def test_block_mechanisation_equals_the_strapdown_one(samples, kernel):
     nav[13:16] = a0
     acc = np.zeros(11)
     z = np.zeros(3)
-    kernel(t, w, f, 1, 200, nav, z, z, z, G, acc)  # in two blocks, as the filter stops
-    kernel(t, w, f, 200, len(t), nav, z, z, z, G, acc)
+    kernel(t, w, f, 1, 200, nav, z, z, z, G, np.inf, acc)  # in two blocks, as the filter stops
+    kernel(t, w, f, 200, len(t), nav, z, z, z, G, np.inf, acc)
     # the same equations in a different order of floating-point operations
     np.testing.assert_allclose(nav[7:10], pos[-1], rtol=0, atol=1e-9)
     np.testing.assert_allclose(nav[4:7], vel[-1], rtol=0, atol=1e-10)
@@ -55,7 +55,7 @@ def test_corrections_are_applied_to_the_raw_samples(samples):
         nav = new_nav(np.array([1.0, 0, 0, 0]), t[0])
         nav[10:13] = w_in[0] - bg
         acc = np.zeros(11)
-        compiled()(t, w_in, f, 1, len(t), nav, bg, np.zeros(3), np.zeros(3), G, acc)
+        compiled()(t, w_in, f, 1, len(t), nav, bg, np.zeros(3), np.zeros(3), G, np.inf, acc)
         out.append(nav.copy())
     np.testing.assert_allclose(out[0], out[1], atol=1e-12)
 
@@ -73,7 +73,7 @@ def test_a_fast_constant_rotation_is_the_closed_form_quaternion():
     nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
     nav[10:13] = rate
     z = np.zeros(3)
-    compiled()(t, w, f, 1, len(t), nav, z, z, z, G, np.zeros(11))
+    compiled()(t, w, f, 1, len(t), nav, z, z, z, G, np.inf, np.zeros(11))
     want = quat_from_rotvec(rate * (t[-1] - t[0]))
     np.testing.assert_allclose(nav[0:4] * np.sign(nav[0] * want[0]), want, atol=1e-11)
 
@@ -91,6 +91,6 @@ def test_scale_factors_are_applied_per_axis():
         nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
         nav[10:13] = rate
         z = np.zeros(3)
-        compiled()(t, w, f, 1, len(t), nav, z, z, sg_est, G, np.zeros(11))
+        compiled()(t, w, f, 1, len(t), nav, z, z, sg_est, G, np.inf, np.zeros(11))
         out.append(nav.copy())
     np.testing.assert_allclose(out[1], out[0], atol=1e-12)
