@@ -34,12 +34,14 @@ def gap_run(tmp_path_factory):
     t = imu.records["t_s"]
     keep = (t < CUT_S[0]) | (t > CUT_S[1])
     cut = attrs.evolve(imu, records={k: v[keep] for k, v in imu.records.items()})
-    fused = Ins(entry.options).fuse(attrs.evolve(ctx, inputs={**ctx.inputs, "imu": [cut]}))
-    return fused, truth, float(t[keep][np.searchsorted(t[keep], CUT_S[1])])
+    cut_ctx = attrs.evolve(ctx, inputs={**ctx.inputs, "imu": [cut]})
+    fused = Ins(entry.options).fuse(cut_ctx)
+    return fused, truth, float(t[keep][np.searchsorted(t[keep], CUT_S[1])]), \
+        (entry.options, cut_ctx)
 
 
 def test_the_error_after_an_imu_gap_is_inside_the_grown_covariance(gap_run):
-    fused, truth, t_after = gap_run
+    fused, truth, t_after, _ = gap_run
     track = fused.filtered
     err, d2 = _errors(track, truth)
     i = int(np.searchsorted(track.t_s, t_after))
@@ -57,6 +59,20 @@ def test_the_error_after_an_imu_gap_is_inside_the_grown_covariance(gap_run):
     facts = json.loads(bytes(fused.extras["facts"][0]).decode())
     assert facts["imu_gaps"]["count"] == 1
     assert facts["imu_gaps"]["coasted_s"] == pytest.approx(3.0, abs=0.02)  # +- one sample
+
+
+def test_the_numpy_reference_takes_the_gap_as_the_compiled_loop(gap_run):
+    """The covariance over the gap in matrix form (errorstate.gap_noise in InsForward._epoch)
+    and in the compiled loop's scalar form give the same pass (to round-off, as
+    tests/filters/test_ins_loop.py holds the loops without a gap)."""
+    fused, _, t_after, (options, ctx) = gap_run
+    ref = Ins(options).fuse(ctx, compiled=False)
+    np.testing.assert_array_equal(ref.filtered.t_s, fused.filtered.t_s)
+    np.testing.assert_allclose(ref.filtered.enu_m, fused.filtered.enu_m, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(ref.smoothed.cov_enu_m2, fused.smoothed.cov_enu_m2, rtol=1e-6,
+                               atol=1e-14)
+    i = int(np.searchsorted(ref.filtered.t_s, t_after))
+    assert ref.filtered.cov_enu_m2[i, 0, 0] > 9 * ref.filtered.cov_enu_m2[i - 1, 0, 0]
 
 
 def test_the_kernel_coasts_over_a_gap():
