@@ -83,18 +83,20 @@ def process_noise(c_nb: np.ndarray, dt: float, arw_rad_per_sqrt_s: float,
 def gap_noise(gap_s: float, accel_sigma_mps2: float, tilt_rate_sigma_radps: float,
               yaw_rate_sigma_radps: float) -> np.ndarray:
     """Process noise Q (N_STATES, N_STATES) of an IMU gap of ``gap_s`` coasted over (attitude
-    and velocity held): the vehicle's unknown motion inside it, an unknown acceleration a and
-    rotation rate w, each constant over the gap (random-constant inputs, Gelb table 3.8-1),
-    enter as dp = a T^2 / 2, dv = a T, dpsi = w T::
+    and velocity held): the vehicle's unknown motion inside it. Its acceleration is white
+    over the gap (continuous white-noise acceleration, Bar-Shalom, Li & Kirubarajan 2001,
+    sec. 6.2.2) of density q = sigma_a^2 T, so the velocity changes by sigma_a T (1 sigma)
+    and the position is not tied to that change (var p | v = sigma_a^2 T^4 / 12)::
 
-        Q_pv = sigma_a^2 G G^T, G = [T^2/2 I; T I];  Q_psi = diag(s_tilt, s_tilt, s_yaw)^2 T^2
+        Q_pv = sigma_a^2 T [T^3/3 I, T^2/2 I; T^2/2 I, T I]
 
-    (Bar-Shalom, Li & Kirubarajan 2001, sec. 6.3.3, the discrete white-noise-acceleration
-    model's gain G, with the acceleration held over the one long step)."""
+    and the attitude by a rate constant over the gap (random constant, Gelb table 3.8-1):
+    Q_psi = diag(s_tilt, s_tilt, s_yaw)^2 T^2."""
     q = np.zeros((N_STATES, N_STATES))
     t = gap_s
-    g = np.vstack([0.5 * t * t * np.eye(3), t * np.eye(3)])
-    q[0:6, 0:6] = accel_sigma_mps2 ** 2 * g @ g.T
+    q[0:6, 0:6] = accel_sigma_mps2 ** 2 * t * np.block(
+        [[t ** 3 / 3 * np.eye(3), t ** 2 / 2 * np.eye(3)],
+         [t ** 2 / 2 * np.eye(3), t * np.eye(3)]])
     q[PSI, PSI] = np.diag([tilt_rate_sigma_radps, tilt_rate_sigma_radps,
                            yaw_rate_sigma_radps]) ** 2 * t * t
     return q

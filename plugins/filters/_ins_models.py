@@ -95,12 +95,12 @@ def add_process_noise(cov, c, dt, arw, vrw, gyro_bi, accel_bi, tau_s):  # pragma
 
 @kernel
 def add_gap_noise(cov, gap_s, accel_sigma, tilt_rate_sigma, yaw_rate_sigma):  # pragma: no cover
-    """cov += Q of an IMU gap coasted over (errorstate.gap_noise): per axis, an unknown
-    constant acceleration gives var p = s^2 T^4/4, cov p v = s^2 T^3/2, var v = s^2 T^2, an
-    unknown constant rate var psi = s_w^2 T^2."""
+    """cov += Q of an IMU gap coasted over (errorstate.gap_noise): per axis, a white
+    acceleration of density s^2 T over T gives var p = s^2 T^4/3, cov p v = s^2 T^3/2,
+    var v = s^2 T^2; an unknown constant rate var psi = s_w^2 T^2."""
     a2, t = accel_sigma * accel_sigma, gap_s
     for i in range(3):
-        cov[i, i] += a2 * t ** 4 / 4
+        cov[i, i] += a2 * t ** 4 / 3
         cov[i, 3 + i] += a2 * t ** 3 / 2
         cov[3 + i, i] += a2 * t ** 3 / 2
         cov[3 + i, 3 + i] += a2 * t * t

@@ -46,13 +46,15 @@ def test_the_error_after_an_imu_gap_is_inside_the_grown_covariance(gap_run):
     err, d2 = _errors(track, truth)
     i = int(np.searchsorted(track.t_s, t_after))
     sigma = np.sqrt(np.trace(track.cov_enu_m2[:, :2, :2], axis1=1, axis2=2))
-    # the 3 s of unknown motion (0.3 m/s^2: 1.35 m per axis, tied to the velocity the
-    # odometer then pins) widen the ellipse well beyond the 2-4 cm before the gap
+    # the 3 s of unknown motion (0.3 m/s^2: 1.56 m per axis, 0.78 m of it left once the
+    # odometer pins the velocity) widen the ellipse well beyond the 2-4 cm before the gap
     assert sigma[i] > 3 * sigma[i - 1]
     # ... and the truth lies inside its 3-sigma ellipse (2 dof: d^2 <= 9) over the next 10 s;
     # before the coasting the first epoch after the gap was 0.57 m off at 0.07 m sigma
     after = (track.t_s >= t_after) & (track.t_s <= t_after + 10.0)
     assert np.all(d2[after] <= 9.0)
+    _, d2_s = _errors(fused.smoothed, truth)  # the smoother's too (same epochs)
+    assert np.all(d2_s[after] <= 9.0)
     assert err[after].max() < 0.3  # coasting at the pre-gap velocity on a straight at 1 m/s
     # no update after the gap is lost to the gate (they were, the track diverging 6 m)
     assert fused.extras["counts_odometer"][0][1] == 0
@@ -104,18 +106,20 @@ def test_the_kernel_coasts_over_a_gap():
     assert np.linalg.norm(nav[4:7] - v1) == pytest.approx(0.02, rel=1e-5)
 
 
-def test_gap_noise_is_the_random_constant_motion_model():
-    """The compiled loop's entries (scalar loops) against the matrix form G Q_a G^T, and
-    both against the physics: a constant acceleration a over T moves p by a T^2 / 2 and v by
-    a T, so var p = s^2 T^4 / 4, cov(p, v) = s^2 T^3 / 2, var v = s^2 T^2 per axis."""
+def test_gap_noise_is_the_white_acceleration_model():
+    """The compiled loop's entries (scalar loops) against the matrix form, and both against
+    the closed form of a white acceleration of density q = s^2 T integrated over T:
+    var v = q T, cov(p, v) = q T^2 / 2, var p = q T^3 / 3 per axis, so that the position
+    keeps var p - cov^2 / var v = q T^3 / 12 once the velocity is known."""
     t, sa, st, sy = 3.0, 0.3, math.radians(0.2), math.radians(5.0)
     q = es.gap_noise(t, sa, st, sy)
     cov = np.zeros((es.N_STATES, es.N_STATES))
     mdl.add_gap_noise(cov, t, sa, st, sy)
     np.testing.assert_allclose(cov, q, rtol=1e-12, atol=0)
-    assert q[1, 1] == pytest.approx(0.09 * 81 / 4)
+    assert q[1, 1] == pytest.approx(0.09 * 81 / 3)
     assert q[2, 5] == pytest.approx(0.09 * 27 / 2)
     assert q[3, 3] == pytest.approx(0.09 * 9)
     assert q[8, 8] == pytest.approx((sy * t) ** 2) and q[6, 6] == pytest.approx((st * t) ** 2)
     assert np.count_nonzero(q[9:, :]) == 0  # the sensor states are not the vehicle's motion
-    assert np.all(np.linalg.eigvalsh(q) >= -1e-15)
+    assert q[0, 0] - q[0, 3] ** 2 / q[3, 3] == pytest.approx(0.09 * 81 / 12)
+    assert np.all(np.linalg.eigvalsh(q[:6, :6]) > 0)  # p is not tied to v
