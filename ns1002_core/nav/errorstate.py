@@ -80,6 +80,28 @@ def process_noise(c_nb: np.ndarray, dt: float, arw_rad_per_sqrt_s: float,
     return q
 
 
+def gap_noise(gap_s: float, accel_sigma_mps2: float, tilt_rate_sigma_radps: float,
+              yaw_rate_sigma_radps: float) -> np.ndarray:
+    """Process noise Q (N_STATES, N_STATES) of an IMU gap of ``gap_s`` coasted over (attitude
+    and velocity held): the vehicle's unknown motion inside it. Its acceleration is white
+    over the gap (continuous white-noise acceleration, Bar-Shalom, Li & Kirubarajan 2001,
+    sec. 6.2.2) of density q = sigma_a^2 T, so the velocity changes by sigma_a T (1 sigma)
+    and the position is not tied to that change (var p | v = sigma_a^2 T^4 / 12)::
+
+        Q_pv = sigma_a^2 T [T^3/3 I, T^2/2 I; T^2/2 I, T I]
+
+    and the attitude by a rate constant over the gap (random constant, Gelb table 3.8-1):
+    Q_psi = diag(s_tilt, s_tilt, s_yaw)^2 T^2."""
+    q = np.zeros((N_STATES, N_STATES))
+    t = gap_s
+    q[0:6, 0:6] = accel_sigma_mps2 ** 2 * t * np.block(
+        [[t ** 3 / 3 * np.eye(3), t ** 2 / 2 * np.eye(3)],
+         [t ** 2 / 2 * np.eye(3), t * np.eye(3)]])
+    q[PSI, PSI] = np.diag([tilt_rate_sigma_radps, tilt_rate_sigma_radps,
+                           yaw_rate_sigma_radps]) ** 2 * t * t
+    return q
+
+
 # --- the update ---------------------------------------------------------------------------------
 
 def update(cov: np.ndarray, dz: np.ndarray, h: np.ndarray, r: np.ndarray, gate: float
