@@ -229,6 +229,9 @@ class InsOptions:
     attitude_sigma_rad: float | None = option(
         None, unit="rad", validator=_opt_gt0, doc="Sigma of an AHRS's roll, pitch and yaw "
         "(default: the stream's stated covariance `cov_att_rad2`, else 1 deg)")
+    attitude_yaw: bool = option(
+        True, doc="Update with the AHRS's yaw; false: roll and pitch only, its yaw gives the "
+        "start heading alone (a yaw the data show to be wrong, docs/realdata.md)")
 
 
 # --- what the filter is given -------------------------------------------------------------------
@@ -502,10 +505,13 @@ class InsForward:
             if self.o.attitude_sigma_rad is None and "cov_att_rad2" in new:
                 stated = np.diagonal(new["cov_att_rad2"], axis1=1, axis2=2)
                 var = np.where(np.isfinite(stated) & (stated > 0), stated, var)
+            if not self.o.attitude_yaw:
+                var[:, 2] = math.inf  # an infinite sigma: the yaw row is left out
             new = {"t_s": new["t_s"], "rpy": rpy, "var": var}
         ok = np.isfinite(new["t_s"])
         for c, v in new.items():
-            ok &= np.all(np.isfinite(v.reshape(len(v), -1)), axis=1) if c != "quality" else ok
+            good = ~np.isnan(v) if c == "var" else np.isfinite(v)  # an inf sigma: unused
+            ok &= np.all(good.reshape(len(v), -1), axis=1) if c != "quality" else ok
         if key == "fixes" and self.o.fix_outage_s is not None:
             ok &= ~((new["t_s"] >= self.o.fix_outage_s[0]) &
                     (new["t_s"] <= self.o.fix_outage_s[1]))
@@ -559,7 +565,19 @@ class InsForward:
             moved = (i1 >= 0) & (d["distance_m"][np.maximum(i1, 0)] !=
                                  d["distance_m"][np.maximum(i0, 0)])
             ok &= ~moved
+        if "velocity" in self.buf and len(self.buf["velocity"]["t_s"]):
+            ok &= ~self._wheels_turning(t[k0:k1])
         return ok
+
+    def _wheels_turning(self, tt: np.ndarray) -> np.ndarray:
+        """True where the body velocity input (a wheel twist) reads more than 3 sigma within
+        ``zupt_window_s``: a vibrating vehicle on the move is no standstill."""
+        v = self.buf["velocity"]
+        fast = np.linalg.norm(v["vel_body_mps"], axis=1) > 3 * self.o.velocity_sigma_mps
+        c = np.concatenate([[0], np.cumsum(fast)])
+        i0 = np.searchsorted(v["t_s"], tt - self.o.zupt_window_s, side="left")
+        i1 = np.searchsorted(v["t_s"], tt + self.o.zupt_window_s, side="right")
+        return c[i1] > c[i0]
 
     def lag_s(self) -> float:
         """How far behind the newest input the live form processes (the detector's
@@ -1217,8 +1235,9 @@ class InsForward:
         if i < self._ptr["attitude"] or t_k < self._t_attitude + self.o.attitude_interval_s:
             return
         self._ptr["attitude"], self._t_attitude = i + 1, t_k
-        self._apply(*es.attitude_fix(self._rpy(), a["rpy"][i], np.sqrt(a["var"][i])),
-                    "attitude")
+        dz, h, r = es.attitude_fix(self._rpy(), a["rpy"][i], np.sqrt(a["var"][i]))
+        use = np.isfinite(a["var"][i])  # an infinite sigma leaves that angle out
+        self._apply(dz[use], h[use], r[np.ix_(use, use)], "attitude")
 
     def _known_point_updates(self, t_k: float) -> None:
         for kp in list(self._known):
