@@ -27,6 +27,7 @@ def _run(shared, tmp_path, name, spec=None):
         for n in s.fused():
             f = s.read_fused(n)
             end[n] = f.smoothed.enu_m[-1]
+            end[f"{n}_cov"] = f.smoothed.cov_enu_m2[-1]
             end[f"{n}_sigma"] = np.sqrt(np.diagonal(f.smoothed.cov_enu_m2[-1]))
             end[f"{n}_counts"] = {k[len("counts_"):]: v[0].tolist()
                                   for k, v in f.extras.items() if k.startswith("counts_")}
@@ -44,14 +45,46 @@ def test_test1_with_the_bags_own_mounting(shared, tmp_path):
     assert np.linalg.norm(end["odometry3d"] - ref) < tol
 
 
-    # the INS (IMU + wheel twist + the IMU's AHRS attitude, noise from the messages'
-    # covariances): NOT within the EKF's 1.05 m (measured 7.8 m, docs/realdata.md). Its
-    # gyro turns 1.19 times as far as its own AHRS over the run; with the gyro-scale state
-    # the filter takes every AHRS reading (measured 371 of 371), and it estimates the height
-    # the EKF ends at (measured -2.58 m against -2.70 m; the plan has none)
-    assert np.linalg.norm(end["ins"] - ref) < 10.0
-    assert end["ins_counts"]["attitude"][1] == 0
-    assert abs(end["ins"][2] - ref[2]) < 0.5
+    # the INS (IMU + wheel twist + the AHRS's roll and pitch; its yaw left out, see
+    # test_test1_ahrs_yaw_against_the_bags_gps) is NOT near the EKF's end pose: the EKF
+    # follows the AHRS yaw's 22 deg deviation, the INS the gyro (measured 86.8 m apart,
+    # docs/realdata.md); it takes every roll/pitch reading and nearly every twist
+    # (measured 371 of 371, 2879 of 2887) and holds the EKF's height (measured -2.50 m
+    # against -2.70 m; 3 sigma 1.5 m)
+    assert np.linalg.norm(end["ins"][:2] - ref[:2]) > 50.0
+    assert end["ins_counts"]["attitude"][1:] == [0, 2]  # none refused, 2 rows: roll, pitch
+    acc, rej = end["ins_counts"]["velocity"][:2]
+    assert rej / (acc + rej) < 0.01
+    assert abs(end["ins"][2] - ref[2]) < 3 * end["ins_sigma"][2]
+    _the_bags_gps_tells_which_yaw_is_right(tmp_path / "test1-out" / "test1.results.h5")
+
+
+def _shape_rms_m(t_s, enu_m, fix_t_s, fix_en_m) -> float:
+    """RMS (m) of the fixes about a track after the best 2-D rotation and translation
+    (Procrustes, Kabsch's SVD): the odometry frame's heading and origin are not the GPS's,
+    so only the path's shape is compared."""
+    m = (fix_t_s >= t_s[0]) & (fix_t_s <= t_s[-1])
+    q = np.c_[np.interp(fix_t_s[m], t_s, enu_m[:, 0]), np.interp(fix_t_s[m], t_s, enu_m[:, 1])]
+    a, b = q - q.mean(axis=0), fix_en_m[m] - fix_en_m[m].mean(axis=0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    r = (u @ vt).T
+    return float(np.sqrt(np.mean(np.sum((b - a @ r.T) ** 2, axis=1))))
+
+
+def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
+    # test1.bag's own GPS (/fix, 0.9 m stated; never given to a filter here) tells which yaw
+    # is right: the path through the AHRS yaw (odometry3d, which lands on the EKF's end
+    # pose) is the wrong shape, the INS's through the gyro the right one (measured 21.4 m
+    # and 6.2 m RMS about the fixes after the best rotation + shift; GPS noise alone ~1.3 m)
+    with Session.open(results) as s:
+        gps, _ = s.read_stream("rosbag", "geodetic")
+        tracks = {"odometry3d": s.read_track("odometry3d"), "ins": s.read_fused("ins").smoothed}
+    r_earth = 6378137.0  # local flat-earth east/north over a 100 m site: error < 1 mm
+    fix_en = np.c_[(gps["lon_rad"] - gps["lon_rad"][0]) * r_earth * np.cos(gps["lat_rad"][0]),
+                   (gps["lat_rad"] - gps["lat_rad"][0]) * r_earth]
+    rms = {n: _shape_rms_m(tr.t_s, tr.enu_m, gps["t_s"], fix_en) for n, tr in tracks.items()}
+    assert rms["odometry3d"] > 15.0
+    assert rms["ins"] < 8.0
 
 
 def test_test1_mounting_matters(shared, tmp_path):
@@ -73,13 +106,17 @@ def test_test2(shared, tmp_path):
     # the plan takes the whole 3-D path length of the odometry as horizontal: on test2's
     # 0.74 m climb it overshoots (measured 0.21 m off in plan)
     assert np.linalg.norm(end["plan"][:2] - ref[:2]) < 0.3
-    # the INS: NOT within the EKF's 0.14 m (measured 8.2 m): the accelerometers and the wheel
-    # twist disagree by 0.38 m/s RMS in their 1 s velocity changes (wheel slip on a
-    # skid-steer Jackal; the EKF follows the wheels), so the gate refuses about half the
-    # twists (measured 289 of 575) and the INS coasts on its accelerometers between them
-    assert np.linalg.norm(end["ins"] - ref) < 12.0
+    # the INS (IMU noise from the data, the accelerometer/wheel random walk as its velocity
+    # random walk): NOT within the EKF's 0.14 m (measured 0.33 m), but inside its own 3
+    # sigma (measured Mahalanobis^2 ~8 against 14.2, the chi-square 3-dof 99.73 % point);
+    # the twists are taken (measured 538 of 555) and the wheel guard leaves no false ZUPT
+    # (measured 20 of 20 taken)
+    off = end["ins"] - ref
+    assert np.linalg.norm(off) < 0.5
+    assert off @ np.linalg.solve(end["ins_cov"], off) < 14.2
     acc, rej = end["ins_counts"]["velocity"][:2]
-    assert 0.2 < rej / (acc + rej) < 0.8
+    assert rej / (acc + rej) < 0.05
+    assert end["ins_counts"]["zupt"][1] == 0
 
 
 def test_a_topic_that_matches_nothing_is_warned(shared, caplog):
