@@ -47,9 +47,9 @@ def test_test1_with_the_bags_own_mounting(shared, tmp_path):
 
     # the INS (IMU + wheel twist + the AHRS's roll and pitch; its yaw left out, see
     # test_test1_ahrs_yaw_against_the_bags_gps) is NOT near the EKF's end pose: the EKF
-    # follows the AHRS yaw's 22 deg deviation, the INS the gyro (measured 86.8 m apart,
+    # follows the AHRS yaw's 22 deg deviation, the INS the gyro (measured 87.3 m apart,
     # docs/realdata.md); it takes every roll/pitch reading and nearly every twist
-    # (measured 371 of 371, 2879 of 2887) and holds the EKF's height (measured -2.50 m
+    # (measured 371 of 371, 2879 of 2886) and holds the EKF's height (measured -2.58 m
     # against -2.70 m; 3 sigma 1.5 m)
     assert np.linalg.norm(end["ins"][:2] - ref[:2]) > 50.0
     assert end["ins_counts"]["attitude"][1:] == [0, 2]  # none refused, 2 rows: roll, pitch
@@ -75,7 +75,8 @@ def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
     # test1.bag's own GPS (/fix, 0.9 m stated; never given to a filter here) tells which yaw
     # is right: the path through the AHRS yaw (odometry3d, which lands on the EKF's end
     # pose) is the wrong shape, the INS's through the gyro the right one (measured 21.4 m
-    # and 6.2 m RMS about the fixes after the best rotation + shift; GPS noise alone ~1.3 m)
+    # and 6.1 m RMS about the fixes after the best rotation + shift; the wheels through
+    # the gyro alone 3.0 m, benchmarks/rosbag_consistency.py)
     with Session.open(results) as s:
         gps, _ = s.read_stream("rosbag", "geodetic")
         tracks = {"odometry3d": s.read_track("odometry3d"), "ins": s.read_fused("ins").smoothed}
