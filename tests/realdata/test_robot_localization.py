@@ -59,16 +59,17 @@ def test_test1_with_the_bags_own_mounting(shared, tmp_path):
     _the_bags_gps_tells_which_yaw_is_right(tmp_path / "test1-out" / "test1.results.h5")
 
 
-def _shape_rms_m(t_s, enu_m, fix_t_s, fix_en_m) -> float:
-    """RMS (m) of the fixes about a track after the best 2-D rotation and translation
-    (Procrustes, Kabsch's SVD): the odometry frame's heading and origin are not the GPS's,
-    so only the path's shape is compared."""
+def _shape_errors_m(t_s, enu_m, fix_t_s, fix_en_m) -> tuple[np.ndarray, np.ndarray]:
+    """The fixes' distances (m) from a track after the best 2-D rotation and translation
+    (Procrustes, Kabsch's SVD: the odometry frame's heading and origin are not the GPS's,
+    so only the path's shape is compared), and the track's epoch index at each fix."""
     m = (fix_t_s >= t_s[0]) & (fix_t_s <= t_s[-1])
     q = np.c_[np.interp(fix_t_s[m], t_s, enu_m[:, 0]), np.interp(fix_t_s[m], t_s, enu_m[:, 1])]
     a, b = q - q.mean(axis=0), fix_en_m[m] - fix_en_m[m].mean(axis=0)
     u, _, vt = np.linalg.svd(a.T @ b)
     r = (u @ vt).T
-    return float(np.sqrt(np.mean(np.sum((b - a @ r.T) ** 2, axis=1))))
+    k = np.clip(np.searchsorted(t_s, fix_t_s[m]), 0, len(t_s) - 1)
+    return np.linalg.norm(b - a @ r.T, axis=1), k
 
 
 def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
@@ -76,16 +77,26 @@ def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
     # is right: the path through the AHRS yaw (odometry3d, which lands on the EKF's end
     # pose) is the wrong shape, the INS's through the gyro the right one (measured 21.4 m
     # and 6.1 m RMS about the fixes after the best rotation + shift; the wheels through
-    # the gyro alone 3.0 m, benchmarks/rosbag_consistency.py)
+    # the gyro alone 3.0 m, benchmarks/rosbag_consistency.py). Against its own horizontal
+    # sigma the INS holds 90 % of the fixes within 3 sigma (the fit and the GPS's own 0.9 m
+    # blur it), odometry3d none (its 0.46 m sigma at the end, 32 m off there)
     with Session.open(results) as s:
         gps, _ = s.read_stream("rosbag", "geodetic")
         tracks = {"odometry3d": s.read_track("odometry3d"), "ins": s.read_fused("ins").smoothed}
-    r_earth = 6378137.0  # local flat-earth east/north over a 100 m site: error < 1 mm
+    # a sphere of the equatorial radius: scale errors of 0.2 % (0.2 m over the ~100 m
+    # site), far below the 6 m and 21 m told apart here
+    r_earth = 6378137.0
     fix_en = np.c_[(gps["lon_rad"] - gps["lon_rad"][0]) * r_earth * np.cos(gps["lat_rad"][0]),
                    (gps["lat_rad"] - gps["lat_rad"][0]) * r_earth]
-    rms = {n: _shape_rms_m(tr.t_s, tr.enu_m, gps["t_s"], fix_en) for n, tr in tracks.items()}
-    assert rms["odometry3d"] > 15.0
-    assert rms["ins"] < 8.0
+    inside = {}
+    for name, tr in tracks.items():
+        err, k = _shape_errors_m(tr.t_s, tr.enu_m, gps["t_s"], fix_en)
+        sigma_h = np.sqrt(np.trace(tr.cov_enu_m2[k, :2, :2], axis1=1, axis2=2))
+        inside[name] = np.mean(err < 3 * sigma_h)
+        rms = np.sqrt(np.mean(err ** 2))
+        assert rms > 15.0 if name == "odometry3d" else rms < 8.0
+    assert inside["ins"] > 0.8
+    assert inside["odometry3d"] < 0.05
 
 
 def test_test1_mounting_matters(shared, tmp_path):
