@@ -16,9 +16,13 @@ one); it never runs a filter. Prints:
   Control Dyn. 29(6), 2006), d the gyro's residual drift;
 - with a GPS topic: the 2-D wheel dead reckoning through each yaw against the fixes after
   the best rotation + shift (Kabsch), and the best scale: which yaw has the real shape;
-- the accelerometers' and the wheels' velocity changes over T (both rotated into the level
-  frame by the AHRS; gravity 9.80665 removed), horizontal RMS per axis and divided by
-  sqrt(T): flat in T is a random walk, the velocity random walk an INS must carry.
+- the wheels' twist against rolling means of the accelerometers' velocity over W s (ROS
+  diff_drive_controller averages its twist over velocity_rolling_window_size samples): the
+  best W is the twist's own averaging, and its readings W apart are the independent ones;
+- with that W, the accelerometers' and the wheels' velocity changes over T (both rotated
+  into the level frame by the AHRS; gravity 9.80665 removed), horizontal RMS per axis and
+  divided by sqrt(T): flat in T is a random walk, the velocity random walk an INS must
+  carry.
 """
 
 from __future__ import annotations
@@ -120,16 +124,38 @@ def main() -> None:
                   f"(best scale {k:.3f}: {rms_s:.2f} m)")
 
     f_level = c_wi.apply(acc) - [0.0, 0.0, 9.80665]
-    v_acc = np.cumsum(f_level * np.diff(t, append=t[-1] + 1 / rate)[:, None], axis=0)
-    v_acc = np.c_[[np.interp(to, t, v_acc[:, j]) for j in range(3)]].T
+    dt_imu = np.diff(t, append=t[-1] + 1 / rate)[:, None]
+    v_acc = np.cumsum(f_level * dt_imu, axis=0)  # the accelerometers' velocity (+ a constant)
+    s_acc = np.cumsum(v_acc * dt_imu, axis=0)    # its integral, for rolling means
+
+    def v_acc_mean(window_s: float) -> np.ndarray:
+        """The accelerometers' velocity at the twists' stamps, as a rolling mean over the
+        last window_s (0: the value itself)."""
+        def at(x, tt):
+            return np.c_[[np.interp(tt, t, x[:, j]) for j in range(3)]].T
+
+        if window_s == 0:
+            return at(v_acc, to)
+        return (at(s_acc, to) - at(s_acc, to - window_s)) / window_s
+
     v_wheel = c_wb[np.clip(np.searchsorted(t, to), 0, len(t) - 1)].apply(v_body)
     rate_o = 1 / np.median(np.diff(to))
-    for window in (0.5, 1.0, 2.0, 4.0):
+
+    def mismatch(window: float, mean_s: float) -> float:
         n = round(window * rate_o)
-        dd = (v_wheel[n:] - v_wheel[:-n]) - (v_acc[n:] - v_acc[:-n])
-        h = np.sqrt(np.mean(dd[:, :2] ** 2))
-        print(f"  accel vs wheel velocity change over {window:.1f} s: {h:.3f} m/s RMS, "
-              f"/sqrt(T) {h / np.sqrt(window):.3f} m/s/sqrt(s)")
+        va = v_acc_mean(mean_s)
+        dd = (v_wheel[n:] - v_wheel[:-n]) - (va[n:] - va[:-n])
+        return float(np.sqrt(np.mean(dd[:, :2] ** 2)))
+
+    fits = {w: mismatch(1.0, w) for w in (0.0, 0.2, 0.5, 1.0, 1.5)}
+    best = min(fits, key=fits.get)
+    print("  the wheels as a rolling mean of the accelerometers' velocity over W s, 1-s "
+          "mismatch: " + ", ".join(f"W {w}: {m:.3f}" for w, m in fits.items())
+          + f" m/s (best W {best})")
+    for window in (0.5, 1.0, 2.0, 4.0):
+        h = mismatch(window, best)
+        print(f"  accel vs wheel velocity change over {window:.1f} s (W {best}): {h:.3f} m/s "
+              f"RMS, /sqrt(T) {h / np.sqrt(window):.3f} m/s/sqrt(s)")
 
 
 if __name__ == "__main__":

@@ -47,10 +47,10 @@ def test_test1_with_the_bags_own_mounting(shared, tmp_path):
 
     # the INS (IMU + wheel twist + the AHRS's roll and pitch; its yaw left out, see
     # test_test1_ahrs_yaw_against_the_bags_gps) is NOT near the EKF's end pose: the EKF
-    # follows the AHRS yaw's 22 deg deviation, the INS the gyro (measured 87.3 m apart,
-    # docs/realdata.md); it takes every roll/pitch reading and nearly every twist
-    # (measured 371 of 371, 2879 of 2886) and holds the EKF's height (measured -2.58 m
-    # against -2.70 m; 3 sigma 1.5 m)
+    # follows the AHRS yaw's 22 deg deviation, the INS the gyro (measured 83.6 m apart,
+    # docs/realdata.md); it takes every roll/pitch reading and every twist (measured 371
+    # of 371, 2875 of 2875) and holds the EKF's height (measured -2.40 m against -2.70 m;
+    # 3 sigma 2.5 m)
     assert np.linalg.norm(end["ins"][:2] - ref[:2]) > 50.0
     assert end["ins_counts"]["attitude"][1:] == [0, 2]  # none refused, 2 rows: roll, pitch
     acc, rej = end["ins_counts"]["velocity"][:2]
@@ -76,9 +76,9 @@ def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
     # test1.bag's own GPS (/fix, 0.9 m stated; never given to a filter here) tells which yaw
     # is right: the path through the AHRS yaw (odometry3d, which lands on the EKF's end
     # pose) is the wrong shape, the INS's through the gyro the right one (measured 21.4 m
-    # and 6.1 m RMS about the fixes after the best rotation + shift; the wheels through
+    # and 3.5 m RMS about the fixes after the best rotation + shift; the wheels through
     # the gyro alone 3.0 m, benchmarks/rosbag_consistency.py). Against its own horizontal
-    # sigma the INS holds 90 % of the fixes within 3 sigma (the fit and the GPS's own 0.9 m
+    # sigma the INS holds 93 % of the fixes within 3 sigma (the fit and the GPS's own 0.9 m
     # blur it), odometry3d none (its 0.46 m sigma at the end, 32 m off there)
     with Session.open(results) as s:
         gps, _ = s.read_stream("rosbag", "geodetic")
@@ -94,7 +94,7 @@ def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
         sigma_h = np.sqrt(np.trace(tr.cov_enu_m2[k, :2, :2], axis1=1, axis2=2))
         inside[name] = np.mean(err < 3 * sigma_h)
         rms = np.sqrt(np.mean(err ** 2))
-        assert rms > 15.0 if name == "odometry3d" else rms < 8.0
+        assert rms > 15.0 if name == "odometry3d" else rms < 5.0
     assert inside["ins"] > 0.8
     assert inside["odometry3d"] < 0.05
 
