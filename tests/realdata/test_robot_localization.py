@@ -27,6 +27,7 @@ def _run(shared, tmp_path, name, spec=None):
         for n in s.fused():
             f = s.read_fused(n)
             end[n] = f.smoothed.enu_m[-1]
+            end[f"{n}_cov"] = f.smoothed.cov_enu_m2[-1]
             end[f"{n}_sigma"] = np.sqrt(np.diagonal(f.smoothed.cov_enu_m2[-1]))
             end[f"{n}_counts"] = {k[len("counts_"):]: v[0].tolist()
                                   for k, v in f.extras.items() if k.startswith("counts_")}
@@ -44,14 +45,58 @@ def test_test1_with_the_bags_own_mounting(shared, tmp_path):
     assert np.linalg.norm(end["odometry3d"] - ref) < tol
 
 
-    # the INS (IMU + wheel twist + the IMU's AHRS attitude, noise from the messages'
-    # covariances): NOT within the EKF's 1.05 m (measured 7.8 m, docs/realdata.md). Its
-    # gyro turns 1.19 times as far as its own AHRS over the run; with the gyro-scale state
-    # the filter takes every AHRS reading (measured 371 of 371), and it estimates the height
-    # the EKF ends at (measured -2.58 m against -2.70 m; the plan has none)
-    assert np.linalg.norm(end["ins"] - ref) < 10.0
-    assert end["ins_counts"]["attitude"][1] == 0
-    assert abs(end["ins"][2] - ref[2]) < 0.5
+    # the INS (IMU + wheel twist + the AHRS's roll and pitch; its yaw left out, see
+    # test_test1_ahrs_yaw_against_the_bags_gps) is NOT near the EKF's end pose: the EKF
+    # follows the AHRS yaw's 22 deg deviation, the INS the gyro (measured 83.6 m apart,
+    # docs/realdata.md); it takes every roll/pitch reading and every twist (measured 371
+    # of 371, 2875 of 2875) and holds the EKF's height (measured -2.40 m against -2.70 m;
+    # 3 sigma 2.5 m)
+    assert np.linalg.norm(end["ins"][:2] - ref[:2]) > 50.0
+    assert end["ins_counts"]["attitude"][1:] == [0, 2]  # none refused, 2 rows: roll, pitch
+    acc, rej = end["ins_counts"]["velocity"][:2]
+    assert rej / (acc + rej) < 0.01
+    assert abs(end["ins"][2] - ref[2]) < 3 * end["ins_sigma"][2]
+    _the_bags_gps_tells_which_yaw_is_right(tmp_path / "test1-out" / "test1.results.h5")
+
+
+def _shape_errors_m(t_s, enu_m, fix_t_s, fix_en_m) -> tuple[np.ndarray, np.ndarray]:
+    """The fixes' distances (m) from a track after the best 2-D rotation and translation
+    (Procrustes, Kabsch's SVD: the odometry frame's heading and origin are not the GPS's,
+    so only the path's shape is compared), and the track's epoch index at each fix."""
+    m = (fix_t_s >= t_s[0]) & (fix_t_s <= t_s[-1])
+    q = np.c_[np.interp(fix_t_s[m], t_s, enu_m[:, 0]), np.interp(fix_t_s[m], t_s, enu_m[:, 1])]
+    a, b = q - q.mean(axis=0), fix_en_m[m] - fix_en_m[m].mean(axis=0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    r = (u @ vt).T
+    k = np.clip(np.searchsorted(t_s, fix_t_s[m]), 0, len(t_s) - 1)
+    return np.linalg.norm(b - a @ r.T, axis=1), k
+
+
+def _the_bags_gps_tells_which_yaw_is_right(results) -> None:
+    # test1.bag's own GPS (/fix, 0.9 m stated; never given to a filter here) tells which yaw
+    # is right: the path through the AHRS yaw (odometry3d, which lands on the EKF's end
+    # pose) is the wrong shape, the INS's through the gyro the right one (measured 21.4 m
+    # and 3.5 m RMS about the fixes after the best rotation + shift; the wheels through
+    # the gyro alone 3.0 m, benchmarks/rosbag_consistency.py). Against its own horizontal
+    # sigma the INS holds 93 % of the fixes within 3 sigma (the fit and the GPS's own 0.9 m
+    # blur it), odometry3d none (its 0.46 m sigma at the end, 32 m off there)
+    with Session.open(results) as s:
+        gps, _ = s.read_stream("rosbag", "geodetic")
+        tracks = {"odometry3d": s.read_track("odometry3d"), "ins": s.read_fused("ins").smoothed}
+    # a sphere of the equatorial radius: scale errors of 0.2 % (0.2 m over the ~100 m
+    # site), far below the 6 m and 21 m told apart here
+    r_earth = 6378137.0
+    fix_en = np.c_[(gps["lon_rad"] - gps["lon_rad"][0]) * r_earth * np.cos(gps["lat_rad"][0]),
+                   (gps["lat_rad"] - gps["lat_rad"][0]) * r_earth]
+    inside = {}
+    for name, tr in tracks.items():
+        err, k = _shape_errors_m(tr.t_s, tr.enu_m, gps["t_s"], fix_en)
+        sigma_h = np.sqrt(np.trace(tr.cov_enu_m2[k, :2, :2], axis1=1, axis2=2))
+        inside[name] = np.mean(err < 3 * sigma_h)
+        rms = np.sqrt(np.mean(err ** 2))
+        assert rms > 15.0 if name == "odometry3d" else rms < 5.0
+    assert inside["ins"] > 0.8
+    assert inside["odometry3d"] < 0.05
 
 
 def test_test1_mounting_matters(shared, tmp_path):
@@ -73,13 +118,17 @@ def test_test2(shared, tmp_path):
     # the plan takes the whole 3-D path length of the odometry as horizontal: on test2's
     # 0.74 m climb it overshoots (measured 0.21 m off in plan)
     assert np.linalg.norm(end["plan"][:2] - ref[:2]) < 0.3
-    # the INS: NOT within the EKF's 0.14 m (measured 8.2 m): the accelerometers and the wheel
-    # twist disagree by 0.38 m/s RMS in their 1 s velocity changes (wheel slip on a
-    # skid-steer Jackal; the EKF follows the wheels), so the gate refuses about half the
-    # twists (measured 289 of 575) and the INS coasts on its accelerometers between them
-    assert np.linalg.norm(end["ins"] - ref) < 12.0
+    # the INS (IMU noise from the data, the accelerometer/wheel random walk as its velocity
+    # random walk): NOT within the EKF's 0.14 m (measured 0.33 m), but inside its own 3
+    # sigma (measured Mahalanobis^2 ~8 against 14.2, the chi-square 3-dof 99.73 % point);
+    # the twists are taken (measured 538 of 555) and the wheel guard leaves no false ZUPT
+    # (measured 20 of 20 taken)
+    off = end["ins"] - ref
+    assert np.linalg.norm(off) < 0.5
+    assert off @ np.linalg.solve(end["ins_cov"], off) < 14.2
     acc, rej = end["ins_counts"]["velocity"][:2]
-    assert 0.2 < rej / (acc + rej) < 0.8
+    assert rej / (acc + rej) < 0.05
+    assert end["ins_counts"]["zupt"][1] == 0
 
 
 def test_a_topic_that_matches_nothing_is_warned(shared, caplog):
