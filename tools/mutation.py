@@ -6,11 +6,12 @@
     python tools/mutation.py --list                           # modules and their test commands
 
 Each module's mutants run against the tests that cover it (``-x -q -p no:cacheprovider``,
-``NS1002_NO_NUMBA=1`` so a mutant inside a compiled loop is seen and no compile is paid per
-mutant). cosmic-ray mutates files in place; this script never touches the checkout: it copies
-the tracked files to a scratch folder, links ``ns1002_plugins`` to ``plugins`` there (the
-package-dir mapping of pyproject.toml; docs/testing.md says why not mutmut) and puts that
-folder first on ``PYTHONPATH``. One worker, module by module; the sessions stay in the scratch
+``NS1002_NO_NUMBA=<the mutated module>`` so a mutant inside a compiled loop is seen, no
+compile is paid per mutant and the other loops stay compiled from numba's cache). cosmic-ray
+mutates files in place; this script never touches the checkout: it copies the tracked
+files to a scratch folder, links ``ns1002_plugins`` to ``plugins`` there (the package-dir
+mapping of pyproject.toml; docs/testing.md says why not mutmut) and puts that folder first on
+``PYTHONPATH``. One worker, module by module; the sessions stay in the scratch
 folder (``cosmic-ray dump`` them for each survivor's diff). Killed = a test failed or the
 mutant timed out (3x the module's clean run, at least 30 s). ``--sample N`` draws N mutants
 per module with a fixed seed, so a sampled figure reproduces.
@@ -42,10 +43,21 @@ class Target:
     tests: str
     #: only mutants inside these functions (e.g. a decoder's scaling); empty = the whole module
     functions: tuple[str, ...] = ()
+    #: the modules whose compiled loops run as Python (``NS1002_NO_NUMBA``); default: the
+    #: mutated one. A compiled loop calls only compiled functions, so the INS loop's modules
+    #: go together.
+    python_only: str = ""
+
+    @property
+    def module(self) -> str:
+        dotted = self.path.removesuffix(".py").replace("/", ".")
+        return dotted.replace("plugins.", "ns1002_plugins.", 1) if dotted.startswith(
+            "plugins.") else dotted
 
 
 _INS_TESTS = ("tests/filters/test_ins_kernel.py tests/filters/test_ins.py "
-              "tests/nav/test_errorstate.py")
+              "tests/filters/test_ins_loop.py tests/nav/test_errorstate.py")
+_INS_LOOP = ",".join(f"ns1002_plugins.filters._ins_{m}" for m in ("kernel", "loop", "models"))
 TARGETS: dict[str, Target] = {
     "imu400cc": Target("plugins/instruments/imu400cc.py", "tests/instruments/test_imu400cc.py",
                        ("gyro_scale", "accel_scale", "mag_scale", "force_sign", "words",
@@ -68,8 +80,12 @@ TARGETS: dict[str, Target] = {
     "gps_static": Target("plugins/calibration/gps_static.py",
                          "tests/calibration/test_gps_static.py"),
     "ins": Target("plugins/filters/ins.py", _INS_TESTS),
-    "ins_kernel": Target("plugins/filters/_ins_kernel.py", _INS_TESTS),
+    "ins_kernel": Target("plugins/filters/_ins_kernel.py", _INS_TESTS, python_only=_INS_LOOP),
+    "ins_loop": Target("plugins/filters/_ins_loop.py", _INS_TESTS, python_only=_INS_LOOP),
+    "ins_models": Target("plugins/filters/_ins_models.py", _INS_TESTS, python_only=_INS_LOOP),
     "errorstate": Target("ns1002_core/nav/errorstate.py", _INS_TESTS),
+    "strapdown": Target("ns1002_core/nav/strapdown.py",
+                        "tests/nav/test_strapdown.py tests/positioning/test_dr_imu.py"),
 }
 
 
@@ -125,8 +141,9 @@ def _scratch_copy(dest: Path) -> None:
     (dest / "ns1002_plugins").symlink_to("plugins")
 
 
-def _env(work: Path) -> dict[str, str]:
-    env = dict(os.environ, NS1002_NO_NUMBA="1", PYTHONPATH=str(work))
+def _env(work: Path, target: Target) -> dict[str, str]:
+    env = dict(os.environ, NS1002_NO_NUMBA=target.python_only or target.module,
+               PYTHONPATH=str(work))
     # the real-data tests look for ../shared beside the checkout, not beside the scratch copy
     shared = ROOT.parent / "shared"
     if "NS1002_SHARED" not in env and shared.is_dir():
@@ -135,21 +152,27 @@ def _env(work: Path) -> dict[str, str]:
 
 
 def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None,
-           seed: int) -> int:
+           seed: int, fresh_after: tuple[int, ...] = ()) -> int:
     """Drop the mutants outside ``functions`` (if given) or inside annotations, then all but
-    ``sample`` of the rest; returns how many were in scope before sampling."""
+    ``sample`` of the rest; returns how many were in scope before sampling. The draw is over
+    the mutants sorted by place and operator (cosmic-ray's job ids are random), so a seed
+    draws the same mutants from the same source; ``fresh_after`` first leaves out what those
+    seeds drew (with the same ``sample``), so a second sample shares no mutant with the first."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
-    rows = con.execute("SELECT job_id, start_pos_row, start_pos_col FROM mutation_specs"
-                       ).fetchall()
-    jobs = sorted(j for j, row, col in rows
-                  if (not keep_lines or any(a <= row <= b for a, b in keep_lines))
-                  and not any(a <= (row, col) < b for a, b in spans))
+    rows = con.execute("SELECT job_id, start_pos_row, start_pos_col, end_pos_row, end_pos_col, "
+                       "operator_name, occurrence FROM mutation_specs").fetchall()
+    jobs = sorted((r[1:], r[0]) for r in rows
+                  if (not keep_lines or any(a <= r[1] <= b for a, b in keep_lines))
+                  and not any(a <= (r[1], r[2]) < b for a, b in spans))
     total = len(jobs)
-    if sample is not None and sample < len(jobs):
-        jobs = random.Random(seed).sample(jobs, sample)
-    keep = set(jobs)
+    if sample is not None:
+        for earlier in fresh_after:
+            drawn = set(random.Random(earlier).sample(jobs, min(sample, len(jobs))))
+            jobs = [j for j in jobs if j not in drawn]
+        jobs = random.Random(seed).sample(jobs, min(sample, len(jobs)))
+    keep = {j for _, j in jobs}
     drop = [(j,) for j, *_ in rows if j not in keep]
     con.executemany("DELETE FROM mutation_specs WHERE job_id = ?", drop)
     con.executemany("DELETE FROM work_items WHERE job_id = ?", drop)
@@ -178,10 +201,10 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
 
 
 def run_module(name: str, target: Target, work: Path, sample: int | None, seed: int,
-               retry: bool = False) -> dict:
+               retry: bool = False, fresh_after: tuple[int, ...] = ()) -> dict:
     """Mutate one module in ``work``; ``retry`` re-runs only the survivors of its last session
     (after new tests were copied in)."""
-    env = _env(work)
+    env = _env(work, target)
     command = f"{PYTEST} {target.tests}"
     t0 = time.perf_counter()
     clean = subprocess.run(command, shell=True, cwd=work, env=env, capture_output=True)
@@ -209,7 +232,7 @@ def run_module(name: str, target: Target, work: Path, sample: int | None, seed: 
         db.unlink(missing_ok=True)
         subprocess.run(["cosmic-ray", "init", str(config), str(db)], cwd=work, env=env,
                        check=True)
-        total = _prune(db, source, target.functions, sample, seed)
+        total = _prune(db, source, target.functions, sample, seed, fresh_after)
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
         con.execute("INSERT INTO meta VALUES ('in_scope', ?)", (str(total),))
@@ -236,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("modules", nargs="*", help=f"default: all of {', '.join(TARGETS)}")
     ap.add_argument("--sample", type=int, help="mutants drawn per module (default: all)")
     ap.add_argument("--seed", type=int, default=17)
+    ap.add_argument("--fresh-after", type=int, nargs="*", default=(), metavar="SEED",
+                    help="with --sample: leave out the mutants these seeds draw first, so the "
+                         "sample is fresh")
     ap.add_argument("--keep", type=Path, help="scratch folder to keep (default: a temporary one)")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="with --keep: copy the checkout's tests and docs in again and re-run "
@@ -278,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             r = summarise(n, TARGETS[n], work)
         else:
-            r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors)
+            r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
+                           tuple(args.fresh_after))
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
         worst = min(worst, score)
         print(f"{n:18s} {r['killed']:4d}/{r['run']:<4d} killed = {score:5.1f} % "

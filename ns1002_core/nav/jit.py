@@ -3,7 +3,9 @@
 
 The loops are plain Python over scalars, so they also run without numba, 100-600 times
 slower (benchmarks/bench_dr_imu.py, bench_kalman.py); ``NS1002_NO_NUMBA=1`` forces that (the
-loop tests run both ways; tools/mutation.py runs everything without numba). numba is
+loop tests run both ways). ``NS1002_NO_NUMBA=<module>[,<module>...]`` forces it for the loops
+of those modules (and their submodules) only: tools/mutation.py runs the mutated module's loops
+as Python, so a mutant there is seen, and keeps numba's disk cache for the rest. numba is
 imported only when a loop is first used, so importing nav or listing plugins stays cheap.
 """
 
@@ -23,7 +25,7 @@ def jit(fn: Callable) -> Callable:
     if fn in _compiled:
         return _compiled[fn]
     out = fn
-    if not os.environ.get("NS1002_NO_NUMBA"):
+    if not _python_only(fn):
         try:
             import numba
         except ImportError:
@@ -33,3 +35,12 @@ def jit(fn: Callable) -> Callable:
             out = numba.njit(cache=True, nogil=True)(fn)
     _compiled[fn] = out
     return out
+
+
+def _python_only(fn: Callable) -> bool:
+    """``NS1002_NO_NUMBA`` set to 1 (everything) or to a list of modules ``fn`` is in."""
+    value = os.environ.get("NS1002_NO_NUMBA", "")
+    if value in ("", "1"):
+        return value == "1"
+    return any(fn.__module__ == m or fn.__module__.startswith(m + ".")
+               for m in value.split(","))
