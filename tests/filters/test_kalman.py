@@ -220,6 +220,22 @@ def test_exact_observation_keeps_covariance_semidefinite():
     assert fp.cov_filt[0, 0, 0] == pytest.approx(0.0, abs=1e-20)
 
 
+
+def test_an_indefinite_covariance_with_a_positive_diagonal_is_refused():
+    # E and vE correlated beyond 1 (covariance 2 with unit variances): every variance is
+    # positive, but the determinant of that 2x2 block is 1 - 4 < 0, so no distribution has
+    # this covariance. A diagonal check cannot see it; the elimination must
+    p = np.diag([1.0, 1.0, 1.0, 1.0])
+    p[0, 2] = p[2, 0] = 2.0
+    t = np.array([0.0, 0.1])
+    z = np.zeros((2, 1, 2))
+    r = np.tile(np.eye(2), (2, 1, 1, 1))
+    with pytest.raises(ProcessingError, match=r"epoch 0 .*not positive semi-definite"):
+        kalman_forward(t, z, r, np.zeros((2, 1), bool), np.zeros(4), p, SW)
+    p[0, 2] = p[2, 0] = 0.9  # a correlation of 0.9 is a covariance: accepted
+    fp = kalman_forward(t, z, r, np.zeros((2, 1), bool), np.zeros(4), p, SW)
+    assert fp.cov_filt[0, 0, 2] == pytest.approx(0.9)
+
 # --- the plugin and its methods ---------------------------------------------------------------
 
 START = (552000.0, 6320000.0, 10.0)

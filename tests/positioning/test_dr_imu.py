@@ -482,3 +482,88 @@ def test_live_form_fed_in_chunks_equals_batch(lever):
     np.testing.assert_array_equal(t_live, batch.t_s)
     np.testing.assert_allclose(enu_live, batch.enu_m, rtol=0, atol=1e-9 if lever is None
                                else 6.7e-3)
+
+
+def _still(duration_s: float) -> StreamInput:
+    t = times(duration_s)
+    n = len(t)
+    return imu_input(t, np.zeros((n, 3)), np.tile([0.0, 0.0, -G], (n, 1)))
+
+
+def test_the_propagator_is_at_the_first_record_before_it_advances():
+    # the Propagator contract: t_s is the time of the state it holds; before any advance that
+    # is the start (the first record), not the end of the stream
+    imu = _still(5.0)
+    prop = DrImu(Options()).propagator(context(imu))
+    assert prop.t_s == imu.records["t_s"][0]
+    prop.advance(2.0)
+    assert prop.t_s == pytest.approx(2.0, abs=1 / RATE_HZ)
+
+
+def test_interval_growth_needs_its_polynomials_and_follows_them():
+    imu = _still(60.0)
+    with pytest.raises(ValueError, match=r"growth_model = 'interval' needs an imu_growth "
+                                         r".*\(poly_e_m2\)"):
+        run(imu, growth_model="interval")
+    # the original's fitted E and N variances (spec 7.2), hand-chosen: 0.5 t and 0.01 t^2 m^2
+    # up to 100 s; within that the track's E/N variances are those polynomials, not the
+    # noise model's t^3..t^6 growth
+    growth = {"growth": CalibrationResult({
+        "poly_e_m2": (np.array([0.0, 0.5]), "m^2"), "poly_n_m2": (np.array([0.0, 0.0, 0.01]),
+                                                                   "m^2"),
+        "valid_until_s": (100.0, "s")})}
+    track = run(imu, growth, growth_model="interval")
+    tau = track.t_s - track.t_s[0]
+    np.testing.assert_allclose(track.cov_enu_m2[:, 0, 0], 0.5 * tau, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(track.cov_enu_m2[:, 1, 1], 0.01 * tau**2, rtol=1e-9, atol=1e-12)
+
+
+def test_the_worst_tilt_axis_sets_the_horizontal_growth():
+    # a gyro's angle random walk on x or on y tilts the platform and leaks gravity into the
+    # horizontal axes alike (g^2 N^2 t^5 / 20, module docstring), so a noisy x gyro grows E
+    # and N as much as an equally noisy y gyro; the z gyro (heading) does not tilt at all
+    imu = _still(30.0)
+    small, big = math.radians(0.1) / 60.0, math.radians(3.0) / 60.0  # 0.1, 3 deg/sqrt(h)
+
+    def sigma_end(arw):
+        cal = {"growth": CalibrationResult({
+            "arw_rad_per_sqrt_s": (np.array(arw), "rad/s**0.5"),
+            "vrw_mps_per_sqrt_s": (np.full(3, 1e-4), "m/s**0.5"),
+            "bias_instability_radps": (np.full(3, 1e-7), "rad/s"),
+            "accel_bias_instability_mps2": (np.full(3, 1e-6), "m/s^2")})}
+        return run(imu, cal, sigma_levelling_rad=1e-9).sigma_enu_m[-1, 0]
+
+    x_noisy, y_noisy = sigma_end([big, small, small]), sigma_end([small, big, small])
+    z_noisy = sigma_end([small, small, big])
+    assert x_noisy == pytest.approx(y_noisy, rel=1e-12)
+    # g N t^2.5 / sqrt(20) at 30 s with N = 3 deg/sqrt(h): 5.9 m; the z gyro leaves 0.2 m
+    assert x_noisy == pytest.approx(G * big * 30.0**2.5 / math.sqrt(20.0), rel=0.02)
+    assert z_noisy < x_noisy / 10
+
+
+def test_the_deviation_coefficients_uncertainty_is_not_averaged_down():
+    # 600 readings average the compass noise down to ~0.14 deg, but an uncertain deviation
+    # coefficient errs every reading alike: with sigma 2 deg on the constant term A the start
+    # heading cannot be better than 2 deg (sqrt(2^2 + 0.14^2) = 2.005 deg)
+    rng = np.random.default_rng(8)
+    t_c = np.arange(0.05, 60.0, 0.1)
+    compass = StreamInput("compass.heading", HEADING,
+                          {"t_s": t_c, "heading_rad": math.radians(123.0)
+                           + rng.normal(0, math.radians(1.0), len(t_c))},
+                          Mounting(), "azimuth1000", {"reference": "grid"})
+    imu = _still(61.0)
+    cov = np.zeros((5, 5))
+    cov[0, 0] = math.radians(2.0) ** 2
+    cal = {"static": CalibrationResult({"gyro_bias_radps": (np.zeros(3), "rad/s"),
+                                        "accel_bias_mps2": (np.zeros(3), "m/s^2"),
+                                        "bank_rad": (0.0, "rad"), "elevation_rad": (0.0, "rad"),
+                                        "t0_s": (0.0, "s"), "t1_s": (60.0, "s")}),
+           "compass": CalibrationResult({
+               "coeffs_rad": (np.zeros(5), "rad"), "cov_coeffs_rad2": (cov, "rad^2"),
+               "declination_rad": (0.0, "rad"), "convergence_rad": (0.0, "rad"),
+               "sigma_heading_rad": (math.radians(1.0), "rad")})}
+    ctx = Context(inputs={"imu": [imu], "heading": [compass]}, calibration=cal,
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(covariances="all")).compute(ctx)
+    sigma_deg = math.degrees(math.sqrt(track.cov_att_rad2[0, 2, 2]))
+    assert 2.0 < sigma_deg < 2.05
