@@ -96,6 +96,10 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
         "on success only info[1] (the code) is read; the epoch and observation are unused",
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/ReplaceUnaryOperator_USub_Invert"):
         "on success only info[1] (the code) is read; the epoch and observation are unused",
+    ("kalman", "for i in range(c + 1, 4):", "core/ReplaceBinaryOperator_Add_BitXor"):
+        "the PSD check's elimination: c ^ 1 adds rows c - 1 (c = 1: rows 0 and 1) and drops "
+        "row c + 1 only where c ^ 1 > c + 1 (never for c < 4); the extra rows are at or above "
+        "the pivot, which no later pivot reads, so the check gives the same answer",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",

@@ -624,3 +624,29 @@ def test_live_late_fix_at_an_existing_epoch_equals_batch():
     np.testing.assert_array_equal(t, batch.filtered.t_s)  # 51 epochs, none doubled
     np.testing.assert_allclose(x, batch.extras["x_filt"][0], atol=1e-9)
     np.testing.assert_allclose(p, batch.extras["cov_filt"][0], atol=1e-12)
+
+
+def test_live_drops_what_is_older_than_its_history_and_counts_it(caplog):
+    # 3 s of history kept at t = 10 s: fixes at 2..6 s lie before the oldest kept state and
+    # cannot be filtered any more (counted as late, logged); those at 7..9 s are. The result
+    # is the same as never receiving the old ones
+    from ns1002_plugins.filters.kalman import KalmanLive
+    from ns1002_plugins.filters.kalman import _slice as cut
+
+    imu, ak = scene(np.random.default_rng(10))
+    site = Site(crs="EPSG:25832", start_enu_m=START)
+    states = []
+    for first_fix in (1.5, 6.5):
+        live = KalmanLive(Kalman(KalmanOptions()),
+                          Context(inputs={"tracks": ["imu", "ak"]}, site=site, name="kf"),
+                          history_s=3.0)
+        live.update("imu", cut(imu, -1, 10.0))
+        with caplog.at_level("WARNING"):
+            live.update("ak", cut(ak, first_fix, 9.5))
+        states.append((live.late, live.state()))
+    (late, (t, x, p)), (late_fresh, (t2, x2, p2)) = states
+    assert (late, late_fresh) == (5, 0)
+    assert "5 observations of ak older than the 3 s history dropped" in caplog.text
+    np.testing.assert_array_equal(t, t2)
+    np.testing.assert_allclose(x, x2, atol=1e-12)
+    np.testing.assert_allclose(p, p2, atol=1e-15)

@@ -567,3 +567,59 @@ def test_the_deviation_coefficients_uncertainty_is_not_averaged_down():
     track = DrImu(Options(covariances="all")).compute(ctx)
     sigma_deg = math.degrees(math.sqrt(track.cov_att_rad2[0, 2, 2]))
     assert 2.0 < sigma_deg < 2.05
+
+
+def test_live_form_started_mid_chunk_decimates_and_thins_as_batch():
+    # a start time inside the first chunk, decimation and output thinning: live must count
+    # its records from the start on (not from the chunk's first), as batch does, so the
+    # epochs kept are the same ones
+    t, gyro, accel, _, _ = circle(12.0)
+    imu = imu_input(t, gyro, accel)
+    opts = dict(decimate=3, output_every=2, t_start_s=1.0)
+    batch = run(imu, **opts)
+    live = DrImu(Options(**opts)).live(context(imu))
+    # chunks of 170 records: the first holds 170 - 134 = 36 from the start on, and counting
+    # them wrongly (the whole chunk, or 170 ^ 134 = 44) shifts the decimation's phase
+    parts = [live.update("imu.inertial", {k: v[a:a + 170] for k, v in imu.records.items()})
+             for a in range(0, len(t), 170)]
+    t_live = np.concatenate([p.t_s for p in parts if p is not None])
+    assert t_live[0] == t[np.searchsorted(t, 1.0)]
+    np.testing.assert_array_equal(t_live, batch.t_s)
+
+
+def test_the_standstill_end_starts_the_dead_reckoning():
+    # an imu_static standstill ending at 20 s inside a 40 s stream: DR starts there (spec 4),
+    # its covariance zero at that start; a standstill ending after the stream is not used
+    imu = _still(40.0)
+    t = imu.records["t_s"]
+    for t1, start in ((20.0, t[np.searchsorted(t, 20.0)]), (50.0, t[0])):
+        cal = {"static": CalibrationResult({"gyro_bias_radps": (np.zeros(3), "rad/s"),
+                                            "accel_bias_mps2": (np.zeros(3), "m/s^2"),
+                                            "t0_s": (t1 - 20.0, "s"), "t1_s": (t1, "s")})}
+        track = run(imu, cal)
+        assert track.t_s[0] == start
+        assert track.cov_enu_m2[0, 0, 0] == 0.0
+
+
+def test_without_a_standstill_the_compass_before_the_start_sets_the_heading():
+    # no imu_static: the start heading is the compass over alignment_s before the start
+    # (here 10-20 s, reading 123 deg); earlier and later readings (250, 300 deg) are not used
+    t_c = np.arange(0.05, 40.0, 0.1)
+    deg = np.select([t_c < 10.0, t_c <= 20.0], [250.0, 123.0], 300.0)
+    compass = StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad":
+                                                       np.radians(deg)},
+                          Mounting(), "azimuth1000", {"reference": "grid"})
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(t_start_s=20.0)).compute(ctx)
+    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
+
+
+def test_the_start_attitude_covariance_is_the_prior():
+    # at the start nothing has grown yet: bank/elevation variance = sigma_levelling^2, heading
+    # variance = sigma_heading^2 (the options, with no calibration or compass to replace them)
+    sig_tilt, sig_head = math.radians(0.02), math.radians(3.0)
+    track = run(_still(5.0), covariances="all", sigma_levelling_rad=sig_tilt,
+                sigma_heading_rad=sig_head)
+    np.testing.assert_allclose(np.diag(track.cov_att_rad2[0]),
+                               [sig_tilt**2, sig_tilt**2, sig_head**2], rtol=1e-12)
