@@ -100,6 +100,10 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
         "the PSD check's elimination: c ^ 1 adds rows c - 1 (c = 1: rows 0 and 1) and drops "
         "row c + 1 only where c ^ 1 > c + 1 (never for c < 4); the extra rows are at or above "
         "the pivot, which no later pivot reads, so the check gives the same answer",
+    ("kalman", "r[:, :, 0, 0] = r[:, :, 1, 1] = 1.0  # placeholders where absent (never "
+               "read)", "core/NumberReplacer"):
+        "placeholders of absent observations: the loop skips them (present False) and never "
+        "reads their covariance",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",

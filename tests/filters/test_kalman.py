@@ -650,3 +650,13 @@ def test_live_drops_what_is_older_than_its_history_and_counts_it(caplog):
     np.testing.assert_array_equal(t, t2)
     np.testing.assert_allclose(x, x2, atol=1e-12)
     np.testing.assert_allclose(p, p2, atol=1e-15)
+
+
+def test_the_log_counts_the_restarts(caplog):
+    # method 1 restarts nothing (its log says 0, although its last epoch is a DR-AK one);
+    # method 2 restarts at each of the 21 DR-AK epochs (0..20 s)
+    for method, restarts in ((1, 0), (2, 21)):
+        caplog.clear()
+        with caplog.at_level("INFO", logger="ns1002_plugins.filters.kalman"):
+            run_method(method)
+        assert f"method {method}, 201 epochs, {restarts} restarts" in caplog.text

@@ -53,3 +53,25 @@ def test_compiled_euler_angles_equal_the_numpy_form():
     # the same libm functions on the same products: equal to a few ulps
     assert np.max(np.abs(fast - slow)) < 1e-13
     assert np.ptp(fast[:, 2]) > 6.0  # every yaw: the comparison spans the whole circle
+
+
+@pytest.mark.parametrize("batch", [False, True], ids=["compiled-loop", "blocked-scan"])
+def test_a_slow_constant_rotation_is_the_closed_form_quaternion(batch):
+    # 1e-5 rad/s about z at 134 Hz: 7.5e-8 rad per step, below the 1e-6 rad where the exact
+    # update takes the series of sin(a/2)/a; after 60 s yaw = 6e-4 rad and the quaternion is
+    # (cos(yaw/2), 0, 0, sin(yaw/2)) (Groves eq. 2.37 composed). Rounding over 8,000 steps
+    # leaves ~1e-13; a wrong series term errs the increment by its share (1/48 -> 2 %)
+    rate = 1e-5
+    t = np.arange(0.0, 60.0, 1 / 134.0)
+    w = np.tile([0.0, 0.0, rate], (len(t), 1))
+    f = np.tile([0.0, 0.0, -G], (len(t), 1))
+    if batch:
+        s0 = start_state(t[:1], np.zeros((1, 3)), w[:1], f[:1], G)
+        att = mechanise(s0, t[1:, None], w[1:, None], f[1:, None], G)[0][:, 0]
+    else:
+        s0 = start_state(t[0], np.zeros(3), w[0], f[0], G)
+        att = mechanise(s0, t[1:], w[1:], f[1:], G)[0]
+    yaw = rate * (t[1:] - t[0])
+    np.testing.assert_allclose(att[:, 3], np.sin(yaw / 2), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(att[:, 0], np.cos(yaw / 2), rtol=0, atol=1e-13)
+    assert att[-1, 3] > 2.9e-4  # it turned: sin(3e-4)
