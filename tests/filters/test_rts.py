@@ -96,6 +96,15 @@ def test_indefinite_prediction_names_the_epoch():
         rts_backward(t, fp.x_pred, cov_pred, fp.x_filt, fp.cov_filt)
 
 
+
+def test_a_nan_at_the_first_epoch_is_named_too():
+    # epoch 0 is a failing epoch like any other (the loop reports it as 0, not as "none")
+    t, _, fp = forward(np.random.default_rng(3), 30)
+    x_filt = fp.x_filt.copy()
+    x_filt[0, 1] = np.nan
+    with pytest.raises(ProcessingError, match=r"epoch 0 \(t = 0\.000 s\)"):
+        rts_backward(t, fp.x_pred, fp.cov_pred, x_filt, fp.cov_filt)
+
 def test_bad_shapes_name_the_argument():
     t, _, fp = forward(np.random.default_rng(4), 10)
     with pytest.raises(ValueError, match="cov_filt must have shape"):
