@@ -55,8 +55,14 @@ class Target:
             "plugins.") else dotted
 
 
+# the direct tests of each part first: -x stops a killed mutant at its first failure, and the
+# simulated routes of tests/filters/test_ins.py take a minute
 _INS_TESTS = ("tests/filters/test_ins_kernel.py tests/filters/test_ins.py "
               "tests/filters/test_ins_loop.py tests/nav/test_errorstate.py")
+_LOOP_TESTS = ("tests/filters/test_ins_loop.py tests/filters/test_ins_kernel.py "
+               "tests/filters/test_ins.py")
+_ERRORSTATE_TESTS = ("tests/nav/test_errorstate.py tests/filters/test_ins_loop.py "
+                     "tests/filters/test_ins.py")
 _INS_LOOP = ",".join(f"ns1002_plugins.filters._ins_{m}" for m in ("kernel", "loop", "models"))
 TARGETS: dict[str, Target] = {
     "imu400cc": Target("plugins/instruments/imu400cc.py", "tests/instruments/test_imu400cc.py",
@@ -80,10 +86,10 @@ TARGETS: dict[str, Target] = {
     "gps_static": Target("plugins/calibration/gps_static.py",
                          "tests/calibration/test_gps_static.py"),
     "ins": Target("plugins/filters/ins.py", _INS_TESTS),
-    "ins_kernel": Target("plugins/filters/_ins_kernel.py", _INS_TESTS, python_only=_INS_LOOP),
-    "ins_loop": Target("plugins/filters/_ins_loop.py", _INS_TESTS, python_only=_INS_LOOP),
-    "ins_models": Target("plugins/filters/_ins_models.py", _INS_TESTS, python_only=_INS_LOOP),
-    "errorstate": Target("ns1002_core/nav/errorstate.py", _INS_TESTS),
+    "ins_kernel": Target("plugins/filters/_ins_kernel.py", _LOOP_TESTS, python_only=_INS_LOOP),
+    "ins_loop": Target("plugins/filters/_ins_loop.py", _LOOP_TESTS, python_only=_INS_LOOP),
+    "ins_models": Target("plugins/filters/_ins_models.py", _LOOP_TESTS, python_only=_INS_LOOP),
+    "errorstate": Target("ns1002_core/nav/errorstate.py", _ERRORSTATE_TESTS),
     "strapdown": Target("ns1002_core/nav/strapdown.py",
                         "tests/nav/test_strapdown.py tests/positioning/test_dr_imu.py"),
 }
