@@ -110,6 +110,18 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
                "read)", "core/NumberReplacer"):
         "placeholders of absent observations: the loop skips them (present False) and never "
         "reads their covariance",
+    ("imu400cc", "w[:, sl[key].start + k] = np.clip(np.rint(a), -32768, 32767)",
+     "core/ReplaceBinaryOperator_Add_BitOr"):
+        "the angle words come first in both angle layouts (start 0), and 0 | k = 0 + k",
+    ("imu400cc", "return (TIMER_MODULUS - 1 - np.rint(t / tick_s).astype(np.int64)) % "
+                 "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_Sub"):
+        "the words are cast to big-endian uint16 (astype('>u2')), which wraps modulo 2^16 = "
+        "TIMER_MODULUS: x - 65536 and x % 65536 give the same bytes",
+    ("compass_deviation", "sector = np.floor(((np.asarray(heading_rad) + width / 2) % "
+                          "(2 * np.pi)) / width).astype(int)",
+     "core/ReplaceBinaryOperator_Div_FloorDiv"):
+        "floor(x // w) = floor(x / w) for the positive width (numpy's floor_divide is the "
+        "floor of the quotient)",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",

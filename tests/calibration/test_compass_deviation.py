@@ -440,3 +440,24 @@ def test_a_drive_without_a_step_gives_no_pairs():
     t = np.arange(10.0)
     out = cd._bearing_steps(t, np.zeros(10), t, np.zeros(10), np.zeros(10), 1.0, 0.1)
     assert [a.shape for a in out] == [(0,)] * 4  # headings, bearings, step starts, ends
+
+
+def test_each_reference_bearing_pairs_with_the_nearest_compass_reading():
+    # a compass read once a second, turning 10 deg every 10 s; each total-station bearing is
+    # taken 0.3 s before the turn's first reading (10 k s), so its nearest reading is the
+    # one after it (0.3 s away), not the one before (0.7 s away, 10 deg behind). Noise-free:
+    # the fit is the hand-written deviation to rounding
+    k = np.arange(1, 37)
+    t_c = np.arange(0.0, 370.0)
+    true_b = np.floor(t_c / 10.0) * 10 * DEG
+    h = true_b.copy()
+    a, b, c, d, e = TRUE_COEFFS  # spec 7.3's series, written out here
+    for _ in range(30):  # the reading whose corrected value h + deviation(h) is the bearing
+        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
+    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
+                          attrs={"reference": "grid"})
+    ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
+                          "reference": [stream(ref_spec, t_s=10.0 * k - 0.3,
+                                               heading_rad=(10 * k * DEG) % (2 * np.pi))]})
+    cal = CompassDeviation(CompassDeviationOptions(max_gap_s=1.0)).calibrate(ctx)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)

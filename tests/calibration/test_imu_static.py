@@ -170,6 +170,9 @@ def test_window_stats_equal_a_loop_of_mean_and_sample_std():
     np.testing.assert_allclose(mean, [x[a:a + 5].mean(axis=0) for a in starts], atol=1e-14)
     np.testing.assert_allclose(std, [x[a:a + 5].std(axis=0, ddof=1) for a in starts],
                                rtol=1e-9)
+    # the shortest window with a spread, two samples: std = |a - b| / sqrt(2) (ddof 1)
+    _, std2 = window_stats(x, 2, 1)
+    np.testing.assert_allclose(std2, np.abs(x[1:] - x[:-1]) / math.sqrt(2), rtol=1e-6)
 
 
 def test_levelling_stream_outside_the_standstill_is_not_averaged():
@@ -186,3 +189,46 @@ def test_levelling_stream_outside_the_standstill_is_not_averaged():
     res = calibrate(imu, lev)
     assert res["bank_rad"] == pytest.approx(BANK, abs=1e-12)
     assert res["elevation_rad"] == pytest.approx(ELEV, abs=1e-12)
+
+
+def test_the_halves_are_the_means_of_the_first_and_second_half():
+    # a gyro bias ramping by D over the standstill (noise-free here): the first half's mean
+    # is the bias at a quarter of the record, BG - D/4, the second's BG + D/4
+    drift = np.array([2e-3, -2e-3, 4e-3])  # rad/s over the minute
+    imu = static_imu(np.random.default_rng(13))
+    t = imu.records["t_s"] - imu.records["t_s"][0]
+    imu.records["gyro_radps"] = BG + np.outer(t / t[-1] - 0.5, drift)
+    res = calibrate(imu, bank_rad=BANK, elevation_rad=ELEV)
+    np.testing.assert_allclose(res["gyro_bias_halves_radps"], [BG - drift / 4, BG + drift / 4],
+                               rtol=0, atol=1e-6)  # one sample of the ramp is D / 8040
+
+
+def test_the_bias_curve_averages_at_least_two_samples():
+    # a 5 Hz record: the curve's first length (0.1 s) holds one sample only; its point is the
+    # mean of the first two, not a single reading, and each later point the mean of the
+    # samples within its length
+    rng = np.random.default_rng(14)
+    t = np.arange(0.0, 30.0, 0.2)
+    gyro = BG + rng.normal(0, 1e-3, (len(t), 3))
+    accel = np.tile(expected_specific_force(BANK, ELEV, G), (len(t), 1))
+    imu = StreamInput("imu.inertial", INERTIAL, {"t_s": t, "gyro_radps": gyro,
+                                                 "accel_mps2": accel}, Mounting(), "imu400cc")
+    res = calibrate(imu, bank_rad=BANK, elevation_rad=ELEV, standstill="all")
+    length, curve = res["length_s"], res["gyro_bias_vs_length_radps"]
+    assert length[0] == pytest.approx(0.1)
+    np.testing.assert_allclose(curve[0], gyro[:2].mean(axis=0), rtol=1e-12)
+    k = np.searchsorted(t, 5.0, side="right")  # the 5 s point: samples at 0 .. 5.0 s
+    np.testing.assert_allclose(curve[list(length).index(5.0)], gyro[:k].mean(axis=0),
+                               rtol=1e-12)
+
+
+def test_a_noise_free_standstill_is_found():
+    # a simulated IMU without noise: every window's spread is zero, so only the spread floor
+    # (a tenth of the thresholds) keeps the still windows still; the standstill ends where
+    # the push starts (20 s), to within the half-window step
+    t = np.arange(0.0, 40.0, 1 / RATE_HZ)
+    gyro = np.tile(BG, (len(t), 1))
+    accel = np.tile(expected_specific_force(BANK, ELEV, G), (len(t), 1))
+    accel[t > 20.0, 0] += 0.3
+    n = detect_standstill(t, gyro, accel)
+    assert 19.0 <= t[n - 1] <= 20.0

@@ -354,3 +354,26 @@ def test_a_late_packet_beyond_the_gap_factor_counts_one_gap():
     ticks = np.rint(60000 - step * np.array([0, 1, 2.3, 3.3])).astype(np.int64)
     r, dec = decode_all(inst, inst.encode("inertial", {"timer_ticks": ticks}).data)
     assert dec.counters.gaps == 1 and len(r["inertial"]["t_dev_s"]) == 4
+
+
+def test_packets_laid_end_to_end_with_a_wrong_checksum_byte_are_rejected():
+    # all-zero payloads: the checksum (research 1.4: sum of bytes 1 .. L-2 mod 256) is 0, and
+    # so is the byte before it; a last byte of 1 is wrong in every packet. The rows must be
+    # checked against their last byte (not any other zero byte) and all three rejected
+    inst = IMU400CC()
+    length = inst.packet_length
+    raw = (bytes([0xFF]) + bytes(length - 2) + b"\x01") * 3
+    recs, dec = decode_all(inst, raw)
+    assert len(recs.get("inertial", {}).get("t_dev_s", ())) == 0
+    assert dec.counters.records == 0 and dec.counters.bad_checksums >= 1
+
+
+def test_scaled_mode_encodes_the_temperature_in_degrees():
+    # research 1.5: C = (counts * 5 / 4096 - 1.375) * 44.44, so 25.0 C is
+    # (25 / 44.44 + 1.375) * 4096 / 5 = 1587.2 -> 1587 counts, decoded 24.99 C (one count
+    # is 5 / 4096 * 44.44 = 0.054 C); without the conversion the unit would send 0 counts
+    inst = IMU400CC()
+    enc = inst.encode("inertial", {"temp_C": np.array([25.0]),
+                                   "timer_ticks": np.array([100], dtype=np.uint16)})
+    recs, _ = decode_all(inst, enc.data)
+    assert recs["inertial"]["temp_C"][0] == pytest.approx(25.0, abs=0.054 / 2)
