@@ -122,6 +122,8 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
      "core/ReplaceBinaryOperator_Div_FloorDiv"):
         "floor(x // w) = floor(x / w) for the positive width (numpy's floor_divide is the "
         "floor of the quotient)",
+    ("imu_static", "step = max(w // 2, 1)", "core/NumberReplacer"):
+        "w >= 4 two lines above, so w // 2 >= 2 and the floor of 1 (or 0) never applies",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",

@@ -136,3 +136,40 @@ def test_default_interval_lengths_are_the_originals():
     # spec 7.2: intervals of 1, 2, 3, 4, 5, 10, 20, ..., 270 s
     assert Options().interval_lengths_s == (1.0, 2.0, 3.0, 4.0, 5.0,
                                             *(float(k) for k in range(10, 271, 10)))
+
+
+def test_interval_lengths_and_the_sigma_of_each_variance():
+    # 20 Hz: a 5 s interval is 100 steps, from its first sample to its 101st, so its length
+    # is 5 s exactly; a variance from m intervals has a standard error of its square root
+    # of sigma / sqrt(2 (m - 1)) (the sample standard deviation of m Gaussian values)
+    imu = white_imu(np.random.default_rng(27), 600.0, rate_hz=20.0)
+    lengths = (5.0, 10.0, 20.0, 30.0, 60.0)
+    res = ImuGrowth(Options(methods=("interval",), degree=2, interval_lengths_s=lengths)
+                    ).calibrate(Context(inputs={"imu": [imu]}, site=SITE))
+    np.testing.assert_allclose(res["interval_s"], lengths, rtol=0, atol=1e-9)
+    m = res["n_intervals"]
+    assert list(m) == [119, 59, 29, 19, 9]  # (12000 - 1) // steps: whole intervals only
+    for axis in "en":
+        np.testing.assert_allclose(res[f"sigma_sigma_{axis}_m"] / np.sqrt(res[f"var_{axis}_m2"]),
+                                   1 / np.sqrt(2 * (m - 1)), rtol=1e-12)
+
+
+def test_the_random_walk_is_read_where_the_clusters_are_many():
+    # slope -1/2 is reached at 10 s = tau_max / 10 and kept beyond, where a recording holds
+    # few clusters (here also twice as high: a few unlucky clusters); before, the slope runs
+    # from -0.2 to -0.5 (log10 adev = -0.2 x - 0.05 x^2, x = log10 tau + 2). The coefficient
+    # comes from the short taus' end, where adev sqrt(tau) is 0.25 .. 0.28, not from the
+    # shortest (0.1) nor from the long ones (0.56)
+    tau = np.logspace(-2, 2, 41)
+    x = np.log10(tau) + 2
+    la = np.where(tau <= 10.0, -0.2 * x - 0.05 * x**2, -1.05 - 0.5 * (x - 3) + np.log10(2.0))
+    n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
+    assert 0.24 < n_coef[0] < 0.29
+
+
+def test_the_standstill_rule_is_imu_statics():
+    from ns1002_plugins.calibration.imu_static import Options as StaticOptions
+
+    o, s = Options(), StaticOptions()
+    assert (o.gyro_threshold_radps, o.accel_threshold_mps2, o.noise_factor, o.window_s) == (
+        s.gyro_threshold_radps, s.accel_threshold_mps2, s.noise_factor, s.window_s)
