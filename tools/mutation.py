@@ -130,6 +130,16 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
     ("gps_static", 'values = {f"sigma_{a}_m": (float(s), "m") for a, s in zip("enu", sigma, '
                    'strict=True)}', "core/ReplaceTrueWithFalse"):
         "sigma has one entry per column of the (m, 3) array: zip's strict can never fire",
+    ("gps_static", 'for a, s in zip("enu", sigma, strict=True)})', "core/ReplaceTrueWithFalse"):
+        "sigma of sigma: the same zip over the three columns, strict can never fire",
+    ("dr_ak", "if np.any(np.diff(t_d) <= 0):", "core/ReplaceComparisonOperator_LtE_Lt"):
+        "equal times are merged before (_distance_epochs keeps the last of each), so a "
+        "difference of exactly 0 never reaches this check",
+    ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
+                 "the step", "core/ReplaceBinaryOperator_Add_BitOr"):
+        "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
+        "the minimum latency, a change of at most the jitter (ms) that the rounding to whole "
+        "wraps (>= 0.49 s) absorbs (an empty window would need two wraps at successive records)",
 }
 
 

@@ -45,6 +45,10 @@ def test_too_few_fixes_is_explained():
     rng = np.random.default_rng(9)
     with pytest.raises(ValueError, match="min_fixes"):
         GpsStatic().calibrate(Context(inputs={"gps": [grid_input(rng, 5)]}))
+    # the default: ten fixes (a sigma good to 1 / sqrt(2 * 9) = 24 %), not nine
+    with pytest.raises(ValueError, match="has 9 usable fixes, fewer than min_fixes=10"):
+        GpsStatic().calibrate(Context(inputs={"gps": [grid_input(rng, 9)]}))
+    assert GpsStatic().calibrate(Context(inputs={"gps": [grid_input(rng, 10)]}))["n_fixes"] == 10
 
 
 # --- found by mutation testing (tools/mutation.py, docs/testing.md) -----------------------

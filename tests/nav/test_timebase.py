@@ -192,3 +192,30 @@ def test_a_piece_of_min_points_records_stands_alone_and_one_fewer_joins(step_at,
     t_dev = np.where(np.arange(60) < step_at, t_rx, t_rx - 30) + 1000.0
     _, _, fit = timebase.sync_clock(t_dev, t_rx, name="gps.grid")
     assert fit.pieces == pieces
+
+
+def test_a_single_record_sits_on_its_envelope():
+    # one record: the offset is its latency-free time difference, and nothing lies above
+    # the envelope: jitter and latency are zero, never negative
+    fit = timebase.fit_clock(np.array([5.0]), np.array([7.25]))
+    assert (fit.offset_s, fit.drift, fit.jitter_s, fit.latency_p99_s, fit.n) == (
+        2.25, 0.0, 0.0, 0.0, 1)
+
+
+def test_a_short_piece_takes_the_long_pieces_drift():
+    # a clock 100 ppm slow: 60 s, then a reconnect and 5 s more (shorter than min_span_s =
+    # 10 s) with the device clock restarted and a latency creeping up by 2 ms (a loaded
+    # host). The short piece's own envelope would follow that creep (drift 5e-4); with the
+    # long piece's drift its times are the true ones (the latency minimum is at its start)
+    rng = np.random.default_rng(3)
+    drift = 1e-4
+    t1 = np.arange(0.0, 60.0, 0.01)
+    lat1 = rng.uniform(0.0, 3e-3, len(t1))
+    lat1[::50] = 0.0  # the envelope's support: some packets arrive without delay
+    t2 = np.arange(62.0, 67.0, 0.01)
+    t_true = np.concatenate([t1, t2])
+    t_dev = np.concatenate([t1, 1000.0 + (t2 - 62.0)]) / (1 + drift)
+    t_rx = t_true + np.concatenate([lat1, 2e-3 * (t2 - 62.0) / 5.0])
+    t_s, _, fit = timebase.sync_clock(t_dev, t_rx, reconnects_s=np.array([61.0]))
+    assert fit.pieces == 2 and fit.drift == pytest.approx(drift, abs=1e-9)
+    np.testing.assert_allclose(t_s, t_true, rtol=0, atol=1e-6)

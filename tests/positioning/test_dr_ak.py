@@ -318,3 +318,40 @@ def test_live_starts_at_t_start_and_takes_each_epoch_once():
     np.testing.assert_allclose(north, [0.0, 0.5, 1.0, 1.5, 2.0, 2.5], atol=1e-12)
     batch = DrAk(opts).compute(context(heading, odo))
     np.testing.assert_allclose(batch.enu_m[:, 1] - START[1], north, atol=1e-12)
+
+
+def test_bad_inputs_are_refused_with_their_names():
+    # distance and bearing of different lengths; a negative minimum distance
+    with pytest.raises(ValueError, match=r"got \(3,\) and \(4,\)"):
+        dead_reckon(np.ones(3), np.zeros(4), 0.01, 0.01)
+    with pytest.raises(ValueError, match="min_distance_m"):
+        DrAkOptions(min_distance_m=-0.5)
+
+
+def test_the_start_point_is_exact_by_default():
+    # the start (a manhole's surveyed point) carries no covariance of its own unless given
+    t = np.arange(0.0, 5.0)
+    odo = stream(ODO, t_s=t, distance_m=t * 0.5)
+    heading = stream(HEADING, t_s=np.arange(0.05, 5.0, 0.1), heading_rad=np.zeros(50))
+    track = DrAk().compute(context(heading, odo))
+    np.testing.assert_array_equal(track.cov_enu_m2[0], np.zeros((3, 3)))
+    assert track.cov_enu_m2[-1, 1, 1] > 0  # and the steps grow it
+
+
+def test_live_with_a_single_compass_reading_after_the_steps(caplog):
+    # one compass reading, later than every step: enough to give each step its bearing
+    # (the last reading), so all epochs come out, as in batch
+    t = np.arange(0.0, 4.0)
+    odo = stream(ODO, t_s=t, distance_m=t * 0.5)
+    heading = stream(HEADING, t_s=np.array([3.5]), heading_rad=np.array([0.5 * math.pi]))
+    live = DrAk().live(context(heading, odo))
+    out = [live.update(odo.ref, odo.records), live.update(heading.ref, heading.records),
+           live.finish()]
+    parts = [tr for tr in out if tr is not None]
+    east = np.concatenate([p.enu_m[:, 0] for p in parts]) - START[0]
+    np.testing.assert_allclose(east, [0.0, 0.5, 1.0, 1.5], atol=1e-9)  # grid east, 90 deg
+    # batch says so: the three steps (0-1, 1-2, 2-3 s) had no reading within them
+    with caplog.at_level("INFO", logger="ns1002_plugins.positioning.dr_ak"):
+        batch = DrAk().compute(context(heading, odo))
+    np.testing.assert_allclose(batch.enu_m[:, 0] - START[0], east, atol=1e-9)
+    assert "3 steps without a compass reading use the last reading" in caplog.text
