@@ -96,8 +96,9 @@ TARGETS: dict[str, Target] = {
 
 
 #: survivors judged equivalent (no input can tell them from the original), by module, the
-#: mutated line (stripped) and the operator; each with its reason (docs/testing.md)
-EQUIVALENT: dict[tuple[str, str, str], str] = {
+#: mutated line (stripped), the operator and, where the line has other mutants of that
+#: operator that are not equivalent, the column; each with its reason (docs/testing.md)
+EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/NumberReplacer"):
         "on success only info[1] (the code) is read; the epoch and observation are unused",
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/ReplaceUnaryOperator_USub_Invert"):
@@ -119,10 +120,10 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
         "TIMER_MODULUS: x - 65536 and x % 65536 give the same bytes",
     ("compass_deviation", "sector = np.floor(((np.asarray(heading_rad) + width / 2) % "
                           "(2 * np.pi)) / width).astype(int)",
-     "core/ReplaceBinaryOperator_Div_FloorDiv"):
+     "core/ReplaceBinaryOperator_Div_FloorDiv", 76):
         "floor(x // w) = floor(x / w) for the positive width (numpy's floor_divide is the "
         "floor of the quotient)",
-    ("imu_static", "step = max(w // 2, 1)", "core/NumberReplacer"):
+    ("imu_static", "step = max(w // 2, 1)", "core/NumberReplacer", 23):
         "w >= 4 two lines above, so w // 2 >= 2 and the floor of 1 (or 0) never applies",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
@@ -136,7 +137,7 @@ EQUIVALENT: dict[tuple[str, str, str], str] = {
         "equal times are merged before (_distance_epochs keeps the last of each), so a "
         "difference of exactly 0 never reaches this check",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
-                 "the step", "core/ReplaceBinaryOperator_Add_BitOr"):
+                 "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
         "the minimum latency, a change of at most the jitter (ms) that the rounding to whole "
         "wraps (>= 0.49 s) absorbs (an empty window would need two wraps at successive records)",
@@ -231,7 +232,8 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
     lines = source.splitlines()
     equivalent = [r for r in rows if any(a <= (r[1], r[2]) < b for a, b in spans)
                   or (r[0] == "SURVIVED"
-                      and (name, lines[r[1] - 1].strip(), r[3]) in EQUIVALENT)]
+                      and ((name, lines[r[1] - 1].strip(), r[3]) in EQUIVALENT
+                           or (name, lines[r[1] - 1].strip(), r[3], r[2]) in EQUIVALENT))]
     rows = [r for r in rows if r not in equivalent]
     survived = sorted((row, op, occ) for out, row, _, op, occ in rows if out == "SURVIVED")
     return len(rows), len(rows) - len(survived), len(equivalent), [
