@@ -294,6 +294,16 @@ def summarise(name: str, target: Target, work: Path, clean_s: float = math.nan) 
             "clean_s": clean_s}
 
 
+def interval(killed: int, run: int, level: float = 0.95) -> tuple[float, float]:
+    """Clopper-Pearson interval of the true kill rate (%) from ``killed`` of ``run``."""
+    from scipy.stats import beta
+
+    a = (1 - level) / 2
+    lo = beta.ppf(a, killed, run - killed + 1) if killed else 0.0
+    hi = beta.ppf(1 - a, killed + 1, run - killed) if killed < run else 1.0
+    return 100 * float(lo), 100 * float(hi)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", help=f"default: all of {', '.join(TARGETS)}")
@@ -337,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     elif not args.report:
         print(f"scratch copy: {work}; sample: {args.sample or 'all'} per module, "
               f"seed {args.seed}")
-    worst = 100.0
+    worst, pooled = 100.0, [0, 0]
     for n in names:
         if args.report:
             if not (work / f"{n}.sqlite").exists():
@@ -347,13 +357,21 @@ def main(argv: list[str] | None = None) -> int:
             r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
                            tuple(args.fresh_after))
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
+        pooled[0] += r["killed"]
+        pooled[1] += r["run"]
         worst = min(worst, score)
+        lo, hi = interval(r["killed"], r["run"]) if r["run"] else (math.nan, math.nan)
         print(f"{n:18s} {r['killed']:4d}/{r['run']:<4d} killed = {score:5.1f} % "
+              f"[95 %: {lo:.0f}-{hi:.0f} %] "
               f"({r['mutants']} mutants in scope; {r['equivalent']} equivalent left out"
               + (f"; clean tests {r['clean_s']:.0f} s" if r["clean_s"] == r["clean_s"] else "")
               + ")", flush=True)
         for s in r["survivors"]:
             print(f"    survived {s}", flush=True)
+    if pooled[1]:
+        lo, hi = interval(*pooled)
+        print(f"{'all':18s} {pooled[0]:4d}/{pooled[1]:<4d} killed = "
+              f"{100.0 * pooled[0] / pooled[1]:5.1f} % [95 %: {lo:.0f}-{hi:.0f} %]")
     return 0 if worst >= 90.0 else 1
 
 
