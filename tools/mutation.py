@@ -125,6 +125,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
         "floor of the quotient)",
     ("imu_static", "step = max(w // 2, 1)", "core/NumberReplacer", 23):
         "w >= 4 two lines above, so w // 2 >= 2 and the floor of 1 (or 0) never applies",
+    ("ins", 'sel = (h["t_s"] >= t0) & (h["t_s"] <= max(t1, t0 + 1.0))',
+     "core/ReplaceBinaryOperator_BitAnd_Mul"):
+        "the product of two boolean arrays is their logical and, of dtype bool",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",
