@@ -132,6 +132,8 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
     ("ins", 'sel = (h["t_s"] >= t0) & (h["t_s"] <= max(t1, t0 + 1.0))',
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
+    ("rts", "k = int(info[0])", "core/NumberReplacer"):
+        "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",
