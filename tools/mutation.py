@@ -6,11 +6,12 @@
     python tools/mutation.py --list                           # modules and their test commands
 
 Each module's mutants run against the tests that cover it (``-x -q -p no:cacheprovider``,
-``NS1002_NO_NUMBA=1`` so a mutant inside a compiled loop is seen and no compile is paid per
-mutant). cosmic-ray mutates files in place; this script never touches the checkout: it copies
-the tracked files to a scratch folder, links ``ns1002_plugins`` to ``plugins`` there (the
-package-dir mapping of pyproject.toml; docs/testing.md says why not mutmut) and puts that
-folder first on ``PYTHONPATH``. One worker, module by module; the sessions stay in the scratch
+``NS1002_NO_NUMBA=<the mutated module>`` so a mutant inside a compiled loop is seen, no
+compile is paid per mutant and the other loops stay compiled from numba's cache). cosmic-ray
+mutates files in place; this script never touches the checkout: it copies the tracked
+files to a scratch folder, links ``ns1002_plugins`` to ``plugins`` there (the package-dir
+mapping of pyproject.toml; docs/testing.md says why not mutmut) and puts that folder first on
+``PYTHONPATH``. One worker, module by module; the sessions stay in the scratch
 folder (``cosmic-ray dump`` them for each survivor's diff). Killed = a test failed or the
 mutant timed out (3x the module's clean run, at least 30 s). ``--sample N`` draws N mutants
 per module with a fixed seed, so a sampled figure reproduces.
@@ -42,10 +43,31 @@ class Target:
     tests: str
     #: only mutants inside these functions (e.g. a decoder's scaling); empty = the whole module
     functions: tuple[str, ...] = ()
+    #: the modules whose compiled loops run as Python (``NS1002_NO_NUMBA``); default: the
+    #: mutated one. A compiled loop calls only compiled functions, so the INS loop's modules
+    #: go together.
+    python_only: str = ""
+
+    @property
+    def module(self) -> str:
+        dotted = self.path.removesuffix(".py").replace("/", ".")
+        return dotted.replace("plugins.", "ns1002_plugins.", 1) if dotted.startswith(
+            "plugins.") else dotted
 
 
+# the direct tests of each part first: -x stops a killed mutant at its first failure, and the
+# simulated routes of tests/filters/test_ins.py take a minute
 _INS_TESTS = ("tests/filters/test_ins_kernel.py tests/filters/test_ins.py "
-              "tests/nav/test_errorstate.py")
+              "tests/filters/test_ins_loop.py tests/nav/test_errorstate.py")
+# the INS loop's own modules run as Python when mutated, 100-600x slower: whole simulated
+# routes take an hour a mutant there, so only the loop's direct tests (each model, the
+# propagation, the update and the smoother against their matrix forms, the kernel against
+# strapdown) run; what only the routes would catch counts as survived
+_LOOP_TESTS = ("tests/filters/test_ins_loop.py tests/filters/test_ins_kernel.py "
+               "-k 'not compiled_pass_equals and not stationary_imu and not store_is_full'")
+_ERRORSTATE_TESTS = ("tests/nav/test_errorstate.py tests/filters/test_ins_loop.py "
+                     "tests/filters/test_ins.py")
+_INS_LOOP = ",".join(f"ns1002_plugins.filters._ins_{m}" for m in ("kernel", "loop", "models"))
 TARGETS: dict[str, Target] = {
     "imu400cc": Target("plugins/instruments/imu400cc.py", "tests/instruments/test_imu400cc.py",
                        ("gyro_scale", "accel_scale", "mag_scale", "force_sign", "words",
@@ -68,24 +90,66 @@ TARGETS: dict[str, Target] = {
     "gps_static": Target("plugins/calibration/gps_static.py",
                          "tests/calibration/test_gps_static.py"),
     "ins": Target("plugins/filters/ins.py", _INS_TESTS),
-    "ins_kernel": Target("plugins/filters/_ins_kernel.py", _INS_TESTS),
-    "errorstate": Target("ns1002_core/nav/errorstate.py", _INS_TESTS),
+    "ins_kernel": Target("plugins/filters/_ins_kernel.py", _LOOP_TESTS, python_only=_INS_LOOP),
+    "ins_loop": Target("plugins/filters/_ins_loop.py", _LOOP_TESTS, python_only=_INS_LOOP),
+    "ins_models": Target("plugins/filters/_ins_models.py", _LOOP_TESTS, python_only=_INS_LOOP),
+    "errorstate": Target("ns1002_core/nav/errorstate.py", _ERRORSTATE_TESTS),
+    "strapdown": Target("ns1002_core/nav/strapdown.py",
+                        "tests/nav/test_strapdown.py tests/positioning/test_dr_imu.py"),
 }
 
 
 #: survivors judged equivalent (no input can tell them from the original), by module, the
-#: mutated line (stripped) and the operator; each with its reason (docs/testing.md)
-EQUIVALENT: dict[tuple[str, str, str], str] = {
+#: mutated line (stripped), the operator and, where the line has other mutants of that
+#: operator that are not equivalent, the column; each with its reason (docs/testing.md)
+EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/NumberReplacer"):
         "on success only info[1] (the code) is read; the epoch and observation are unused",
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/ReplaceUnaryOperator_USub_Invert"):
         "on success only info[1] (the code) is read; the epoch and observation are unused",
+    ("kalman", "for i in range(c + 1, 4):", "core/ReplaceBinaryOperator_Add_BitXor"):
+        "the PSD check's elimination: c ^ 1 adds rows c - 1 (c = 1: rows 0 and 1) and drops "
+        "row c + 1 only where c ^ 1 > c + 1 (never for c < 4); the extra rows are at or above "
+        "the pivot, which no later pivot reads, so the check gives the same answer",
+    ("kalman", "r[:, :, 0, 0] = r[:, :, 1, 1] = 1.0  # placeholders where absent (never "
+               "read)", "core/NumberReplacer"):
+        "placeholders of absent observations: the loop skips them (present False) and never "
+        "reads their covariance",
+    ("imu400cc", "w[:, sl[key].start + k] = np.clip(np.rint(a), -32768, 32767)",
+     "core/ReplaceBinaryOperator_Add_BitOr"):
+        "the angle words come first in both angle layouts (start 0), and 0 | k = 0 + k",
+    ("imu400cc", "return (TIMER_MODULUS - 1 - np.rint(t / tick_s).astype(np.int64)) % "
+                 "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_Sub"):
+        "the words are cast to big-endian uint16 (astype('>u2')), which wraps modulo 2^16 = "
+        "TIMER_MODULUS: x - 65536 and x % 65536 give the same bytes",
+    ("compass_deviation", "sector = np.floor(((np.asarray(heading_rad) + width / 2) % "
+                          "(2 * np.pi)) / width).astype(int)",
+     "core/ReplaceBinaryOperator_Div_FloorDiv", 76):
+        "floor(x // w) = floor(x / w) for the positive width (numpy's floor_divide is the "
+        "floor of the quotient)",
+    ("imu_static", "step = max(w // 2, 1)", "core/NumberReplacer", 23):
+        "w >= 4 two lines above, so w // 2 >= 2 and the floor of 1 (or 0) never applies",
+    ("ins", 'sel = (h["t_s"] >= t0) & (h["t_s"] <= max(t1, t0 + 1.0))',
+     "core/ReplaceBinaryOperator_BitAnd_Mul"):
+        "the product of two boolean arrays is their logical and, of dtype bool",
+    ("rts", "k = int(info[0])", "core/NumberReplacer"):
+        "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",
     ("gps_static", 'values = {f"sigma_{a}_m": (float(s), "m") for a, s in zip("enu", sigma, '
                    'strict=True)}', "core/ReplaceTrueWithFalse"):
         "sigma has one entry per column of the (m, 3) array: zip's strict can never fire",
+    ("gps_static", 'for a, s in zip("enu", sigma, strict=True)})', "core/ReplaceTrueWithFalse"):
+        "sigma of sigma: the same zip over the three columns, strict can never fire",
+    ("dr_ak", "if np.any(np.diff(t_d) <= 0):", "core/ReplaceComparisonOperator_LtE_Lt"):
+        "equal times are merged before (_distance_epochs keeps the last of each), so a "
+        "difference of exactly 0 never reaches this check",
+    ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
+                 "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
+        "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
+        "the minimum latency, a change of at most the jitter (ms) that the rounding to whole "
+        "wraps (>= 0.49 s) absorbs (an empty window would need two wraps at successive records)",
 }
 
 
@@ -125,8 +189,9 @@ def _scratch_copy(dest: Path) -> None:
     (dest / "ns1002_plugins").symlink_to("plugins")
 
 
-def _env(work: Path) -> dict[str, str]:
-    env = dict(os.environ, NS1002_NO_NUMBA="1", PYTHONPATH=str(work))
+def _env(work: Path, target: Target) -> dict[str, str]:
+    env = dict(os.environ, NS1002_NO_NUMBA=target.python_only or target.module,
+               PYTHONPATH=str(work))
     # the real-data tests look for ../shared beside the checkout, not beside the scratch copy
     shared = ROOT.parent / "shared"
     if "NS1002_SHARED" not in env and shared.is_dir():
@@ -135,21 +200,27 @@ def _env(work: Path) -> dict[str, str]:
 
 
 def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None,
-           seed: int) -> int:
+           seed: int, fresh_after: tuple[int, ...] = ()) -> int:
     """Drop the mutants outside ``functions`` (if given) or inside annotations, then all but
-    ``sample`` of the rest; returns how many were in scope before sampling."""
+    ``sample`` of the rest; returns how many were in scope before sampling. The draw is over
+    the mutants sorted by place and operator (cosmic-ray's job ids are random), so a seed
+    draws the same mutants from the same source; ``fresh_after`` first leaves out what those
+    seeds drew (with the same ``sample``), so a second sample shares no mutant with the first."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
-    rows = con.execute("SELECT job_id, start_pos_row, start_pos_col FROM mutation_specs"
-                       ).fetchall()
-    jobs = sorted(j for j, row, col in rows
-                  if (not keep_lines or any(a <= row <= b for a, b in keep_lines))
-                  and not any(a <= (row, col) < b for a, b in spans))
+    rows = con.execute("SELECT job_id, start_pos_row, start_pos_col, end_pos_row, end_pos_col, "
+                       "operator_name, occurrence FROM mutation_specs").fetchall()
+    jobs = sorted((r[1:], r[0]) for r in rows
+                  if (not keep_lines or any(a <= r[1] <= b for a, b in keep_lines))
+                  and not any(a <= (r[1], r[2]) < b for a, b in spans))
     total = len(jobs)
-    if sample is not None and sample < len(jobs):
-        jobs = random.Random(seed).sample(jobs, sample)
-    keep = set(jobs)
+    if sample is not None:
+        for earlier in fresh_after:
+            drawn = set(random.Random(earlier).sample(jobs, min(sample, len(jobs))))
+            jobs = [j for j in jobs if j not in drawn]
+        jobs = random.Random(seed).sample(jobs, min(sample, len(jobs)))
+    keep = {j for _, j in jobs}
     drop = [(j,) for j, *_ in rows if j not in keep]
     con.executemany("DELETE FROM mutation_specs WHERE job_id = ?", drop)
     con.executemany("DELETE FROM work_items WHERE job_id = ?", drop)
@@ -170,7 +241,8 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
     lines = source.splitlines()
     equivalent = [r for r in rows if any(a <= (r[1], r[2]) < b for a, b in spans)
                   or (r[0] == "SURVIVED"
-                      and (name, lines[r[1] - 1].strip(), r[3]) in EQUIVALENT)]
+                      and ((name, lines[r[1] - 1].strip(), r[3]) in EQUIVALENT
+                           or (name, lines[r[1] - 1].strip(), r[3], r[2]) in EQUIVALENT))]
     rows = [r for r in rows if r not in equivalent]
     survived = sorted((row, op, occ) for out, row, _, op, occ in rows if out == "SURVIVED")
     return len(rows), len(rows) - len(survived), len(equivalent), [
@@ -178,10 +250,10 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
 
 
 def run_module(name: str, target: Target, work: Path, sample: int | None, seed: int,
-               retry: bool = False) -> dict:
+               retry: bool = False, fresh_after: tuple[int, ...] = ()) -> dict:
     """Mutate one module in ``work``; ``retry`` re-runs only the survivors of its last session
     (after new tests were copied in)."""
-    env = _env(work)
+    env = _env(work, target)
     command = f"{PYTEST} {target.tests}"
     t0 = time.perf_counter()
     clean = subprocess.run(command, shell=True, cwd=work, env=env, capture_output=True)
@@ -209,7 +281,7 @@ def run_module(name: str, target: Target, work: Path, sample: int | None, seed: 
         db.unlink(missing_ok=True)
         subprocess.run(["cosmic-ray", "init", str(config), str(db)], cwd=work, env=env,
                        check=True)
-        total = _prune(db, source, target.functions, sample, seed)
+        total = _prune(db, source, target.functions, sample, seed, fresh_after)
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
         con.execute("INSERT INTO meta VALUES ('in_scope', ?)", (str(total),))
@@ -231,11 +303,24 @@ def summarise(name: str, target: Target, work: Path, clean_s: float = math.nan) 
             "clean_s": clean_s}
 
 
+def interval(killed: int, run: int, level: float = 0.95) -> tuple[float, float]:
+    """Clopper-Pearson interval of the true kill rate (%) from ``killed`` of ``run``."""
+    from scipy.stats import beta
+
+    a = (1 - level) / 2
+    lo = beta.ppf(a, killed, run - killed + 1) if killed else 0.0
+    hi = beta.ppf(1 - a, killed + 1, run - killed) if killed < run else 1.0
+    return 100 * float(lo), 100 * float(hi)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", help=f"default: all of {', '.join(TARGETS)}")
     ap.add_argument("--sample", type=int, help="mutants drawn per module (default: all)")
     ap.add_argument("--seed", type=int, default=17)
+    ap.add_argument("--fresh-after", type=int, nargs="*", default=(), metavar="SEED",
+                    help="with --sample: leave out the mutants these seeds draw first, so the "
+                         "sample is fresh")
     ap.add_argument("--keep", type=Path, help="scratch folder to keep (default: a temporary one)")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="with --keep: copy the checkout's tests and docs in again and re-run "
@@ -271,22 +356,31 @@ def main(argv: list[str] | None = None) -> int:
     elif not args.report:
         print(f"scratch copy: {work}; sample: {args.sample or 'all'} per module, "
               f"seed {args.seed}")
-    worst = 100.0
+    worst, pooled = 100.0, [0, 0]
     for n in names:
         if args.report:
             if not (work / f"{n}.sqlite").exists():
                 continue
             r = summarise(n, TARGETS[n], work)
         else:
-            r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors)
+            r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
+                           tuple(args.fresh_after))
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
+        pooled[0] += r["killed"]
+        pooled[1] += r["run"]
         worst = min(worst, score)
+        lo, hi = interval(r["killed"], r["run"]) if r["run"] else (math.nan, math.nan)
         print(f"{n:18s} {r['killed']:4d}/{r['run']:<4d} killed = {score:5.1f} % "
+              f"[95 %: {lo:.0f}-{hi:.0f} %] "
               f"({r['mutants']} mutants in scope; {r['equivalent']} equivalent left out"
               + (f"; clean tests {r['clean_s']:.0f} s" if r["clean_s"] == r["clean_s"] else "")
               + ")", flush=True)
         for s in r["survivors"]:
             print(f"    survived {s}", flush=True)
+    if pooled[1]:
+        lo, hi = interval(*pooled)
+        print(f"{'all':18s} {pooled[0]:4d}/{pooled[1]:<4d} killed = "
+              f"{100.0 * pooled[0] / pooled[1]:5.1f} % [95 %: {lo:.0f}-{hi:.0f} %]")
     return 0 if worst >= 90.0 else 1
 
 

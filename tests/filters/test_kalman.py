@@ -220,6 +220,22 @@ def test_exact_observation_keeps_covariance_semidefinite():
     assert fp.cov_filt[0, 0, 0] == pytest.approx(0.0, abs=1e-20)
 
 
+
+def test_an_indefinite_covariance_with_a_positive_diagonal_is_refused():
+    # E and vE correlated beyond 1 (covariance 2 with unit variances): every variance is
+    # positive, but the determinant of that 2x2 block is 1 - 4 < 0, so no distribution has
+    # this covariance. A diagonal check cannot see it; the elimination must
+    p = np.diag([1.0, 1.0, 1.0, 1.0])
+    p[0, 2] = p[2, 0] = 2.0
+    t = np.array([0.0, 0.1])
+    z = np.zeros((2, 1, 2))
+    r = np.tile(np.eye(2), (2, 1, 1, 1))
+    with pytest.raises(ProcessingError, match=r"epoch 0 .*not positive semi-definite"):
+        kalman_forward(t, z, r, np.zeros((2, 1), bool), np.zeros(4), p, SW)
+    p[0, 2] = p[2, 0] = 0.9  # a correlation of 0.9 is a covariance: accepted
+    fp = kalman_forward(t, z, r, np.zeros((2, 1), bool), np.zeros(4), p, SW)
+    assert fp.cov_filt[0, 0, 2] == pytest.approx(0.9)
+
 # --- the plugin and its methods ---------------------------------------------------------------
 
 START = (552000.0, 6320000.0, 10.0)
@@ -608,3 +624,39 @@ def test_live_late_fix_at_an_existing_epoch_equals_batch():
     np.testing.assert_array_equal(t, batch.filtered.t_s)  # 51 epochs, none doubled
     np.testing.assert_allclose(x, batch.extras["x_filt"][0], atol=1e-9)
     np.testing.assert_allclose(p, batch.extras["cov_filt"][0], atol=1e-12)
+
+
+def test_live_drops_what_is_older_than_its_history_and_counts_it(caplog):
+    # 3 s of history kept at t = 10 s: fixes at 2..6 s lie before the oldest kept state and
+    # cannot be filtered any more (counted as late, logged); those at 7..9 s are. The result
+    # is the same as never receiving the old ones
+    from ns1002_plugins.filters.kalman import KalmanLive
+    from ns1002_plugins.filters.kalman import _slice as cut
+
+    imu, ak = scene(np.random.default_rng(10))
+    site = Site(crs="EPSG:25832", start_enu_m=START)
+    states = []
+    for first_fix in (1.5, 6.5):
+        live = KalmanLive(Kalman(KalmanOptions()),
+                          Context(inputs={"tracks": ["imu", "ak"]}, site=site, name="kf"),
+                          history_s=3.0)
+        live.update("imu", cut(imu, -1, 10.0))
+        with caplog.at_level("WARNING"):
+            live.update("ak", cut(ak, first_fix, 9.5))
+        states.append((live.late, live.state()))
+    (late, (t, x, p)), (late_fresh, (t2, x2, p2)) = states
+    assert (late, late_fresh) == (5, 0)
+    assert "5 observations of ak older than the 3 s history dropped" in caplog.text
+    np.testing.assert_array_equal(t, t2)
+    np.testing.assert_allclose(x, x2, atol=1e-12)
+    np.testing.assert_allclose(p, p2, atol=1e-15)
+
+
+def test_the_log_counts_the_restarts(caplog):
+    # method 1 restarts nothing (its log says 0, although its last epoch is a DR-AK one);
+    # method 2 restarts at each of the 21 DR-AK epochs (0..20 s)
+    for method, restarts in ((1, 0), (2, 21)):
+        caplog.clear()
+        with caplog.at_level("INFO", logger="ns1002_plugins.filters.kalman"):
+            run_method(method)
+        assert f"method {method}, 201 epochs, {restarts} restarts" in caplog.text
