@@ -8,6 +8,7 @@ Nothing here reads ``/truth``.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import sys
 import tempfile
@@ -23,7 +24,7 @@ from ns1002_core.interfaces import Context, Instrument, Site, StreamInput
 from ns1002_core.nav import timebase
 from ns1002_core.registry import Registry, default_registry
 from ns1002_core.spec import Spec, StepEntry, assign_inputs, load_spec
-from ns1002_core.streams import Records, n_records, select
+from ns1002_core.streams import DiskColumn, Records, n_records, select
 from ns1002_core.track import FusedResult, Track
 
 log = logging.getLogger(__name__)
@@ -51,21 +52,24 @@ class RunResult:
 def decode_bytes(inst: Instrument, data: bytes, chunk_t_s: np.ndarray | None = None,
                  chunk_end: np.ndarray | None = None, *, baudrate: float | None = None,
                  block: int = 1 << 20, reconnects_s: np.ndarray | None = None,
-                 name: str = "") -> tuple[dict[str, Records], dict[str, Any],
-                                          dict[str, timebase.ClockFit]]:
-    """Decode one instrument's raw bytes and put every record on the session clock.
+                 name: str = "", spill=None) -> tuple[dict[str, Records], dict[str, Any],
+                                                      dict[str, timebase.ClockFit]]:
+    """Decode one instrument's raw bytes (``data``: bytes, or a dataset read a ``block`` at a
+    time) and put every record on the session clock.
 
     Returns ``(records by stream, decoder counters, clock fits by stream)``. Records gain
     ``t_rx_s`` and ``t_s`` columns (see :mod:`ns1002_core.nav.timebase`); ``reconnects_s`` are
-    the recorder's reconnect times (the clock fit is cut there).
+    the recorder's reconnect times (the clock fit is cut there). ``spill(stream, pieces)``
+    (a :class:`ns1002_core.session.Spill`) sees the pieces after each block and returns those
+    to keep.
     """
     dec = inst.decoder()
     parts: dict[str, list[Records]] = {}
-    for pos in range(0, max(len(data), 1), block):
-        for sname, recs in dec.feed(data[pos:pos + block]).items():
+    blocks = (dec.feed(data[pos:pos + block]) for pos in range(0, max(len(data), 1), block))
+    for decoded in itertools.chain(blocks, [None]):  # None: the end, where the tail is flushed
+        for sname, recs in (dec.finish() if decoded is None else decoded).items():
             parts.setdefault(sname, []).append(recs)
-    for sname, recs in dec.finish().items():
-        parts.setdefault(sname, []).append(recs)
+        parts = {sname: spill(sname, p) for sname, p in parts.items()} if spill else parts
     out: dict[str, Records] = {}
     clocks: dict[str, timebase.ClockFit] = {}
     for spec in inst.streams:
@@ -101,7 +105,7 @@ def _import_bytes(inst: Instrument, data: bytes, source: str) -> dict[str, Recor
     name the user's file ``source``, not the temporary copy."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / (Path(source).name or "imported")
-        path.write_bytes(data)
+        path.write_bytes(data if isinstance(data, bytes) else data[()].tobytes())
         try:
             return inst.read_file(path)
         except NS1002Error as exc:
@@ -113,7 +117,7 @@ def _import_bytes(inst: Instrument, data: bytes, source: str) -> dict[str, Recor
 
 def decode_raw(inst: Instrument, data: bytes, chunk_t_s: np.ndarray, chunk_end: np.ndarray,
                raw_attrs: Mapping[str, Any], baudrate: float | None = None, *,
-               reconnects_s: np.ndarray | None = None, name: str = ""
+               reconnects_s: np.ndarray | None = None, name: str = "", spill=None
                ) -> tuple[dict[str, Records], dict[str, Any], dict[str, timebase.ClockFit]]:
     """One ``/raw/<instrument>`` group's streams on the session clock: a file importer reads
     the imported file's bytes, a byte-stream driver decodes them (:func:`decode_bytes`, with
@@ -129,7 +133,7 @@ def decode_raw(inst: Instrument, data: bytes, chunk_t_s: np.ndarray, chunk_end: 
     else:
         streams, counters, clocks = decode_bytes(inst, data, chunk_t_s, chunk_end,
                                                  baudrate=baudrate, reconnects_s=reconnects_s,
-                                                 name=name)
+                                                 name=name, spill=spill)
     offset = float(raw_attrs.get("clock_offset_s", 0.0))
     if offset:
         for recs in streams.values():
@@ -251,7 +255,7 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
         spec = attrs.evolve(spec, site=site_of(raw, spec))
         result.spec = spec
         registry.hooks.run_started(spec, session_path)
-        _decode_all(spec, raw, session, result, registry, bar)
+        _decode_all(spec, raw, session, result, registry, bar, spill=not keep_streams)
         _calibrate_all(spec, result, bar, session)
         for i, name in enumerate(spec.order):
             if not keep_streams:
@@ -275,6 +279,9 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
             bar.update()
         if not keep_streams:
             _release(spec, result, len(spec.order) - 1)
+            for ref, s in result.streams.items():  # a presenter's input, read before closing
+                result.streams[ref] = attrs.evolve(s, records={k: np.asarray(v) for k, v
+                                                               in s.records.items()})
     # presenters read the closed results file, so no link is followed from a writable file
     for name, entry in spec.presenters.items():
         ctx = step_context(spec, entry, result, out_dir=out / name if len(spec.presenters) > 1
@@ -367,7 +374,10 @@ def _named(track: Track, name: str, entry: StepEntry) -> Track:
     return attrs.evolve(track, producer=name, plugin=entry.plugin, options=options)
 
 
-def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry, bar) -> None:
+def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry, bar,
+                spill: bool = False) -> None:
+    from ns1002_core.session import Spill
+
     have = raw.raw_instruments()
     reconnects = raw.reconnects()
     chunk_ends: dict[str, np.ndarray] = {}
@@ -387,7 +397,7 @@ def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry,
                                f"{spec.path}; the file holds {', '.join(have) or 'no raw data'} "
                                f"— remove [instruments.{name}] (and the steps using it) from "
                                f"the spec, or run it on a session that recorded {name}")
-        data, chunk_t, chunk_end, attrs_ = raw.raw(name)
+        data, chunk_t, chunk_end, attrs_ = raw.raw(name, lazy=True)
         recorded = attrs_.get("plugin")
         recorded = recorded.decode() if isinstance(recorded, bytes) else recorded
         if recorded and recorded != entry.plugin:
@@ -396,11 +406,14 @@ def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry,
                                f"{entry.plugin!r} for [instruments.{name}]; set plugin = "
                                f"{recorded!r} there, or use the session recorded with "
                                f"{entry.plugin}")
-        inst = entry.create()
+        inst, sink = entry.create(), Spill(session, name) if spill else None
         with plugin_step("instruments", name):
             streams, counters, clocks = decode_raw(inst, data, chunk_t, chunk_end, attrs_,
                                                    entry.serial.baudrate,
-                                                   reconnects_s=reconnects.get(name), name=name)
+                                                   reconnects_s=reconnects.get(name), name=name,
+                                                   spill=sink)
+        for sname, recs in streams.items():  # a spilled stream's columns stay on disk
+            recs.update(sink.columns(sname) if sink else {})
         result.counters[name] = counters
         chunk_ends[name] = chunk_end
         for sname, fit in clocks.items():
@@ -428,6 +441,9 @@ def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry,
         if ref in result.clocks:
             extra.update(result.clocks[ref].as_attrs())
         session.write_stream(inst_name, s.spec, s.records, result.counters[inst_name], extra)
+        if any(isinstance(v, DiskColumn) for v in s.records.values()):  # its timing too
+            g = session.h5[f"streams/{inst_name}/{s.spec.name}"]
+            result.streams[ref] = s = attrs.evolve(s, records={c: DiskColumn(g[c]) for c in g})
         registry.hooks.records_decoded(inst_name, s.spec.name, s.records)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from ns1002_core.errors import SessionError
 from ns1002_core.interfaces import Site
+from ns1002_core.streams import DiskColumn
 
 log = logging.getLogger(__name__)
 
@@ -266,6 +267,42 @@ class RawWriter:
             ds.flush()
 
 
+class Spill:
+    """Writes a long stream's decoded columns to the results file window by window and keeps
+    only what the clock fit needs (``TIMING``) in memory: the runner's peak then depends on
+    the window, not the session's length (docs/batch.md#memory). Called by
+    ``pipeline.decode_bytes`` with a stream's pieces after each window."""
+
+    RECORDS = 1 << 20  # a stream longer than this (about 2 h at 134 Hz) is spilled
+    TIMING = ("byte_end", "byte_start", "t_dev_s")
+
+    def __init__(self, results: Session, instrument: str):
+        self.h5, self.instrument, self.groups = results.h5, instrument, {}
+
+    def __call__(self, stream: str, pieces: list[dict[str, np.ndarray]]):
+        if stream not in self.groups:
+            if sum(len(p["byte_end"]) for p in pieces) <= self.RECORDS:
+                return pieces
+            self.groups[stream] = g = self.h5.require_group(f"streams/{self.instrument}/{stream}")
+            g.attrs["spilled"] = True
+        g = self.groups[stream]
+        for p in pieces:
+            for col in [c for c in p if c not in self.TIMING]:
+                v = p.pop(col)
+                if col not in g:
+                    g.create_dataset(col, data=v, maxshape=(None, *v.shape[1:]),
+                                     chunks=(1 << 14, *v.shape[1:]))
+                else:
+                    g[col].resize(g[col].shape[0] + len(v), axis=0)
+                    g[col][-len(v):] = v
+        return pieces
+
+    def columns(self, stream: str) -> dict[str, DiskColumn]:
+        """The spilled columns of ``stream`` (none when it stayed in memory)."""
+        g = self.groups.get(stream)
+        return {} if g is None else {c: DiskColumn(g[c]) for c in g}
+
+
 class Session:
     """An open session file. Use as a context manager; see the module docstring."""
 
@@ -415,11 +452,13 @@ class Session:
     def raw_instruments(self) -> list[str]:
         return list(self.h5["raw"]) if "raw" in self.h5 else []
 
-    def raw(self, instrument: str) -> tuple[bytes, np.ndarray, np.ndarray, dict[str, Any]]:
-        """``(bytes, chunk_t_s, chunk_end, attrs)`` of one instrument."""
+    def raw(self, instrument: str, lazy: bool = False
+            ) -> tuple[bytes, np.ndarray, np.ndarray, dict[str, Any]]:
+        """``(bytes, chunk_t_s, chunk_end, attrs)`` of one instrument; ``lazy``: the bytes as
+        the HDF5 dataset, for reading a slice at a time (the runner's windowed decode)."""
         try:
             g = self.h5["raw"][instrument]
-            data = g["bytes"][()].tobytes()
+            data = g["bytes"] if lazy else g["bytes"][()].tobytes()
             t = g["chunk_t_s"][()]
             end = g["chunk_end"][()]
         except KeyError as exc:
@@ -458,12 +497,16 @@ class Session:
     def write_stream(self, instrument: str, spec, records: Mapping[str, np.ndarray],
                      counters: Mapping[str, Any] | None = None,
                      extra_attrs: Mapping[str, Any] | None = None) -> None:
-        g = self._fresh(f"streams/{instrument}/{spec.name}")
+        path = f"streams/{instrument}/{spec.name}"
+        # a long stream's columns were written while it was decoded (Spill)
+        g = self.h5[path] if path in self.h5 and "spilled" in self.h5[path].attrs \
+            else self._fresh(path)
         units = {c.name: c.unit for c in spec.all_columns}
         units.update(t_s="s", t_rx_s="s")
         for col, values in records.items():
-            ds = g.create_dataset(col, data=values)  # uncompressed: as Track.to_h5
-            ds.attrs["unit"] = units.get(col, "")
+            if col not in g:
+                g.create_dataset(col, data=values)  # uncompressed: as Track.to_h5
+            g[col].attrs["unit"] = units.get(col, "")
         g.attrs.update({"kind": spec.kind, "doc": spec.doc, "frame": spec.frame,
                         "signs": spec.signs, "n": len(next(iter(records.values()), []))})
         for k, v in {**spec.attrs, **(extra_attrs or {})}.items():

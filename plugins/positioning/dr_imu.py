@@ -171,14 +171,25 @@ class DrImuPropagator:
             k = int(np.argmax(np.diff(self._t) <= 0))
             raise ValueError(f"{imu.ref}: t_s does not increase at record {k + 1} "
                              f"(t={self._t[k + 1]:.6f} s); the time base must be fixed first")
-        self._gyro, self._fb = self._to_body(rec["gyro_radps"][sl], rec["accel_mps2"][sl])
+        # the rates and forces are read a chunk at a time as they are integrated (advance):
+        # a day at 134 Hz is 0.6 GB of them, which need not be in memory at once
+        self._rec, self._k0 = rec, k0
+        self._gyro, self._fb = self._body(0, 1)
+        self._begin(ctx)
+
+    def _body(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Body rate and specific force of the kept samples ``a:b``, read from the records."""
+        d, lo, hi = self.options.decimate, max(a - 1, 0), min(b + 1, len(self._t))
+        rows = slice(self._k0 + lo * d, self._k0 + (hi - 1) * d + 1, d)  # with w' neighbours
+        w, f = self._to_body(np.asarray(self._rec["gyro_radps"][rows]),
+                             np.asarray(self._rec["accel_mps2"][rows]))
         if self._lever is not None:
             # the body origin's specific force: f_o = f_s - w' x l - w x (w x l) (rigid body,
             # Titterton & Weston eq. 10.10); w' by central differences, whose noise does
-            # not accumulate (its integral telescopes to (w(t) - w(0)) x l)
-            w = self._gyro
-            self._fb = self._lever_arm(self._fb, w, np.gradient(w, self._t, axis=0))
-        self._begin(ctx)
+            # not accumulate (its integral telescopes to (w(t) - w(0)) x l); a chunk's
+            # neighbours give the same differences as the whole stream's
+            f = self._lever_arm(f, w, np.gradient(w, self._t[lo:hi], axis=0))
+        return w[a - lo:b - lo], f[a - lo:b - lo]
 
     def _configure(self, plugin: DrImu, ctx: Context) -> StreamInput:
         """What does not depend on the records: options, gravity, calibration, mounting.
@@ -383,8 +394,8 @@ class DrImuPropagator:
         # chunks keep the temporaries small (cache, and no page faults of huge temporaries)
         for a in range(self._k, k1, CHUNK):
             b = min(a + CHUNK, k1)
-            att, vel, pos, self._state = mechanise(self._state, self._t[a:b], self._gyro[a:b],
-                                                   self._fb[a:b], self.gravity, self._first)
+            att, vel, pos, self._state = mechanise(self._state, self._t[a:b], *self._body(a, b),
+                                                   self.gravity, self._first)
             kept = np.arange(-(a - ks) % every, b - a, every)  # _fill works epoch by epoch
             if len(kept):
                 self._fill(out, (a - ks + kept[0]) // every, self._t[a:b][kept], att[kept],
