@@ -1,6 +1,6 @@
 """Decode + sync + DR-IMU of a long session as ``ns1002 run`` does them: samples per second.
 
-    python benchmarks/bench_decode_dr.py [--hours 6]
+    python benchmarks/bench_decode_dr.py [--hours 6] [--session SESSION.h5]
 
 Simulates the shuttle route of ``bench_method3.py`` (IMU400CC at 134 Hz, compass, GPS,
 odometer, inclinometer) for ``--hours``, then, with ``examples/improved.toml``, does what
@@ -12,7 +12,9 @@ made between the two, untimed (they are not these steps; printed apart). Warm: o
 session first (numba and the imports loaded), then ``--repeat`` runs in this process. Prints
 the CPU seconds of each step (the fastest run's) and the IMU samples per CPU second of the
 whole (issue 16's target: >= 1.5 M samples/s on 6 h).
-The HDF5 writes of a run (results) are not in it.
+The HDF5 writes of a run (results) are not in it. ``--session`` times an existing session
+(e.g. one ``bench_memory.py --keep DIR`` simulated; its ``deviation.h5`` beside it) instead of
+simulating one (a 6 h session takes minutes to simulate on a loaded machine).
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ class _NoBar:
     def update(self) -> None:
         pass
 
+    def write_calibration(self, name, cal) -> None:  # the run's results file: not timed
+        pass
+
 
 def decode(spec, session_path: Path, result: RunResult) -> None:
     """Read and decode the instruments DR-IMU needs, as pipeline._decode_all does."""
@@ -61,7 +66,7 @@ def decode(spec, session_path: Path, result: RunResult) -> None:
         reconnects = session.reconnects()
         for name in INSTRUMENTS:
             entry = spec.instruments[name]
-            data, chunk_t, chunk_end, raw_attrs = session.raw(name)
+            data, chunk_t, chunk_end, raw_attrs = session.raw(name, lazy=True)  # as `run`
             inst = entry.create()
             streams, _, _ = decode_raw(inst, data, chunk_t, chunk_end, raw_attrs,
                                        entry.serial.baudrate,
@@ -84,7 +89,7 @@ def once(spec_path: Path, session_path: Path) -> tuple[int, float, float, float]
     decode(spec, session_path, result)
     c_decode = time.process_time() - c0
     c0 = time.process_time()
-    _calibrate_all(spec, result, _NoBar())
+    _calibrate_all(spec, result, _NoBar(), _NoBar())
     c_cal = time.process_time() - c0
     entry = spec.sources["dr_imu"]
     ctx = step_context(spec, entry, result)
@@ -98,23 +103,33 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=6.0)
     ap.add_argument("--repeat", type=int, default=3, help="runs; the fastest is printed")
+    ap.add_argument("--session", type=Path, help="an existing session to time (deviation.h5 "
+                    "beside it) instead of simulating --hours")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp)
-        spec_path = folder / "improved.toml"
+        folder = args.session.resolve().parent if args.session else Path(tmp)
+        spec_path = Path(tmp) / "improved.toml"
         text = resources.files("ns1002_core").joinpath("examples/improved.toml").read_text()
+        # the compass calibration's session is looked for beside the spec, then the session
         spec_path.write_text(text.split("[presenters.")[0])
-        simulate_builtin("DeviationSwing", None, folder / "deviation.h5")
-        warm = folder / "warm.h5"
+        if not (folder / "deviation.h5").exists():
+            simulate_builtin("DeviationSwing", None, folder / "deviation.h5")
+        warm = Path(tmp) / "warm.h5"
         simulate(parse_scenario(scenario_text(0.05), "warm.toml"), warm, seed=1)
-        once(spec_path, warm)
-        session = folder / "long.h5"
-        simulate(parse_scenario(scenario_text(args.hours), "long.toml"), session, seed=1)
+        if args.session is None:
+            once(spec_path, warm)
+        session = args.session or folder / "long.h5"
+        if args.session is None:
+            simulate(parse_scenario(scenario_text(args.hours), "long.toml"), session, seed=1)
+        else:
+            (Path(tmp) / "deviation.h5").symlink_to(folder / "deviation.h5")
+            once(spec_path, warm)
         runs = [once(spec_path, session) for _ in range(args.repeat)]
     n = runs[0][0]
     c_decode, c_cal, c_dr = (min(r[i] for r in runs) for i in (1, 2, 3))
     total = min(r[1] + r[3] for r in runs)
-    print(f"decode + sync + DR-IMU, examples/improved.toml, {args.hours:g} h: {n:,} IMU samples, "
+    what = args.session.name if args.session else f"{args.hours:g} h"
+    print(f"decode + sync + DR-IMU, examples/improved.toml, {what}: {n:,} IMU samples, "
           "CPU seconds on one core")
     print(f"  read raw bytes + decode + clock sync (imu, inclinometer, compass): {c_decode:6.2f} s")
     print(f"  DR-IMU (exact attitude, every packet):                              {c_dr:6.2f} s")

@@ -75,8 +75,8 @@ def decode_bytes(inst: Instrument, data: bytes, chunk_t_s: np.ndarray | None = N
     for spec in inst.streams:
         # joined a column at a time, letting each column's pieces go: its size, not twice it
         pieces = [p for p in parts.pop(spec.name, []) if n_records(p)]
-        recs = ({k: np.concatenate([p.pop(k) for p in pieces]) for k in list(pieces[0])}
-                if pieces else spec.empty())
+        recs = (pieces[0] if len(pieces) == 1 else spec.empty() if not pieces else
+                {k: np.concatenate([p.pop(k) for p in pieces]) for k in list(pieces[0])})
         if chunk_t_s is not None and chunk_end is not None:
             recs["t_rx_s"] = timebase.reception_times(recs["byte_end"], chunk_t_s, chunk_end,
                                                       baudrate)

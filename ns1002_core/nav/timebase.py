@@ -262,10 +262,11 @@ def sync_clock(t_dev_s: np.ndarray, t_rx_s: np.ndarray, *, wrap_s: float | None 
     y = np.asarray(t_rx_s, dtype=float)
     t_s = y.copy()
     has = np.isfinite(x) & np.isfinite(y)
-    idx = np.flatnonzero(has)
-    if len(idx) < 2:
-        return t_s, x, ClockFit(0.0, 0.0, 0.0, 0.0, len(idx), method="reception")
+    # all timed (the usual case): views, not copies (a day at 134 Hz is 93 MB a column)
+    idx = slice(None) if has.all() else np.flatnonzero(has)
     xs, ys = x[idx], y[idx]
+    if len(xs) < 2:
+        return t_s, x, ClockFit(0.0, 0.0, 0.0, 0.0, len(xs), method="reception")
     if wrap_s:
         xs = resolve_wraps(xs, ys, wrap_s)
         x[idx] = xs
@@ -284,16 +285,14 @@ def sync_clock(t_dev_s: np.ndarray, t_rx_s: np.ndarray, *, wrap_s: float | None 
     # while an envelope over two seconds of a loaded host can be off by 1e-3
     fallback = best.drift if max(spans) >= min_span_s else 0.0
     t_fit = np.empty(len(xs))
-    lat_all = []
     for (a, b), f, span in zip(pieces, fits, spans, strict=True):
         drift, off = f.drift, f.offset_s
         if span < min_span_s:
             drift = fallback
             off = float(np.min(ys[a:b] - (1.0 + drift) * xs[a:b]))
         t_fit[a:b] = off + (1.0 + drift) * xs[a:b]
-        lat_all.append(ys[a:b] - t_fit[a:b])
+    lat = ys - t_fit
     t_s[idx] = t_fit
-    lat = np.concatenate(lat_all)
     big = np.flatnonzero(dx > gap_factor * period) if period > 0 else np.empty(0, int)
     gap_list = tuple((float(t_fit[i]), float(t_fit[i + 1] - t_fit[i])) for i in big)
     fit = ClockFit(best.offset_s, best.drift, float(np.sqrt(np.mean(lat**2))),

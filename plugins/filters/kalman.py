@@ -347,6 +347,7 @@ class Kalman(Filter):
                 n_resets += 1
                 for j, prop in props.items():
                     self._reset(prop, chunk[j], tracks[j], hi, x, p, origin)
+        del chunk, z, r  # the last window's observations (0.1 kB an epoch): not smoothed
         fwd, present = buf.result(n_done)
         for arr in (fwd.x_pred, fwd.x_filt):
             arr[:, :2] += origin
