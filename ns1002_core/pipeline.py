@@ -8,7 +8,6 @@ Nothing here reads ``/truth``.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import logging
 import sys
 import tempfile
@@ -22,9 +21,10 @@ import numpy as np
 from ns1002_core.errors import NS1002Error, ProcessingError, SessionError
 from ns1002_core.interfaces import Context, Instrument, Site, StreamInput
 from ns1002_core.nav import timebase
+from ns1002_core.nav.decoding import DiskColumn, Spill, decode_bytes
 from ns1002_core.registry import Registry, default_registry
 from ns1002_core.spec import Spec, StepEntry, assign_inputs, load_spec
-from ns1002_core.streams import DiskColumn, Records, n_records, select
+from ns1002_core.streams import Records, select
 from ns1002_core.track import FusedResult, Track
 
 log = logging.getLogger(__name__)
@@ -48,57 +48,6 @@ class RunResult:
 
 
 # --- decoding ------------------------------------------------------------------------------
-
-def decode_bytes(inst: Instrument, data: bytes, chunk_t_s: np.ndarray | None = None,
-                 chunk_end: np.ndarray | None = None, *, baudrate: float | None = None,
-                 block: int = 1 << 20, reconnects_s: np.ndarray | None = None,
-                 name: str = "", spill=None) -> tuple[dict[str, Records], dict[str, Any],
-                                                      dict[str, timebase.ClockFit]]:
-    """Decode one instrument's raw bytes (``data``: bytes, or a dataset read a ``block`` at a
-    time) and put every record on the session clock.
-
-    Returns ``(records by stream, decoder counters, clock fits by stream)``. Records gain
-    ``t_rx_s`` and ``t_s`` columns (see :mod:`ns1002_core.nav.timebase`); ``reconnects_s`` are
-    the recorder's reconnect times (the clock fit is cut there). ``spill(stream, pieces)``
-    (a :class:`ns1002_core.session.Spill`) sees the pieces after each block and returns those
-    to keep.
-    """
-    dec = inst.decoder()
-    parts: dict[str, list[Records]] = {}
-    blocks = (dec.feed(data[pos:pos + block]) for pos in range(0, max(len(data), 1), block))
-    for decoded in itertools.chain(blocks, [None]):  # None: the end, where the tail is flushed
-        for sname, recs in (dec.finish() if decoded is None else decoded).items():
-            parts.setdefault(sname, []).append(recs)
-        parts = {sname: spill(sname, p) for sname, p in parts.items()} if spill else parts
-    out: dict[str, Records] = {}
-    clocks: dict[str, timebase.ClockFit] = {}
-    for spec in inst.streams:
-        # joined a column at a time, letting each column's pieces go: its size, not twice it
-        pieces = [p for p in parts.pop(spec.name, []) if n_records(p)]
-        recs = (pieces[0] if len(pieces) == 1 else spec.empty() if not pieces else
-                {k: np.concatenate([p.pop(k) for p in pieces]) for k in list(pieces[0])})
-        if chunk_t_s is not None and chunk_end is not None:
-            recs["t_rx_s"] = timebase.reception_times(recs["byte_end"], chunk_t_s, chunk_end,
-                                                      baudrate)
-        else:
-            recs["t_rx_s"] = np.full(len(recs["byte_end"]), np.nan)
-        t_first = timebase.first_byte_times(recs, baudrate)
-        recs["t_s"] = t_first
-        if "t_dev_s" in recs and len(recs["byte_end"]):
-            who = f"{name or inst.name}.{spec.name}"
-            t_s, t_dev, fit = timebase.sync_clock(
-                recs["t_dev_s"], t_first, wrap_s=inst.clock_wrap_s(spec.name), name=who,
-                reconnects_s=reconnects_s)
-            if fit.method == "reception":
-                if np.isfinite(t_first).any():
-                    log.info("%s: no device time in the records; timed from reception "
-                             "(t_rx_s)", who)
-            else:
-                recs["t_s"], recs["t_dev_s"] = t_s, t_dev
-                clocks[spec.name] = fit
-        out[spec.name] = recs
-    return out, dec.counters.as_dict(), clocks
-
 
 def _import_bytes(inst: Instrument, data: bytes, source: str) -> dict[str, Records]:
     """Run a file importer on bytes kept in /raw (written there by `ns1002 import`); errors
@@ -376,8 +325,6 @@ def _named(track: Track, name: str, entry: StepEntry) -> Track:
 
 def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry, bar,
                 spill: bool = False) -> None:
-    from ns1002_core.session import Spill
-
     have = raw.raw_instruments()
     reconnects = raw.reconnects()
     chunk_ends: dict[str, np.ndarray] = {}
@@ -406,7 +353,7 @@ def _decode_all(spec: Spec, raw, session, result: RunResult, registry: Registry,
                                f"{entry.plugin!r} for [instruments.{name}]; set plugin = "
                                f"{recorded!r} there, or use the session recorded with "
                                f"{entry.plugin}")
-        inst, sink = entry.create(), Spill(session, name) if spill else None
+        inst, sink = entry.create(), Spill(session.h5, name) if spill else None
         with plugin_step("instruments", name):
             streams, counters, clocks = decode_raw(inst, data, chunk_t, chunk_end, attrs_,
                                                    entry.serial.baudrate,

@@ -19,7 +19,6 @@ import numpy as np
 
 from ns1002_core.errors import SessionError
 from ns1002_core.interfaces import Site
-from ns1002_core.streams import DiskColumn
 
 log = logging.getLogger(__name__)
 
@@ -267,42 +266,6 @@ class RawWriter:
             ds.flush()
 
 
-class Spill:
-    """Writes a long stream's decoded columns to the results file window by window and keeps
-    only what the clock fit needs (``TIMING``) in memory: the runner's peak then depends on
-    the window, not the session's length (docs/batch.md#memory). Called by
-    ``pipeline.decode_bytes`` with a stream's pieces after each window."""
-
-    RECORDS = 1 << 20  # a stream longer than this (about 2 h at 134 Hz) is spilled
-    TIMING = ("byte_end", "byte_start", "t_dev_s")
-
-    def __init__(self, results: Session, instrument: str):
-        self.h5, self.instrument, self.groups = results.h5, instrument, {}
-
-    def __call__(self, stream: str, pieces: list[dict[str, np.ndarray]]):
-        if stream not in self.groups:
-            if sum(len(p["byte_end"]) for p in pieces) <= self.RECORDS:
-                return pieces
-            self.groups[stream] = g = self.h5.require_group(f"streams/{self.instrument}/{stream}")
-            g.attrs["spilled"] = True
-        g = self.groups[stream]
-        for p in pieces:
-            for col in [c for c in p if c not in self.TIMING]:
-                v = p.pop(col)
-                if col not in g:
-                    g.create_dataset(col, data=v, maxshape=(None, *v.shape[1:]),
-                                     chunks=(1 << 14, *v.shape[1:]))
-                else:
-                    g[col].resize(g[col].shape[0] + len(v), axis=0)
-                    g[col][-len(v):] = v
-        return pieces
-
-    def columns(self, stream: str) -> dict[str, DiskColumn]:
-        """The spilled columns of ``stream`` (none when it stayed in memory)."""
-        g = self.groups.get(stream)
-        return {} if g is None else {c: DiskColumn(g[c]) for c in g}
-
-
 class Session:
     """An open session file. Use as a context manager; see the module docstring."""
 
@@ -498,7 +461,7 @@ class Session:
                      counters: Mapping[str, Any] | None = None,
                      extra_attrs: Mapping[str, Any] | None = None) -> None:
         path = f"streams/{instrument}/{spec.name}"
-        # a long stream's columns were written while it was decoded (Spill)
+        # a long stream's columns were written as it was decoded (nav.columns.Spill)
         g = self.h5[path] if path in self.h5 and "spilled" in self.h5[path].attrs \
             else self._fresh(path)
         units = {c.name: c.unit for c in spec.all_columns}

@@ -113,29 +113,3 @@ def concat(parts: Iterable[Records], spec: StreamSpec | None = None) -> Records:
 def select(records: Records, mask_or_index) -> Records:
     return {k: v[mask_or_index] for k, v in records.items()}
 
-
-class DiskColumn(np.lib.mixins.NDArrayOperatorsMixin):
-    """A column left in an HDF5 dataset (a long run's 134 Hz stream, docs/batch.md#memory):
-    a slice reads only its rows; any other use reads the whole column, as an array."""
-
-    def __init__(self, dataset):
-        self.ds = dataset
-        self.shape, self.dtype, self.ndim = dataset.shape, dataset.dtype, dataset.ndim
-
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def __getitem__(self, key):
-        return self.ds[key] if isinstance(key, slice | int) else np.asarray(self)[key]
-
-    def __array__(self, dtype=None, copy=None):
-        return self.ds[()] if dtype is None else self.ds[()].astype(dtype)
-
-    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
-        inputs = [np.asarray(x) if isinstance(x, DiskColumn) else x for x in inputs]
-        return getattr(ufunc, method)(*inputs, **kwargs)
-
-    def __getattr__(self, name: str):  # .mean(), .copy(), ...: those of the whole column
-        if name.startswith("__"):  # numpy's protocol probes (__array_interface__, ...)
-            raise AttributeError(name)
-        return getattr(np.asarray(self), name)

@@ -17,8 +17,8 @@ import h5py
 import numpy as np
 import pytest
 
+from ns1002_core.nav.decoding import Spill
 from ns1002_core.pipeline import run
-from ns1002_core.session import Spill
 from ns1002_core.sim import simulate_builtin
 from ns1002_plugins.positioning import dr_imu
 
