@@ -112,4 +112,3 @@ def concat(parts: Iterable[Records], spec: StreamSpec | None = None) -> Records:
 
 def select(records: Records, mask_or_index) -> Records:
     return {k: v[mask_or_index] for k, v in records.items()}
-
