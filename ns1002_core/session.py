@@ -396,11 +396,13 @@ class Session:
     def raw_instruments(self) -> list[str]:
         return list(self.h5["raw"]) if "raw" in self.h5 else []
 
-    def raw(self, instrument: str) -> tuple[bytes, np.ndarray, np.ndarray, dict[str, Any]]:
-        """``(bytes, chunk_t_s, chunk_end, attrs)`` of one instrument."""
+    def raw(self, instrument: str, lazy: bool = False
+            ) -> tuple[bytes, np.ndarray, np.ndarray, dict[str, Any]]:
+        """``(bytes, chunk_t_s, chunk_end, attrs)`` of one instrument; ``lazy``: the bytes as
+        the HDF5 dataset, for reading a slice at a time (the runner's windowed decode)."""
         try:
             g = self.h5["raw"][instrument]
-            data = g["bytes"][()].tobytes()
+            data = g["bytes"] if lazy else g["bytes"][()].tobytes()
             t = g["chunk_t_s"][()]
             end = g["chunk_end"][()]
         except KeyError as exc:
@@ -439,12 +441,16 @@ class Session:
     def write_stream(self, instrument: str, spec, records: Mapping[str, np.ndarray],
                      counters: Mapping[str, Any] | None = None,
                      extra_attrs: Mapping[str, Any] | None = None) -> None:
-        g = self._fresh(f"streams/{instrument}/{spec.name}")
+        path = f"streams/{instrument}/{spec.name}"
+        # a long stream's columns were written as it was decoded (nav.columns.Spill)
+        g = self.h5[path] if path in self.h5 and "spilled" in self.h5[path].attrs \
+            else self._fresh(path)
         units = {c.name: c.unit for c in spec.all_columns}
         units.update(t_s="s", t_rx_s="s")
         for col, values in records.items():
-            ds = g.create_dataset(col, data=values)  # uncompressed: as Track.to_h5
-            ds.attrs["unit"] = units.get(col, "")
+            if col not in g:
+                g.create_dataset(col, data=values)  # uncompressed: as Track.to_h5
+            g[col].attrs["unit"] = units.get(col, "")
         g.attrs.update({"kind": spec.kind, "doc": spec.doc, "frame": spec.frame,
                         "signs": spec.signs, "n": len(next(iter(records.values()), []))})
         for k, v in {**spec.attrs, **(extra_attrs or {})}.items():
