@@ -188,12 +188,13 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
         nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
         rec = folder / "rec.h5"
         cpu0 = time.process_time()
-        Recorder(spec, rec, navigator=nav, overwrite=True).record(duration_s)
+        recorder = Recorder(spec, rec, navigator=nav, overwrite=True)
+        recorder.record(duration_s)
         cpu = time.process_time() - cpu0
     finally:
         proc.terminate()
         proc.wait()
-    return spec, nav, cal, cpu
+    return spec, nav, cal, cpu, recorder
 
 
 def replay(spec, rec: Path, cal) -> dict:
@@ -220,6 +221,32 @@ def replay(spec, rec: Path, cal) -> dict:
     return percentiles(np.array(cost))
 
 
+def stages(recorder: Recorder) -> str:
+    """Per stage of the chunks that updated positions (live/stages.py): p50/p99 in ms, and
+    what the slowest 1 % overlapped (the writer's flushes, the status line, gc passes)."""
+    rows = np.concatenate([c.table() for c in recorder.chunk_times.values()])
+    rows = rows[rows[:, 4] > 0]
+    if not len(rows):
+        return "    stages: no updates"
+    stamp, start, decoded, done = rows[:, :4].T
+    parts = []
+    for name, d in (("wait", start - stamp), ("decode", decoded - start),
+                    ("process", done - decoded), ("total", done - stamp)):
+        p50, p99 = np.percentile(d, [50, 99]) * 1e3
+        parts.append(f"{name} {p50:.2f}/{p99:.2f}")
+    total = done - stamp
+    slow = total >= np.percentile(total, 99)
+    over = []
+    for kind, items in sorted(recorder.pauses.items.items()):
+        iv = np.array(items).reshape(-1, 2)
+        hit = sum(bool(np.any((iv[:, 0] < e) & (iv[:, 0] + iv[:, 1] > a)))
+                  for a, e in zip(stamp[slow], done[slow], strict=True))
+        over.append(f"{kind} {len(iv)}x p50 {np.median(iv[:, 1]) * 1e3:.2f} max "
+                    f"{iv[:, 1].max() * 1e3:.2f} ms, overlaps {hit}/{int(slow.sum())} slowest")
+    return ("    stages p50/p99 ms: " + ", ".join(parts) + "\n    pauses: "
+            + "; ".join(over))
+
+
 def ms(d: dict) -> str:
     return (f"p50 {d['p50_s'] * 1e3:.3f} ms, p99 {d['p99_s'] * 1e3:.3f} ms, "
             f"max {d['max_s'] * 1e3:.3f} ms over {d['n']} updates")
@@ -233,13 +260,14 @@ def bench(pipeline: str, runs: int, duration_s: float, folder: Path) -> None:
     p99, pooled = [], []
     for k in range(runs):
         load = os.getloadavg()[0]
-        spec, nav, cal, cpu = record_once(pipeline, folder, sim, cal_session, duration_s)
+        spec, nav, cal, cpu, recorder = record_once(pipeline, folder, sim, cal_session, duration_s)
         lat = nav.latency()
         p99.append(lat["p99_s"])
         pooled.append(np.concatenate(nav._latency) if nav._latency else np.empty(0))
         print(f"  run {k + 1:2d}: {ms(lat)}; output {nav.output}, {nav.distance_m:.1f} m, "
               f"{len(nav.events)} boundary events, CPU {100 * cpu / duration_s:.0f} % of a "
               f"core, load {load:.1f}")
+        print(stages(recorder))
     allp = percentiles(np.concatenate(pooled))
     q = np.array(p99) * 1e3
     if np.isnan(q).any():

@@ -22,8 +22,10 @@ decoded live, with a message; its bytes are still recorded.
 
 from __future__ import annotations
 
+import collections
+import gc
 import logging
-import queue
+import select
 import shutil
 import sys
 import threading
@@ -37,6 +39,7 @@ import numpy as np
 
 from ns1002_core.errors import DeviceError, SessionError, UsageError
 from ns1002_core.live.serialio import open_port, run_commands
+from ns1002_core.live.stages import ChunkTimes, Pauses
 from ns1002_core.pipeline import LivePipeline
 from ns1002_core.spec import InstrumentEntry, Spec
 
@@ -91,30 +94,36 @@ def start_device(name: str, entry: InstrumentEntry, inst):
     return ser, inst
 
 
-class _Reader(threading.Thread):
-    """Reads one port until stopped; reconnects after a gap."""
+class _Port:
+    """One instrument's port in the reading loop (:func:`_read_loop`): dropout and silence
+    detection, polling, and reconnecting after a gap in a helper thread (a device's start
+    sequence waits for replies; the loop reading the others must not)."""
 
-    def __init__(self, name: str, entry: InstrumentEntry, inst, out: queue.Queue,
-                 clock: Callable[[], float], stop: threading.Event, *, ser=None,
-                 silence_s: float, reconnect_s: float, status: InstrumentStatus,
-                 note: Callable[[float, str, str], None] = lambda t, name, msg: None,
-                 process: Callable[[str, float, bytes], dict] = lambda name, t, data: {}):
-        super().__init__(name=f"read {name}", daemon=True)
-        self.note, self.process = note, process
-        self.iname, self.entry, self.inst, self.out = name, entry, inst, out
-        self.clock, self.stop_event = clock, stop
-        self.ser = ser
+    def __init__(self, name: str, entry: InstrumentEntry, inst, ser, *, status: InstrumentStatus,
+                 clock: Callable[[], float], stop: threading.Event, silence_s: float,
+                 reconnect_s: float, note: Callable[[float, str, str], None]):
+        self.iname, self.entry, self.inst, self.ser = name, entry, inst, ser
+        self.status, self.clock, self.stop_event, self.note = status, clock, stop, note
         self.silence_s, self.reconnect_s = silence_s, reconnect_s
-        self.status = status
+        self.last = clock()
+        # "silent" is relative to how often this device talks (a 1 Hz GPS is not silent
+        # after 0.6 s): three times its longest pause of the last 30 s, at least silence_s;
+        # until its rhythm is known (two pauses between bursts, or 5 s of talking, long
+        # enough to see the pauses of any device faster than 0.2 Hz) a device gets 5 s
+        self.pauses: collections.deque[tuple[float, float]] = collections.deque()
+        self.started = False
+        self.bursts = 0
+        self.first_t: float | None = None
+        self.polling = inst.polling()
+        self.next_poll = 0.0
+        self._reopened = None  # a port the helper thread opened, for the loop to take
+        self._helper: threading.Thread | None = None
 
-    def _connect(self) -> bool:
+    def fileno(self) -> int | None:
         try:
-            self.ser, _ = start_device(self.iname, self.entry, self.inst)
-            return True
-        except DeviceError as exc:
-            log.info("%s: not back yet: %s", self.iname, exc)
-            self._close()
-            return False
+            return self.ser.fileno()
+        except (AttributeError, NotImplementedError, OSError):  # e.g. pyserial's loop://
+            return None
 
     def _close(self) -> None:
         if self.ser is not None:
@@ -123,6 +132,29 @@ class _Reader(threading.Thread):
             except Exception:  # a vanished device may fail in many ways while closing
                 log.debug("%s: close failed", self.iname, exc_info=True)
             self.ser = None
+
+    def _reconnect(self) -> None:
+        """In the helper thread: reopen and re-run the start sequence until the device
+        answers (or recording stops)."""
+        while not self.stop_event.is_set():
+            try:
+                self._reopened, _ = start_device(self.iname, self.entry, self.inst)
+                return
+            except DeviceError as exc:
+                log.info("%s: not back yet: %s", self.iname, exc)
+            self.stop_event.wait(self.reconnect_s)
+
+    def adopt(self) -> None:
+        """Take a reopened port (in the loop); start the helper for a closed one."""
+        if self.ser is not None:
+            return
+        if self._reopened is not None:
+            self.ser, self._reopened, self._helper = self._reopened, None, None
+            self.last = self.clock()
+        elif self._helper is None and not self.stop_event.is_set():
+            self._helper = threading.Thread(target=self._reconnect, daemon=True,
+                                            name=f"reconnect {self.iname}")
+            self._helper.start()
 
     def _gap_begins(self, t: float, why: str) -> None:
         if self.status.gap_start is None:
@@ -141,72 +173,111 @@ class _Reader(threading.Thread):
             self.status.reconnects += 1
         self.status.connected = True
 
-    def run(self) -> None:
-        import collections
-
-        import serial
-
-        last = self.clock()
-        # "silent" is relative to how often this device talks (a 1 Hz GPS is not silent
-        # after 0.6 s): three times its longest pause of the last 30 s, at least silence_s;
-        # until its rhythm is known (two pauses between bursts, or 5 s of talking, long
-        # enough to see the pauses of any device faster than 0.2 Hz) a device gets 5 s
-        pauses: collections.deque[tuple[float, float]] = collections.deque()
-        started = False
-        bursts = 0
-        first_t: float | None = None
-        polling = self.inst.polling()
-        next_poll = 0.0
-        while not self.stop_event.is_set():
-            if self.ser is None:
-                if not self._connect():
-                    self.stop_event.wait(self.reconnect_s)
-                    continue
-                last = self.clock()
+    def poll(self) -> None:
+        """A polled instrument's request, when due."""
+        if self.polling is not None and self.ser is not None and self.clock() >= self.next_poll:
             try:
-                if polling is not None and self.clock() >= next_poll:
-                    self.ser.write(polling[0])
-                    next_poll = self.clock() + polling[1]
-                data = self.ser.read(max(1, self.ser.in_waiting))
-                if len(data) == 1 and self.ser.in_waiting:  # woken by the first byte of a
-                    data += self.ser.read(self.ser.in_waiting)  # write: take it all, 1 chunk
-            except (serial.SerialException, OSError, TypeError) as exc:
-                self._gap_begins(self.clock(), f"port failed ({exc})")
-                self._close()
-                continue
-            t = self.clock()
-            if data:
-                if self.status.gap_start is None and started:
-                    pause, longest = t - last, max((p for _, p in pauses), default=0.0)
-                    if len(pauses) >= 3 and pause >= 1.0 + longest:
-                        # shorter than the silence limit, yet a second of data lost
-                        self.status.gaps.append((last, t))
-                        log.warning("%s (%s): no data for %.1f s (t=%.1f-%.1f s)", self.iname,
-                                    self.entry.port, pause, last, t)
-                        self.note(t, self.iname, f"dropout of {pause:.2f} s from t={last:.2f} s")
-                    else:  # a dropout is not the device's rhythm
-                        pauses.append((t, pause))
-                        bursts += pause > 0.05
-                    while pauses and pauses[0][0] < t - 30.0:
-                        pauses.popleft()
-                started = True
-                first_t = t if first_t is None else first_t
-                self._gap_ends(t)
-                self.out.put((self.iname, t, data, self.process(self.iname, t, data)))
-                last = t
-            elif t - last > max(self.silence_s if bursts >= 2 or (
-                    first_t is not None and last - first_t >= 5.0)
-                    else max(self.silence_s, 5.0), 3 * max((p for _, p in pauses), default=0.0)):
-                self._gap_begins(t, f"silent for {t - last:.1f} s")
-                self._close()  # reopen and re-run the start sequence
+                self.ser.write(self.polling[0])
+            except (serial_errors(), OSError) as exc:
+                self._failed(exc)
+                return
+            self.next_poll = self.clock() + self.polling[1]
+
+    def _failed(self, exc: Exception) -> None:
+        self._gap_begins(self.clock(), f"port failed ({exc})")
+        self._close()
+
+    def read(self) -> tuple[float, bytes] | None:
+        """What the port holds now, stamped at once (the start of the live latency)."""
+        try:
+            data = self.ser.read(max(1, self.ser.in_waiting))
+        except (serial_errors(), OSError, TypeError) as exc:
+            self._failed(exc)
+            return None
+        return self.clock(), data
+
+    def received(self, t: float, data: bytes) -> None:
+        """Bookkeeping of a chunk: a dropout the silence limit did not wait for, the gap's
+        end, the device's rhythm."""
+        if self.status.gap_start is None and self.started:
+            pause, longest = t - self.last, max((p for _, p in self.pauses), default=0.0)
+            if len(self.pauses) >= 3 and pause >= 1.0 + longest:
+                # shorter than the silence limit, yet a second of data lost
+                self.status.gaps.append((self.last, t))
+                log.warning("%s (%s): no data for %.1f s (t=%.1f-%.1f s)", self.iname,
+                            self.entry.port, pause, self.last, t)
+                self.note(t, self.iname, f"dropout of {pause:.2f} s from t={self.last:.2f} s")
+            else:  # a dropout is not the device's rhythm
+                self.pauses.append((t, pause))
+                self.bursts += pause > 0.05
+            while self.pauses and self.pauses[0][0] < t - 30.0:
+                self.pauses.popleft()
+        self.started = True
+        self.first_t = t if self.first_t is None else self.first_t
+        self._gap_ends(t)
+        self.last = t
+
+    def idle(self, t: float) -> None:
+        """No data now: silent for longer than this device's limit is a gap."""
+        known = self.bursts >= 2 or (self.first_t is not None and self.last - self.first_t >= 5.0)
+        limit = max(self.silence_s if known else max(self.silence_s, 5.0),
+                    3 * max((p for _, p in self.pauses), default=0.0))
+        if self.ser is not None and t - self.last > limit:
+            self._gap_begins(t, f"silent for {t - self.last:.1f} s")
+            self._close()  # reopen and re-run the start sequence
+
+    def finish(self) -> None:
+        if self._helper is not None:
+            self._helper.join(timeout=3)
+        if self._reopened is not None:
+            self.ser, self._reopened = self._reopened, None
         if self.ser is not None:
             try:
                 run_commands(self.ser, self.inst.commands("stop"), instrument=self.iname)
-            except (DeviceError, serial.SerialException, OSError):
+            except (DeviceError, serial_errors(), OSError):
                 log.warning("%s: stop sequence not acknowledged", self.iname)
             self._close()
         if self.status.gap_start is not None:
             self.status.gaps.append((self.status.gap_start, self.clock()))
+
+
+def serial_errors() -> type[Exception]:
+    import serial
+
+    return serial.SerialException
+
+
+def _read_loop(ports: list[_Port], clock: Callable[[], float], stop: threading.Event,
+               deliver: Callable[[_Port, float, bytes], None]) -> None:
+    """Every port in one thread: wait for any of them (select), read and stamp all that
+    have data, then hand each chunk on (decode, live positions) in arrival order. One
+    thread, not one per port: threads waking a thousand times a second for the GIL delayed
+    each other's processing (docs/live.md, Latency)."""
+    while not stop.is_set():
+        for p in ports:
+            p.adopt()
+            p.poll()
+        fds = {fd: p for p in ports if p.ser is not None and (fd := p.fileno()) is not None}
+        # a port without a file descriptor (pyserial's loop://) is looked at every 2 ms
+        other = [p for p in ports if p.ser is not None and p.fileno() is None]
+        if fds:
+            ready = [fds[fd] for fd in select.select(list(fds), [], [],
+                                                     0.002 if other else 0.05)[0]]
+        else:
+            stop.wait(0.002 if other else 0.05)
+            ready = []
+        ready += [p for p in other if p.ser is not None and p.ser.in_waiting]
+        chunks = [(p, got) for p in ready if (got := p.read()) is not None]
+        for p, (t, data) in chunks:
+            if data:
+                p.received(t, data)
+                deliver(p, t, data)
+        now = clock()
+        for p in ports:
+            if p not in ready:
+                p.idle(now)
+    for p in ports:
+        p.finish()
 
 
 class _Batched:
@@ -321,19 +392,29 @@ class Recorder:
         self.stop_event.set()
 
     def record(self, duration_s: float | None = None) -> RecordReport:
+        """Record until ``duration_s`` or :meth:`stop`: the ports are read, stamped, decoded
+        and the live positions updated in one thread (:func:`_read_loop`); this thread
+        writes the chunks and events and flushes them (at least once a second), off the
+        latency path; each stage is timed (``chunk_times``, ``pauses``: live/stages.py)."""
         from ns1002_core.session import Session
 
         self.preflight()
+        # what exists now lives as long as the recording: out of the collector's sight, so
+        # a full collection does not walk numpy's, scipy's and numba's objects mid-drive
+        # (frozen uncollected: a collection first took up to a second in a test runner,
+        # and what garbage there is now is freed after the recording)
+        gc.freeze()
         insts = {n: e.create() for n, e in self.spec.instruments.items()}
         # open every port and run its start sequence first: a device that does not answer
         # is an error before anything is recorded
-        ports = {}
+        sers = {}
         try:
             for name, entry in self.spec.instruments.items():
-                ports[name], insts[name] = start_device(name, entry, insts[name])
+                sers[name], insts[name] = start_device(name, entry, insts[name])
         except DeviceError:
-            for ser in ports.values():
+            for ser in sers.values():
                 ser.close()
+            gc.unfreeze()
             raise
         session = Session.create(self.path, name=self.spec.session.name or self.path.stem,
                                  operator=self.spec.session.operator, site=self.spec.site,
@@ -346,9 +427,9 @@ class Recorder:
         self.events = events = _EventLog(session.h5)
         session.start_swmr()
         live = LivePipeline(self.spec)
-        # the readers stamp reception times and the writer updates live positions: a thread
-        # waiting for the GIL waits up to the switch interval (5 ms by default), which would
-        # be timing error and latency; 0.5 ms costs a little throughput
+        # the reading thread stamps reception times and updates live positions: while this
+        # thread holds the GIL it would wait up to the switch interval (5 ms by default),
+        # timing error and latency; 0.5 ms costs a little throughput
         switch = sys.getswitchinterval()
         sys.setswitchinterval(min(switch, 0.0005))
         self.t0_monotonic = t0 = time.monotonic()  # session time 0 on the host clock
@@ -356,66 +437,62 @@ class Recorder:
         def clock() -> float:
             return time.monotonic() - t0
 
-        chunks: queue.Queue = queue.Queue()
-        nav_lock = threading.Lock()
+        self.chunk_times = {n: ChunkTimes() for n in self.status}
+        self.pauses = Pauses(clock)
+        unwatch_gc = self.pauses.watch_gc()
+        delivered: collections.deque = collections.deque()  # append/popleft: thread-safe
 
-        def process(name: str, t: float, data: bytes) -> dict:
-            """In the reader's thread, on arrival: records, then live positions (before
-            storing: storage adds latency)."""
-            out = self._decode_live(live, name, data, t)
-            if self.navigator is not None:
-                with nav_lock:
-                    if self.navigator is not None:
-                        self._navigate(name, out, t, clock)
-            return out
+        def deliver(port: _Port, t: float, data: bytes) -> None:
+            delivered.append((port.iname, t, data, self._process(live, port.iname, t, data,
+                                                                 clock)))
 
-        readers = [_Reader(n, self.spec.instruments[n], insts[n], chunks, clock,
-                           self.stop_event, ser=ports[n], silence_s=self.silence_s,
-                           reconnect_s=self.reconnect_s, status=self.status[n],
-                           note=events.note, process=process)
-                   for n in self.spec.instruments]
+        ports = [_Port(n, self.spec.instruments[n], insts[n], sers[n], status=self.status[n],
+                       clock=clock, stop=self.stop_event, silence_s=self.silence_s,
+                       reconnect_s=self.reconnect_s, note=events.note)
+                 for n in self.spec.instruments]
         for n in self.status:
             self.status[n].connected = True
-        for r in readers:
-            r.start()
-        last_flush = last_status = 0.0
+        reading = threading.Thread(target=_read_loop, args=(ports, clock, self.stop_event,
+                                                            deliver), name="read ports",
+                                   daemon=True)
+        reading.start()
         window: dict[str, list[tuple[float, int, int]]] = {n: [] for n in self.status}
+
+        def take() -> None:
+            while delivered:
+                name, t, data, out = delivered.popleft()
+                writers[name].append(data, t)
+                self._account(name, t, data, out, live, window)
+
+        def flush() -> None:
+            for w in writers.values():
+                w.flush()
+            events.sync(self.status)
+            session.flush()
+
         try:
+            last_flush = last_status = 0.0
             while not self.stop_event.is_set():
                 now = clock()
                 if duration_s is not None and now >= duration_s:
                     break
-                try:
-                    name, t, data, out = chunks.get(timeout=0.05)
-                except queue.Empty:
-                    name = None
-                if name is not None:
-                    writers[name].append(data, t)
-                    self._account(name, t, data, out, live, window)
+                self.stop_event.wait(0.02)
+                take()
                 if now - last_flush >= self.flush_s:
-                    for w in writers.values():
-                        w.flush()
-                    events.sync(self.status)
-                    session.flush()
+                    self.pauses.timed("flush", flush)
                     last_flush = now
                 if now - last_status >= 1.0:
-                    self._rates(window, now)
-                    self._health(live, now)
-                    if self.on_status is not None:
-                        self.on_status(self.status, now)
+                    self.pauses.timed("status", lambda now=now: self._show(live, window, now))
                     last_status = now
         finally:
             self.stop_event.set()
-            for r in readers:
-                r.join(timeout=3)
-            while not chunks.empty():  # what the readers delivered while stopping
-                name, t, data, _ = chunks.get_nowait()
-                writers[name].append(data, t)
-            for w in writers.values():
-                w.flush()
-            events.sync(self.status)
+            reading.join(timeout=5)
+            take()  # what the loop delivered while stopping
+            flush()
             duration = clock()
             sys.setswitchinterval(switch)
+            unwatch_gc()
+            gc.unfreeze()
             session.close()
             self._store_events()
             if self.navigator is not None:
@@ -423,6 +500,22 @@ class Recorder:
             if (self.navigator or self._failed_navigator) is not None:
                 (self.navigator or self._failed_navigator).store(self.path)
         return RecordReport(self.path, duration, self.status)
+
+    def _show(self, live, window, now) -> None:
+        self._rates(window, now)
+        self._health(live, now)
+        if self.on_status is not None:
+            self.on_status(self.status, now)
+
+    def _process(self, live, name: str, t: float, data: bytes, clock) -> dict:
+        """In the reading thread, on arrival: records, then live positions (before storing:
+        storage adds latency); each stage timed (live/stages.py)."""
+        start = clock()
+        out = self._decode_live(live, name, data, t)
+        decoded = clock()
+        n = self._navigate(name, out, t, clock) if self.navigator is not None else 0
+        self.chunk_times[name].add(t, start, decoded, clock(), n)
+        return out
 
     def _decode_live(self, live, name, data, t) -> dict:
         """The live records of a chunk; a driver that fails is no longer decoded live (its
@@ -441,15 +534,18 @@ class Recorder:
             self.events.note(t, name, f"live decode stopped: {st.live_error}")
             return {}
 
-    def _navigate(self, name, out, t, clock) -> None:
-        """Live positions; a failure there stops the live view, never the recording."""
+    def _navigate(self, name, out, t, clock) -> int:
+        """Live positions (how many); a failure there stops the live view, never the
+        recording."""
         try:
-            self.navigator.feed(name, out, t, clock)
+            track = self.navigator.feed(name, out, t, clock)
+            return 0 if track is None else len(track)
         except Exception as exc:  # any plugin error: the raw data matter more
             log.error("live processing stopped, recording goes on: %s", exc,
                       exc_info=log.isEnabledFor(logging.DEBUG))
             self.navigator_error = str(exc)
             self.navigator, self._failed_navigator = None, self.navigator
+            return 0
 
     def _account(self, name, t, data, out, live, window) -> None:
         st = self.status[name]
