@@ -197,8 +197,11 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
     return spec, nav, cal, cpu, recorder
 
 
-def replay(spec, rec: Path, cal) -> dict:
-    """The processing alone: the recorded chunks replayed without ptys, one at a time."""
+def replay(spec, rec: Path, cal, paced: bool = False) -> dict:
+    """The processing alone: the recorded records replayed without ptys, one at a time,
+    back to back or (``paced``) each at its reception time, the thread sleeping between
+    them as the recorder's does (its caches then go cold, as they do while recording on a
+    loaded machine)."""
     items = []
     with Session.open(rec) as s:
         for name in s.raw_instruments():
@@ -213,7 +216,10 @@ def replay(spec, rec: Path, cal) -> dict:
     items.sort(key=lambda x: x[0])
     nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
     cost = []
+    t0 = time.monotonic() - items[0][0] if items else 0.0
     for t, name, sname, recs in items:
+        if paced and (wait := t0 + t - time.monotonic()) > 0:
+            time.sleep(wait)
         a = time.perf_counter()
         out = nav.feed(name, {sname: recs}, t)
         if out is not None:
@@ -279,7 +285,8 @@ def bench(pipeline: str, runs: int, duration_s: float, folder: Path) -> None:
           f"{allp['p99_s'] * 1e3:.2f} ms  (target p99 < 2 ms: "
           f"{'met' if allp['p99_s'] < 0.002 else 'NOT met'})")
     print(f"  processing per update alone (replay of the last run, one record per call): "
-          f"{ms(replay(spec, folder / 'rec.h5', cal))}")
+          f"back to back {ms(replay(spec, folder / 'rec.h5', cal))}; paced at the reception "
+          f"times {ms(replay(spec, folder / 'rec.h5', cal, paced=True))}")
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import collections
 import gc
 import logging
+import os
 import select
 import shutil
 import sys
@@ -110,7 +111,7 @@ class _Port:
         # after 0.6 s): three times its longest pause of the last 30 s, at least silence_s;
         # until its rhythm is known (two pauses between bursts, or 5 s of talking, long
         # enough to see the pauses of any device faster than 0.2 Hz) a device gets 5 s
-        self.pauses: collections.deque[tuple[float, float]] = collections.deque()
+        self.pauses = _WindowMax(30.0)
         self.started = False
         self.bursts = 0
         self.first_t: float | None = None
@@ -188,30 +189,49 @@ class _Port:
         self._close()
 
     def read(self) -> tuple[float, bytes] | None:
-        """What the port holds now, stamped at once (the start of the live latency)."""
+        """What the port holds now, stamped at once (the start of the live latency). A
+        device path pyserial opened (non-blocking) is read with one ``os.read``: pyserial's
+        ``in_waiting`` + ``read`` cost ~0.1 ms a port, which the loop spends before it
+        processes the first chunk of those ready together."""
         try:
-            data = self.ser.read(max(1, self.ser.in_waiting))
+            if self._raw_fd is not None:
+                try:
+                    data = os.read(self._raw_fd, 65536)
+                except BlockingIOError:  # nothing after all
+                    return self.clock(), b""
+                if not data:  # readable yet empty: the device is gone (pyserial says so too)
+                    raise OSError("device reports readiness to read but returned no data")
+            else:
+                data = self.ser.read(max(1, self.ser.in_waiting))
         except (serial_errors(), OSError, TypeError) as exc:
             self._failed(exc)
             return None
         return self.clock(), data
 
+    @property
+    def _raw_fd(self) -> int | None:
+        import serial
+
+        posix = getattr(serial, "serialposix", None)
+        if posix is not None and type(self.ser) is posix.Serial:
+            return self.ser.fd
+        return None
+
     def received(self, t: float, data: bytes) -> None:
         """Bookkeeping of a chunk: a dropout the silence limit did not wait for, the gap's
         end, the device's rhythm."""
         if self.status.gap_start is None and self.started:
-            pause, longest = t - self.last, max((p for _, p in self.pauses), default=0.0)
-            if len(self.pauses) >= 3 and pause >= 1.0 + longest:
+            pause, longest = t - self.last, self.pauses.max()
+            if self.pauses.n >= 3 and pause >= 1.0 + longest:
                 # shorter than the silence limit, yet a second of data lost
                 self.status.gaps.append((self.last, t))
                 log.warning("%s (%s): no data for %.1f s (t=%.1f-%.1f s)", self.iname,
                             self.entry.port, pause, self.last, t)
                 self.note(t, self.iname, f"dropout of {pause:.2f} s from t={self.last:.2f} s")
             else:  # a dropout is not the device's rhythm
-                self.pauses.append((t, pause))
+                self.pauses.add(t, pause)
                 self.bursts += pause > 0.05
-            while self.pauses and self.pauses[0][0] < t - 30.0:
-                self.pauses.popleft()
+            self.pauses.forget(t)
         self.started = True
         self.first_t = t if self.first_t is None else self.first_t
         self._gap_ends(t)
@@ -221,7 +241,7 @@ class _Port:
         """No data now: silent for longer than this device's limit is a gap."""
         known = self.bursts >= 2 or (self.first_t is not None and self.last - self.first_t >= 5.0)
         limit = max(self.silence_s if known else max(self.silence_s, 5.0),
-                    3 * max((p for _, p in self.pauses), default=0.0))
+                    3 * self.pauses.max())
         if self.ser is not None and t - self.last > limit:
             self._gap_begins(t, f"silent for {t - self.last:.1f} s")
             self._close()  # reopen and re-run the start sequence
@@ -239,6 +259,38 @@ class _Port:
             self._close()
         if self.status.gap_start is not None:
             self.status.gaps.append((self.status.gap_start, self.clock()))
+
+
+class _WindowMax:
+    """The longest of the pauses of the last ``span_s`` and how many there were, in O(1)
+    a chunk (a byte-paced port delivers ~500 chunks/s: taking the max of 30 s of them at
+    every chunk cost ~0.3 ms before each was processed). The deque holds only the pauses
+    no later one is longer than (the sliding-window maximum)."""
+
+    def __init__(self, span_s: float):
+        self.span_s = span_s
+        self._longest: collections.deque[tuple[float, float]] = collections.deque()
+        self._times: collections.deque[float] = collections.deque()
+
+    @property
+    def n(self) -> int:
+        return len(self._times)
+
+    def add(self, t: float, pause: float) -> None:
+        while self._longest and self._longest[-1][1] <= pause:
+            self._longest.pop()
+        self._longest.append((t, pause))
+        self._times.append(t)
+
+    def forget(self, t: float) -> None:
+        """Drop the pauses older than ``span_s`` before ``t``."""
+        while self._times and self._times[0] < t - self.span_s:
+            self._times.popleft()
+        while self._longest and self._longest[0][0] < t - self.span_s:
+            self._longest.popleft()
+
+    def max(self) -> float:
+        return self._longest[0][1] if self._longest else 0.0
 
 
 def serial_errors() -> type[Exception]:
@@ -449,7 +501,7 @@ class Recorder:
         ports = [_Port(n, self.spec.instruments[n], insts[n], sers[n], status=self.status[n],
                        clock=clock, stop=self.stop_event, silence_s=self.silence_s,
                        reconnect_s=self.reconnect_s, note=events.note)
-                 for n in self.spec.instruments]
+                 for n in self._by_priority()]
         for n in self.status:
             self.status[n].connected = True
         reading = threading.Thread(target=_read_loop, args=(ports, clock, self.stop_event,
@@ -500,6 +552,14 @@ class Recorder:
             if (self.navigator or self._failed_navigator) is not None:
                 (self.navigator or self._failed_navigator).store(self.path)
         return RecordReport(self.path, duration, self.status)
+
+    def _by_priority(self) -> list[str]:
+        """The instruments, inertial ones first: of the chunks read at once, the loop
+        processes theirs first (the built-in filters emit their epochs on IMU samples; a
+        heading or a distance is held until then), so ports ready together do not delay it."""
+        inertial = {ref.split(".", 1)[0] for ref, kind in self.spec.kinds.items()
+                    if kind == "inertial"}
+        return sorted(self.spec.instruments, key=lambda n: n not in inertial)
 
     def _show(self, live, window, now) -> None:
         self._rates(window, now)

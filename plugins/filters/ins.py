@@ -1365,6 +1365,26 @@ class Ins(Filter):
     def live(self, ctx: Context) -> InsLive:
         return InsLive(self, ctx)
 
+    @staticmethod
+    def warm_up() -> None:
+        """Import numba and compile (or load from its cache) the epoch loop now, before a
+        live recording's first packet (the live navigator calls this): on the first live
+        epoch it took 0.3-3.5 s mid-drive (benchmarks/bench_live.py). The live form on 10 s
+        of a synthetic IMU at 134 Hz, 5 s standing then accelerating (the alignment waits
+        for the standstill's end); the loop's argument types do not depend on the data."""
+        from ns1002_core.interfaces import Mounting, Site, StreamInput
+
+        n = 1340
+        t = np.arange(n) / 134.0
+        accel = np.tile([0.0, 0.0, -9.81], (n, 1))
+        accel[n // 2:, 0] = 0.5
+        recs = {"t_s": t, "t_rx_s": t, "gyro_radps": np.zeros((n, 3)), "accel_mps2": accel}
+        imu = StreamInput("imu.inertial", None, recs, Mounting(), "warm-up")
+        site = Site(latitude_rad=1.0, start_heading_rad=0.0, start_heading_sigma_rad=0.1)
+        live = Ins().live(Context(inputs={"imu": [imu]}, site=site, name="warm-up"))
+        live.update(imu.ref, recs)
+        live.finish()
+
     def fuse(self, ctx: Context, compiled: bool = True) -> FusedResult:
         """``compiled=False``: the numpy reference loop and smoother (tests, benchmarks)."""
         fwd = InsForward(self, ctx, compiled)
