@@ -20,8 +20,17 @@ out by the navigator). Prints each run's p50/p99/max
 (host time when the position is updated minus the reception time of the chunk holding the
 packet's last byte), then over the runs: the median p99 with its range and the p99 of all
 updates pooled (target p99 < 2 ms), with the machine's load average (other users' jobs
-delay any thread). Last, the same session's records replayed without ptys: the
-processing time per update alone (CPU, no waiting).
+delay any thread). Per run also the recorder's stages (ns1002_core/live/stages.py) for the
+chunks that updated a position: wait (stamped, not yet processed), decode, process, total,
+p50/p99; and the writer's flushes, the status line and the gc passes, with how many of the
+slowest 1 % of updates each overlapped. Last, the last run's records replayed without
+ptys or threads, one record per call: back to back (the processing alone, hot caches) and
+paced at their reception times (the thread sleeping between records as the recorder's
+does): the second is what the processing costs on this machine with nothing of the
+recorder around it.
+
+The figures of docs/live.md (Latency): ``nice -n -10 python benchmarks/bench_live.py``
+(10 runs of each pipeline, about 13 minutes) and the same with ``--realtime``.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -168,9 +178,11 @@ def calibrations(spec, session: Path) -> dict:
 
 def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
                 duration_s: float):
-    proc = subprocess.Popen([sys.executable, "-c", "from ns1002_core.cli import main; "
-                             "raise SystemExit(main())", "emulate", str(sim)],
-                            stdout=subprocess.PIPE, text=True)
+    # `ns1002 emulate` as a user runs it: its own process, its own GIL
+    exe = shutil.which("ns1002", path=str(Path(sys.executable).parent))
+    cmd = [exe] if exe else [sys.executable, "-c", "from ns1002_core.cli import main; "
+                             "raise SystemExit(main())"]
+    proc = subprocess.Popen([*cmd, "emulate", str(sim)], stdout=subprocess.PIPE, text=True)
     try:
         lines = []
         while not lines or not lines[-1].startswith("#"):
