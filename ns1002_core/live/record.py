@@ -1,23 +1,27 @@
-"""Recording from serial instruments: every port read concurrently, crash-safe storage.
+"""Recording from serial instruments: every port read as its data arrive, crash-safe storage.
 
-One reader thread per instrument opens its port (device path or pyserial URL), runs the
-driver's "open" and "start" command sequences with their reply checks, stamps each chunk it
-reads on one monotonic host clock, decodes it and updates the live positions at once (on
-arrival, under one lock for the navigator: a hand-over to another thread cost a wake-up and
-a GIL switch per chunk, the latency tail of docs/live.md), and hands the chunk and its records
-to the writer (the calling thread). The writer
-appends chunks to ``/raw/<instrument>`` and flushes at least once a second; the file is in
-HDF5 SWMR mode, so a ``kill -9`` leaves everything up to the last flush readable (see
+One reading thread (:func:`_read_loop`) waits on every instrument's port at once (select),
+reads and stamps each chunk on one monotonic host clock as soon as it is there, decodes it
+and updates the live positions (the inertial ports' chunks first), and hands the chunk and
+its records to the writer (the calling thread) through a deque. The ports were opened, and
+their drivers' "open" and "start" command sequences run with their reply checks, before.
+One thread, not one per port: chunks that arrive together are stamped together and processed
+in priority order, and no reader waits for the GIL behind another's decoding (docs/live.md,
+Latency, has what each change measured). The writer appends chunks to
+``/raw/<instrument>`` and flushes at least once a second, off the latency path; the file is
+in HDF5 SWMR mode, so a ``kill -9`` leaves everything up to the last flush readable (see
 :func:`ns1002_core.session.recover`). SWMR was chosen over an append-only journal because the
-file stays one self-describing session at all times and readers can follow it live.
+file stays one self-describing session at all times and readers can follow it live. Every
+chunk's stages (stamped, processing begun, decoded, positions updated) and the writer's
+flushes are timed (:mod:`ns1002_core.live.stages`).
 
 A cable pulled or a device that stops talking is a *gap*: it is recorded in ``/events/gaps``
 as it ends (and in the running ``/events/log`` as it begins, so a killed recording keeps
 both), reported, the other instruments go on, and the port is reopened and its start
-sequence re-run until the device answers again. A dropout of a second or more that the
-silence detector did not wait for (it waits for three of the device's longest pauses) is
-reported and listed when the data resume. A driver whose live decoder fails stops being
-decoded live, with a message; its bytes are still recorded.
+sequence re-run (in a helper thread) until the device answers again. A dropout of a second
+or more that the silence detector did not wait for (it waits for three of the device's
+longest pauses) is reported and listed when the data resume. A driver whose live decoder
+fails stops being decoded live, with a message; its bytes are still recorded.
 """
 
 from __future__ import annotations
@@ -303,8 +307,7 @@ def _read_loop(ports: list[_Port], clock: Callable[[], float], stop: threading.E
                deliver: Callable[[_Port, float, bytes], None]) -> None:
     """Every port in one thread: wait for any of them (select), read and stamp all that
     have data, then hand each chunk on (decode, live positions) in arrival order. One
-    thread, not one per port: threads waking a thousand times a second for the GIL delayed
-    each other's processing (docs/live.md, Latency)."""
+    thread, not one per port (module docstring)."""
     while not stop.is_set():
         for p in ports:
             p.adopt()
