@@ -242,6 +242,8 @@ def replay(spec, rec: Path, cal, paced: bool = False) -> dict:
 def stages(recorder: Recorder) -> str:
     """Per stage of the chunks that updated positions (live/stages.py): p50/p99 in ms, and
     what the slowest 1 % overlapped (the writer's flushes, the status line, gc passes)."""
+    if not hasattr(recorder, "chunk_times"):  # a recorder from before live/stages.py
+        return "    stages: not timed by this recorder"
     rows = np.concatenate([c.table() for c in recorder.chunk_times.values()])
     rows = rows[rows[:, 4] > 0]
     if not len(rows):
