@@ -287,6 +287,11 @@ def bench(pipeline: str, runs: int, duration_s: float, folder: Path) -> None:
         print(f"  run {k + 1:2d}: {ms(lat)}; output {nav.output}, {nav.distance_m:.1f} m, "
               f"{len(nav.events)} boundary events, CPU {100 * cpu / duration_s:.0f} % of a "
               f"core, load {load:.1f}")
+        pos = nav.positions()
+        if len(pos["t_s"]) and np.isfinite(pos["latency_s"]).any():
+            k = int(np.nanargmax(pos["latency_s"]))
+            print(f"    the slowest update: epoch {k} of {len(pos['t_s'])} (t = "
+                  f"{pos['t_s'][k]:.2f} s; the first at {pos['t_s'][0]:.2f} s)")
         print(stages(recorder))
     allp = percentiles(np.concatenate(pooled))
     q = np.array(p99) * 1e3
