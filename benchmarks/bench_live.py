@@ -20,8 +20,17 @@ out by the navigator). Prints each run's p50/p99/max
 (host time when the position is updated minus the reception time of the chunk holding the
 packet's last byte), then over the runs: the median p99 with its range and the p99 of all
 updates pooled (target p99 < 2 ms), with the machine's load average (other users' jobs
-delay any thread). Last, the same session's records replayed without ptys: the
-processing time per update alone (CPU, no waiting).
+delay any thread). Per run also the recorder's stages (ns1002_core/live/stages.py) for the
+chunks that updated a position: wait (stamped, not yet processed), decode, process, total,
+p50/p99; and the writer's flushes, the status line and the gc passes, with how many of the
+slowest 1 % of updates each overlapped. Last, the last run's records replayed without
+ptys or threads, one record per call: back to back (the processing alone, hot caches) and
+paced at their reception times (the thread sleeping between records as the recorder's
+does): the second is what the processing costs on this machine with nothing of the
+recorder around it.
+
+The figures of docs/live.md (Latency): ``nice -n -10 python benchmarks/bench_live.py``
+(10 runs of each pipeline, about 13 minutes) and the same with ``--realtime``.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -168,9 +178,11 @@ def calibrations(spec, session: Path) -> dict:
 
 def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
                 duration_s: float):
-    proc = subprocess.Popen([sys.executable, "-c", "from ns1002_core.cli import main; "
-                             "raise SystemExit(main())", "emulate", str(sim)],
-                            stdout=subprocess.PIPE, text=True)
+    # `ns1002 emulate` as a user runs it: its own process, its own GIL
+    exe = shutil.which("ns1002", path=str(Path(sys.executable).parent))
+    cmd = [exe] if exe else [sys.executable, "-c", "from ns1002_core.cli import main; "
+                             "raise SystemExit(main())"]
+    proc = subprocess.Popen([*cmd, "emulate", str(sim)], stdout=subprocess.PIPE, text=True)
     try:
         lines = []
         while not lines or not lines[-1].startswith("#"):
@@ -188,16 +200,20 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
         nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
         rec = folder / "rec.h5"
         cpu0 = time.process_time()
-        Recorder(spec, rec, navigator=nav, overwrite=True).record(duration_s)
+        recorder = Recorder(spec, rec, navigator=nav, overwrite=True)
+        recorder.record(duration_s)
         cpu = time.process_time() - cpu0
     finally:
         proc.terminate()
         proc.wait()
-    return spec, nav, cal, cpu
+    return spec, nav, cal, cpu, recorder
 
 
-def replay(spec, rec: Path, cal) -> dict:
-    """The processing alone: the recorded chunks replayed without ptys, one at a time."""
+def replay(spec, rec: Path, cal, paced: bool = False) -> dict:
+    """The processing alone: the recorded records replayed without ptys, one at a time,
+    back to back or (``paced``) each at its reception time, the thread sleeping between
+    them as the recorder's does (its caches then go cold, as they do while recording on a
+    loaded machine)."""
     items = []
     with Session.open(rec) as s:
         for name in s.raw_instruments():
@@ -212,12 +228,43 @@ def replay(spec, rec: Path, cal) -> dict:
     items.sort(key=lambda x: x[0])
     nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
     cost = []
+    t0 = time.monotonic() - items[0][0] if items else 0.0
     for t, name, sname, recs in items:
+        if paced and (wait := t0 + t - time.monotonic()) > 0:
+            time.sleep(wait)
         a = time.perf_counter()
         out = nav.feed(name, {sname: recs}, t)
         if out is not None:
             cost.append(time.perf_counter() - a)
     return percentiles(np.array(cost))
+
+
+def stages(recorder: Recorder) -> str:
+    """Per stage of the chunks that updated positions (live/stages.py): p50/p99 in ms, and
+    what the slowest 1 % overlapped (the writer's flushes, the status line, gc passes)."""
+    if not hasattr(recorder, "chunk_times"):  # a recorder from before live/stages.py
+        return "    stages: not timed by this recorder"
+    rows = np.concatenate([c.table() for c in recorder.chunk_times.values()])
+    rows = rows[rows[:, 4] > 0]
+    if not len(rows):
+        return "    stages: no updates"
+    stamp, start, decoded, done = rows[:, :4].T
+    parts = []
+    for name, d in (("wait", start - stamp), ("decode", decoded - start),
+                    ("process", done - decoded), ("total", done - stamp)):
+        p50, p99 = np.percentile(d, [50, 99]) * 1e3
+        parts.append(f"{name} {p50:.2f}/{p99:.2f}")
+    total = done - stamp
+    slow = total >= np.percentile(total, 99)
+    over = []
+    for kind, items in sorted(recorder.pauses.items.items()):
+        iv = np.array(items).reshape(-1, 2)
+        hit = sum(bool(np.any((iv[:, 0] < e) & (iv[:, 0] + iv[:, 1] > a)))
+                  for a, e in zip(stamp[slow], done[slow], strict=True))
+        over.append(f"{kind} {len(iv)}x p50 {np.median(iv[:, 1]) * 1e3:.2f} max "
+                    f"{iv[:, 1].max() * 1e3:.2f} ms, overlaps {hit}/{int(slow.sum())} slowest")
+    return ("    stages p50/p99 ms: " + ", ".join(parts) + "\n    pauses: "
+            + "; ".join(over))
 
 
 def ms(d: dict) -> str:
@@ -233,13 +280,19 @@ def bench(pipeline: str, runs: int, duration_s: float, folder: Path) -> None:
     p99, pooled = [], []
     for k in range(runs):
         load = os.getloadavg()[0]
-        spec, nav, cal, cpu = record_once(pipeline, folder, sim, cal_session, duration_s)
+        spec, nav, cal, cpu, recorder = record_once(pipeline, folder, sim, cal_session, duration_s)
         lat = nav.latency()
         p99.append(lat["p99_s"])
         pooled.append(np.concatenate(nav._latency) if nav._latency else np.empty(0))
         print(f"  run {k + 1:2d}: {ms(lat)}; output {nav.output}, {nav.distance_m:.1f} m, "
               f"{len(nav.events)} boundary events, CPU {100 * cpu / duration_s:.0f} % of a "
               f"core, load {load:.1f}")
+        pos = nav.positions()
+        if len(pos["t_s"]) and np.isfinite(pos["latency_s"]).any():
+            k = int(np.nanargmax(pos["latency_s"]))
+            print(f"    the slowest update: epoch {k} of {len(pos['t_s'])} (t = "
+                  f"{pos['t_s'][k]:.2f} s; the first at {pos['t_s'][0]:.2f} s)")
+        print(stages(recorder))
     allp = percentiles(np.concatenate(pooled))
     q = np.array(p99) * 1e3
     if np.isnan(q).any():
@@ -251,7 +304,8 @@ def bench(pipeline: str, runs: int, duration_s: float, folder: Path) -> None:
           f"{allp['p99_s'] * 1e3:.2f} ms  (target p99 < 2 ms: "
           f"{'met' if allp['p99_s'] < 0.002 else 'NOT met'})")
     print(f"  processing per update alone (replay of the last run, one record per call): "
-          f"{ms(replay(spec, folder / 'rec.h5', cal))}")
+          f"back to back {ms(replay(spec, folder / 'rec.h5', cal))}; paced at the reception "
+          f"times {ms(replay(spec, folder / 'rec.h5', cal, paced=True))}")
 
 
 def main() -> None:
