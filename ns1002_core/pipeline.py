@@ -19,7 +19,7 @@ import attrs
 import numpy as np
 
 from ns1002_core.errors import NS1002Error, ProcessingError, SessionError
-from ns1002_core.interfaces import Context, Instrument, Site, StreamInput
+from ns1002_core.interfaces import CalibrationResult, Context, Instrument, Site, StreamInput
 from ns1002_core.nav import timebase
 from ns1002_core.registry import Registry, default_registry
 from ns1002_core.spec import Spec, StepEntry, assign_inputs, load_spec
@@ -455,21 +455,25 @@ def _original_sync(spec: Spec, result: RunResult, chunk_ends: dict[str, np.ndarr
 
 def _calibrate_all(spec: Spec, result: RunResult, bar, session) -> None:
     for name, entry in spec.calibration.items():
-        streams = result.streams
-        if entry.session:
-            streams = streams_of(spec, calibration_session(spec, entry, result.session_path))
-        inputs = {}
-        assigned, _ = assign_inputs(entry.cls.inputs, entry.inputs, spec.kinds)
-        for slot, refs in assigned.items():
-            inputs[slot] = [attrs.evolve(streams[r], records=window(
-                streams[r].records, entry.window_s, result.t0_s if streams is result.streams
-                else first_time(streams))) for r in refs]
-        ctx = Context(inputs=inputs, site=spec.site, name=name)
-        with plugin_step("calibration", name):
-            cal = entry.create().calibrate(ctx)
-        result.calibration[name] = cal
+        result.calibration[name] = cal = calibrate(spec, entry, result.streams, result.t0_s,
+                                                   spec.site, result.session_path)
         session.write_calibration(name, cal)
         bar.update()
+
+
+def calibrate(spec: Spec, entry: StepEntry, streams: Mapping[str, StreamInput], t0_s: float,
+              site: Site, session_path: Path) -> CalibrationResult:
+    """One ``[calibration.X]`` entry on ``streams`` or its own ``session`` (batch and live)."""
+    if entry.session:
+        streams = streams_of(spec, calibration_session(spec, entry, session_path))
+        t0_s = min((float(s.records["t_s"][0]) for s in streams.values()
+                    if len(s.records["t_s"])), default=0.0)
+    assigned, _ = assign_inputs(entry.cls.inputs, entry.inputs, spec.kinds)
+    inputs = {slot: [attrs.evolve(streams[r], records=window(streams[r].records, entry.window_s,
+                                                             t0_s)) for r in refs]
+              for slot, refs in assigned.items()}
+    with plugin_step("calibration", entry.name):
+        return entry.create().calibrate(Context(inputs=inputs, site=site, name=entry.name))
 
 
 def calibration_session(spec: Spec, entry: StepEntry, session_path: Path) -> Path:
@@ -489,11 +493,6 @@ def calibration_session(spec: Spec, entry: StepEntry, session_path: Path) -> Pat
                        f"drive with your instruments (`ns1002 record SPEC -o "
                        f"{Path(str(entry.session)).name}`, e.g. the compass swing) and put it "
                        f"there, or fix the path")
-
-
-def first_time(streams: Mapping[str, StreamInput]) -> float:
-    firsts = [s.records["t_s"][0] for s in streams.values() if len(s.records["t_s"])]
-    return float(min(firsts)) if firsts else 0.0
 
 
 def streams_of(spec: Spec, path: Path) -> dict[str, StreamInput]:

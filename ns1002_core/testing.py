@@ -247,10 +247,7 @@ def check_track(track: Track, who: str) -> None:
 def _part(value: Any, keep: np.ndarray) -> Any:
     """The rows ``keep`` of records (dict of columns) or of a Track."""
     if isinstance(value, Track):
-        opt = {k: None if getattr(value, k) is None else getattr(value, k)[keep]
-               for k in ("vel_enu_mps", "cov_vel_m2ps2", "att_rpy_rad", "cov_att_rad2")}
-        return attrs.evolve(value, t_s=value.t_s[keep], enu_m=value.enu_m[keep],
-                            cov_enu_m2=value.cov_enu_m2[keep], **opt)
+        return value.select(keep)
     return {k: v[keep] for k, v in value.items()}
 
 
@@ -495,4 +492,47 @@ def corruption_figures(inst: Instrument, data: bytes, rate: float, rng: np.rando
             if ok:
                 out["intact"] += 1
                 out["recovered" if e in matched else "lost"] += 1
+    return out
+
+
+FUZZ_ALPHABET = np.frombuffer(b"0123456789.-+eE,*\r\n$ \xff\x10\xb5\x62\x75\x65", np.uint8)
+
+
+def fuzz_decoder(inst: Instrument, base: bytes, n_inputs: int, rng: np.random.Generator,
+                 batch: int = 200) -> dict[str, Any]:
+    """Feed ``n_inputs`` damaged inputs to fresh decoders of ``inst``, ``batch`` inputs per
+    decoder in random chunks of 1-4096 bytes. An input is a window of 1-512 bytes of the
+    driver's own stream ``base`` (packets cut anywhere) with 1-5 bytes replaced, half of the
+    time by framing characters (digits, signs, separators, sync bytes), else by any byte;
+    every tenth is random bytes. Returns ``inputs``, ``bytes``, ``exceptions`` (decodes that
+    raised), ``infinite`` (decoded float values that are +-inf) and ``first_error``."""
+    a0 = np.frombuffer(base, np.uint8)
+    out: dict[str, Any] = {"inputs": 0, "bytes": 0, "exceptions": 0, "infinite": 0,
+                           "first_error": ""}
+    while out["inputs"] < n_inputs:
+        pieces = []
+        for _ in range(min(batch, n_inputs - out["inputs"])):
+            size = int(rng.integers(1, 513))
+            if rng.random() < 0.1:
+                pieces.append(rng.integers(0, 256, size, dtype=np.uint8).tobytes())
+                continue
+            lo = int(rng.integers(0, max(1, len(a0) - size)))
+            a = a0[lo:lo + size].copy()
+            k = int(rng.integers(1, 6))
+            pos = rng.integers(0, len(a), k)
+            a[pos] = FUZZ_ALPHABET[rng.integers(0, len(FUZZ_ALPHABET), k)] \
+                if rng.random() < 0.5 else rng.integers(0, 256, k, dtype=np.uint8)
+            pieces.append(a.tobytes())
+        data = b"".join(pieces)
+        out["inputs"] += len(pieces)
+        out["bytes"] += len(data)
+        try:
+            recs, _ = decode_all(inst, data, [int(x) for x in rng.integers(
+                1, 4097, len(data) // 512 + 1)])
+        except Exception as exc:  # counting them is the point
+            out["exceptions"] += 1
+            out["first_error"] = out["first_error"] or repr(exc)
+            continue
+        out["infinite"] += sum(int(np.isinf(v).sum()) for r in recs.values()
+                               for v in r.values() if v.dtype.kind == "f")
     return out

@@ -16,11 +16,9 @@ import numpy as np
 
 def _as_array(name: str, optional: bool = False):
     def convert(value):
-        if value is None:
-            if optional:
-                return None
+        if value is None and not optional:
             raise ValueError(f"Track.{name} is required")
-        return np.asarray(value, dtype=np.float64)
+        return None if value is None else np.asarray(value, dtype=np.float64)
 
     return convert
 
@@ -29,6 +27,7 @@ _SHAPES = {"enu_m": (3,), "cov_enu_m2": (3, 3), "vel_enu_mps": (3,),
           "cov_vel_m2ps2": (3, 3), "att_rpy_rad": (3,), "cov_att_rad2": (3, 3)}
 _UNITS = {"t_s": "s", "enu_m": "m", "cov_enu_m2": "m^2", "vel_enu_mps": "m/s",
          "cov_vel_m2ps2": "m^2/s^2", "att_rpy_rad": "rad", "cov_att_rad2": "rad^2"}
+TRACK_COLUMNS = tuple(_UNITS)  # the per-epoch columns
 
 
 @attrs.frozen(eq=False)
@@ -83,15 +82,18 @@ class Track:
 
     def at(self, t_s: np.ndarray) -> np.ndarray:
         """Positions linearly interpolated at ``t_s`` (m, m, ...), shape (len(t_s), 3)."""
-        t_s = np.asarray(t_s, dtype=float)
         return np.stack([np.interp(t_s, self.t_s, self.enu_m[:, i]) for i in range(3)], axis=1)
+
+    def select(self, rows) -> Track:
+        """The epochs ``rows`` (mask, indices or slice) of every per-epoch column."""
+        return attrs.evolve(self, **{k: None if (v := getattr(self, k)) is None else v[rows]
+                                     for k in TRACK_COLUMNS})
 
     # --- persistence -------------------------------------------------------------------
     def to_h5(self, group) -> None:
         """Write into an (empty) h5py group: one dataset per array, units as attributes."""
         for name, unit in _UNITS.items():
-            value = getattr(self, name)
-            if value is None:
+            if (value := getattr(self, name)) is None:
                 continue
             # uncompressed: float tracks gained 11 % from gzip at 30 % of a 3 h run's time,
             # and lzf would shut out readers other than h5py (MATLAB, HDFView)

@@ -55,7 +55,7 @@ from ns1002_core.options import build_options
 from ns1002_core.pipeline import site_latitude
 from ns1002_core.spec import LiveSection, Spec, assign_inputs, key_lines
 from ns1002_core.streams import Records, concat, select
-from ns1002_core.track import Track
+from ns1002_core.track import TRACK_COLUMNS, Track
 
 log = logging.getLogger(__name__)
 
@@ -160,22 +160,14 @@ class LiveNavigator:
         return self.spec.order[0]
 
     def _from_sessions(self) -> None:
-        from ns1002_core.pipeline import first_time, plugin_step, streams_of, window
+        """Calibrations with their own ``session``: computed as a batch run does."""
+        from ns1002_core.pipeline import calibrate
 
         for name, entry in self.spec.calibration.items():
-            if name in self.calibration or not entry.session:
-                continue
-            path = Path(entry.session)
-            path = path if path.is_absolute() else self.spec.path.parent / path
-            streams = streams_of(self.spec, path)
-            t0 = first_time(streams)
-            span = entry.window_s
-            inputs = self._slots(entry, lambda r, s=streams, w=span, t0=t0: attrs.evolve(
-                s[r], records=window(s[r].records, w, t0)))
-            with plugin_step("calibration", name):
-                self.calibration[name] = entry.create().calibrate(
-                    Context(inputs=inputs, site=self.site, name=name))
-            log.info("live: calibration %s computed from %s", name, path)
+            if name not in self.calibration and entry.session:
+                self.calibration[name] = calibrate(self.spec, entry, {}, 0.0, self.site,
+                                                   self.spec.path)
+                log.info("live: calibration %s computed from %s", name, entry.session)
 
     def _slots(self, entry, resolve) -> dict[str, list]:
         assigned, _ = assign_inputs(entry.cls.inputs, entry.inputs, self.spec.kinds)
@@ -194,21 +186,21 @@ class LiveNavigator:
                 else self.options.standstill_s for n in self._waiting]
         return max(ends, default=0.0)
 
+    def _received(self) -> dict[str, StreamInput]:
+        """Every instrument stream with the records buffered so far (the standstill)."""
+        return {ref: self._stream_input(ref, concat(self._buffer.get(ref, []),
+                                                    self._stream_input(ref).spec))
+                for ref, kind in self.spec.kinds.items() if kind != "track"}
+
     def _calibrate_standstill(self) -> float | None:
-        """Calibrate from the buffered start; returns the start time of navigation."""
-        from ns1002_core.pipeline import plugin_step, window
+        """Calibrate from the buffered start, as a batch run would on the same records;
+        returns the start time of navigation."""
+        from ns1002_core.pipeline import calibrate
 
-        t1 = None
+        t1, streams = None, self._received()
         for name in self._waiting:
-            entry = self.spec.calibration[name]
-
-            def resolve(ref, entry=entry):
-                recs = concat(self._buffer.get(ref, []), self._stream_input(ref).spec)
-                return self._stream_input(ref, window(recs, entry.window_s, self._t_first))
-
-            inputs = self._slots(entry, resolve)
-            with plugin_step("calibration", name):
-                cal = entry.create().calibrate(Context(inputs=inputs, site=self.site, name=name))
+            cal = calibrate(self.spec, self.spec.calibration[name], streams, self._t_first,
+                            self.site, self.spec.path)
             self.calibration[name] = cal
             if "t1_s" in cal.values:
                 t1 = max(t1 or -math.inf, float(cal["t1_s"]))
@@ -216,7 +208,10 @@ class LiveNavigator:
         self._waiting = []
         return t1
 
-    def _start(self) -> None:
+    def _start(self, received: Mapping[str, StreamInput] | None = None) -> None:
+        """The live forms, their inputs holding what was ``received`` before navigation
+        starts (the standstill: the records a batch source sees before its start, e.g.
+        DR-IMU's compass readings for its initial heading); fed from the start on."""
         from ns1002_core.pipeline import plugin_step
 
         for name, entry in self.steps.items():
@@ -224,7 +219,8 @@ class LiveNavigator:
                 if ref in self.steps:
                     return Track(np.empty(0), np.empty((0, 3)), np.empty((0, 3, 3)),
                                  producer=ref)
-                return self._stream_input(ref)
+                got = (received or {}).get(ref)
+                return got if got is not None else self._stream_input(ref)
 
             ctx = Context(inputs=self._slots(entry, resolve), site=self.site, name=name,
                           calibration={c: self.calibration[c] for c in entry.calibration})
@@ -266,7 +262,7 @@ class LiveNavigator:
             track = self._dispatch(ref, recs)
             if track is not None:
                 out.append(track)
-        track = (out[0] if len(out) == 1 else _concat_tracks(out)) if out else None
+        track = (out[0] if len(out) == 1 else concat_tracks(out)) if out else None
         track = self._after_coasting(track)
         if track is None:
             return None
@@ -286,13 +282,13 @@ class LiveNavigator:
         stream is back the filter's epochs are shown from the last coasted one on (the view
         never steps back in time; the INS's, held 2 s behind, after up to 2 s)."""
         if track is not None and len(track):
-            self._real = _last_epoch(track)
+            self._real = track.select(slice(-1, None))
             if self._t_coast is not None:
                 keep = track.t_s > self._t_coast
                 if not keep.any():
                     track = None
                 else:
-                    track = _select_epochs(track, keep)
+                    track = track.select(keep)
                     self._t_coast = None
             if track is not None:
                 return track
@@ -315,7 +311,7 @@ class LiveNavigator:
 
     def _begin_after_standstill(self) -> list[Track]:
         t1 = self._calibrate_standstill()
-        self._start()
+        self._start(self._received())
         out = []
         buffered, self._buffer = self._buffer, {}
         for ref, parts in buffered.items():
@@ -339,7 +335,7 @@ class LiveNavigator:
                         produced.append((name, track))
                         self.counts[name] += len(track)
         shown = [v for r, v in produced if r == self.output]
-        return (shown[0] if len(shown) == 1 else _concat_tracks(shown)) if shown else None
+        return (shown[0] if len(shown) == 1 else concat_tracks(shown)) if shown else None
 
     def finish(self) -> None:
         """At the end of recording: what the sources still hold (e.g. DR-AK's last epochs)."""
@@ -471,21 +467,6 @@ class LiveNavigator:
             gl.attrs["coasted"] = self.coasted
 
 
-def _last_epoch(track: Track) -> Track:
-    return _select_epochs(track, np.arange(len(track)) == len(track) - 1)
-
-
-def _select_epochs(track: Track, keep: np.ndarray) -> Track:
-    def col(name):
-        v = getattr(track, name)
-        return None if v is None else v[keep]
-
-    return attrs.evolve(track, t_s=track.t_s[keep], enu_m=track.enu_m[keep],
-                        cov_enu_m2=track.cov_enu_m2[keep], vel_enu_mps=col("vel_enu_mps"),
-                        cov_vel_m2ps2=col("cov_vel_m2ps2"), att_rpy_rad=col("att_rpy_rad"),
-                        cov_att_rad2=col("cov_att_rad2"))
-
-
 def _coast(last: Track, t_s: float, accel_sigma_mps2: float) -> Track:
     """One epoch at ``t_s`` from the single epoch ``last``: p + v dt, with covariance
     P + P_v dt^2 + the unknown acceleration's (position and velocity uncorrelated with it:
@@ -501,18 +482,11 @@ def _coast(last: Track, t_s: float, accel_sigma_mps2: float) -> Track:
                  producer=last.producer, plugin=last.plugin, crs=last.crs)
 
 
-def _concat_tracks(tracks: list[Track]) -> Track:
-    """Epochs of several updates, in time order (later duplicates of a time dropped)."""
+def concat_tracks(tracks: list[Track]) -> Track:
+    """Epochs of several tracks in time order (a later duplicate of a time dropped); an
+    optional column where every track has it; the first track's metadata."""
     t = np.concatenate([tr.t_s for tr in tracks])
-    order = np.argsort(t, kind="stable")
-    t = t[order]
-    keep = np.concatenate([[True], np.diff(t) > 0])
-    idx = order[keep]
-
-    def col(name):
-        vals = [getattr(tr, name) for tr in tracks]
-        return None if any(v is None for v in vals) else np.concatenate(vals)[idx]
-
-    first = tracks[0]
-    return Track(t[keep], col("enu_m"), col("cov_enu_m2"), vel_enu_mps=col("vel_enu_mps"),
-                 producer=first.producer, plugin=first.plugin, crs=first.crs)
+    rows = (order := np.argsort(t, kind="stable"))[np.diff(t[order], prepend=-np.inf) > 0]
+    cols = {k: [getattr(tr, k) for tr in tracks] for k in TRACK_COLUMNS}
+    return attrs.evolve(tracks[0], **{k: None if any(v is None for v in c) else
+                                      np.concatenate(c)[rows] for k, c in cols.items()})

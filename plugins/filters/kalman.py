@@ -485,10 +485,8 @@ class _Buffer:
 
 def _slice(track: Track, lo: float, hi: float) -> Track:
     """The epochs in (lo, hi]; a search, not a mask, so restarts cost O(log n) each."""
-    k = slice(int(np.searchsorted(track.t_s, lo, side="right")),
-              int(np.searchsorted(track.t_s, hi, side="right")))
-    return Track(track.t_s[k], track.enu_m[k], track.cov_enu_m2[k], producer=track.producer,
-                 plugin=track.plugin, crs=track.crs)
+    return track.select(slice(int(np.searchsorted(track.t_s, lo, side="right")),
+                              int(np.searchsorted(track.t_s, hi, side="right"))))
 
 
 class KalmanLive:
@@ -602,7 +600,7 @@ class KalmanLive:
         enu[:, :2], enu[:, 2] = x[:, :2] + self._origin, self.site.start_enu_m[2]
         cov3 = np.zeros((n, 3, 3))
         cov3[:, :2, :2] = cov[:, :2, :2]
-        vel = np.zeros((n, 3))
-        vel[:, :2] = x[:, 2:]
-        return Track(t, enu, cov3, vel_enu_mps=vel, producer=self.name, plugin="kalman",
-                     options=self._options, crs=self.site.crs)
+        vel, cov_v = np.zeros((n, 3)), np.zeros((n, 3, 3))
+        vel[:, :2], cov_v[:, :2, :2] = x[:, 2:], cov[:, 2:, 2:]  # as batch fuse() gives
+        return Track(t, enu, cov3, vel_enu_mps=vel, cov_vel_m2ps2=cov_v, producer=self.name,
+                     plugin="kalman", options=self._options, crs=self.site.crs)

@@ -487,6 +487,20 @@ class DrImuLive(DrImuPropagator):
         self._w_last: tuple[float, np.ndarray] | None = None
         self.t_s = math.nan
 
+    def _start_context(self) -> Context:
+        """The context's levelling and compass records (those received before the live
+        form was made: the standstill) and those fed since, for the start attitude."""
+        from ns1002_core.streams import concat
+
+        ctx = self._ctx
+        for slot, got in (("levelling", self._levelling), ("heading", self._compass)):
+            item = ctx.one(slot)
+            if got and item is not None:
+                rec = concat([item.records, *got], item.spec)
+                ctx = attrs.evolve(ctx, inputs={**ctx.inputs, slot: [attrs.evolve(
+                    item, records=rec)]})
+        return ctx
+
     def update(self, ref: str, records) -> Track | None:
         """New records of the IMU (or of the levelling or compass stream, used for the start
         attitude: those that arrived before the first IMU record it integrates)."""
@@ -521,20 +535,7 @@ class DrImuLive(DrImuPropagator):
         i0 = 0
         if not self._started:
             self._t, self._gyro, self._fb = t[:1], w[:1], f[:1]
-            ctx = self._ctx
-            if self._levelling:
-                from ns1002_core.streams import concat
-
-                lev = ctx.one("levelling")
-                lev = attrs.evolve(lev, records=concat(self._levelling, lev.spec))
-                ctx = attrs.evolve(ctx, inputs={**ctx.inputs, "levelling": [lev]})
-            if self._compass:
-                from ns1002_core.streams import concat
-
-                cmp_ = ctx.one("heading")
-                cmp_ = attrs.evolve(cmp_, records=concat(self._compass, cmp_.spec))
-                ctx = attrs.evolve(ctx, inputs={**ctx.inputs, "heading": [cmp_]})
-            self._begin(ctx)
+            self._begin(self._start_context())
             s = self._state
             self._fill(out, 0, t[:1], s.att[None], s.vel_ned_mps[None], s.pos_ned_m[None])
             self._started, self._emitted_first = True, True

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from ns1002_core.errors import UsageError
 from ns1002_core.registry import default_registry
-from ns1002_core.testing import corruption_figures, decode_all, mixed_stream
+from ns1002_core.testing import corruption_figures, decode_all, fuzz_decoder, mixed_stream
 from ns1002_plugins.instruments import _nmea
 
 REG = default_registry()
@@ -220,26 +220,13 @@ def test_checksummed_protocols_recover_every_intact_record_at_1_percent(label):
 @pytest.mark.slow
 @pytest.mark.parametrize("label", DRIVERS)
 def test_fuzz_a_million_inputs(label):
-    """10^6 damaged inputs per decoder (random flips, digit bursts, truncations of the
-    driver's own stream, and random bytes), fed in random chunks: no exception
-    (``NS1002_FUZZ_INPUTS`` sets another count)."""
+    """10^6 damaged inputs per decoder (``ns1002_core.testing.fuzz_decoder``: windows of the
+    driver's own stream with bytes replaced, and random bytes, in random chunks): no
+    exception, no infinite value (``NS1002_FUZZ_INPUTS`` sets another count;
+    benchmarks/fuzz_decoders.py prints the figures)."""
     import os
 
     total = int(os.environ.get("NS1002_FUZZ_INPUTS", 10**6))
     inst, base = _encoded(label, n=40)
-    rng = np.random.default_rng(15)
-    alphabet = np.frombuffer(b"0123456789.-+eE,*\r\n$ \xff\x10", np.uint8)
-    a0 = np.frombuffer(base, np.uint8)
-    batch = 200  # inputs per decode: each is its own stream, joined to save calls
-    for _ in range(max(1, total // batch)):
-        pieces = []
-        for _ in range(batch):
-            a = a0[:int(rng.integers(1, len(a0)))].copy() if rng.random() < 0.3 else a0.copy()
-            k = int(rng.integers(1, 6))
-            pos = rng.integers(0, len(a), k)
-            a[pos] = alphabet[rng.integers(0, len(alphabet), k)] if rng.random() < 0.5 \
-                else rng.integers(0, 256, k, dtype=np.uint8)
-            pieces.append(a.tobytes())
-        data = b"".join(pieces)
-        decode_all(inst, data, [int(x) for x in rng.integers(1, 4096, len(data) // 512 + 1)])
-        decode_all(inst, bytes(rng.integers(0, 256, 2000, dtype=np.uint8)))
+    f = fuzz_decoder(inst, base, total, np.random.default_rng(15))
+    assert f["inputs"] == total and f["exceptions"] == 0 and f["infinite"] == 0, f

@@ -68,7 +68,7 @@ inputs = ["imu.inertial"]
 options = {{ min_duration_s = 2.0 }}
 [sources.dr_imu]
 plugin = "dr_imu"
-inputs = ["imu.inertial"]
+inputs = ["imu.inertial", "compass.heading"]
 calibration = ["imu_bias"]
 options = {{ attitude_update = "first_order", decimate = 3, growth_model = "noise" }}
 [sources.dr_ak]
@@ -184,11 +184,6 @@ def test_the_imu_dropout_is_shown_with_a_growing_sigma(live_run):
     assert "sources.rtk left out of the live view" in proc.stderr
 
 
-@pytest.mark.xfail(strict=True, reason="live DR-IMU gets no compass reading of the standstill "
-                   "(the navigator drops records before the calibration ends), so without a "
-                   "typed-in heading it starts north: after the IMU dropout the live Kalman "
-                   "swings 5 m across the edge and the alert flaps (3 enters, measured); "
-                   "with the true heading typed in it passed (issue 15)")
 def test_one_alert_per_real_crossing(live_run):
     proc, _, _, alerts = live_run
     kinds = [k.decode() for k in alerts["kind"]]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ns1002_core.errors import SpecError
-from ns1002_core.live.livenav import LiveNavigator, _concat_tracks, live_options
+from ns1002_core.live.livenav import LiveNavigator, concat_tracks, live_options
 from ns1002_core.pipeline import run
 from ns1002_core.sim.record import simulate
 from ns1002_core.sim.scenario import parse_scenario
@@ -120,7 +120,7 @@ def feed_all(nav, items):
                     if out is not None and len(out):
                         produced.append((name, out))
                         got[name].append(out)
-    return {n: _concat_tracks(v) for n, v in got.items() if v}
+    return {n: concat_tracks(v) for n, v in got.items() if v}
 
 
 def test_live_sources_equal_batch(batch):
@@ -177,7 +177,7 @@ def test_kalman_fed_in_time_order_is_the_batch_pass(batch):
         out = kf.update(("dr_imu", "dr_ak")[j], one)
         if out is not None:
             outs.append(out)
-    out, fused = _concat_tracks(outs), batch.fused["kalman"].filtered
+    out, fused = concat_tracks(outs), batch.fused["kalman"].filtered
     np.testing.assert_array_equal(out.t_s, fused.t_s)
     np.testing.assert_allclose(out.enu_m[:, :2], fused.enu_m[:, :2], rtol=0, atol=1e-8)
 
@@ -305,3 +305,34 @@ def test_the_kalman_coasts_between_its_epochs_on_dr_ak(batch):
     gap = (t > 7.0) & (t < 9.0)
     assert c[gap].mean() > 0.5
     assert sig[gap].max() > 2 * sig[t < 6.0][-1]
+
+
+def test_the_coasting_sigma_grows_with_the_filters_velocity_uncertainty(batch):
+    """A coast of dt from the Kalman's last epoch moves the position by v dt, so its error by
+    e_p + e_v dt + the unknown acceleration's a dt^2 / 2: per axis
+    var >= P_pp + P_vv dt^2 + (a dt^2 / 2)^2 (nav.growth.unknown_motion_m2; the cross term
+    2 P_pv dt is not in a Track and is left out, which a constant-velocity filter's
+    positive P_pv makes conservative). P_vv is the filter's own (its state covariance, not
+    the track's column): a track that drops its velocity covariance coasts too confident."""
+    nav = LiveNavigator(batch.spec, calibration=batch.calibration)
+    a = nav.options.coast_accel_mps2
+    checked, ratio = 0, []
+    for t, inst, stream, recs in chunks(batch):
+        if inst == "imu" and 6.0 < t < 9.0:  # the cable pulled for 3 s mid-drive
+            continue
+        out = nav.feed(inst, {stream: recs}, t)
+        if out is None or nav._t_coast is None:
+            continue
+        t_ref = float(nav._real.t_s[-1])
+        tk, _, pk = nav.live["kalman"].state()
+        p = pk[np.flatnonzero(tk == t_ref)[0]]
+        dt = float(out.t_s[-1]) - t_ref
+        bound = (np.trace(p[:2, :2]) + np.trace(p[2:, 2:]) * dt**2
+                 + 2 * (a * dt**2 / 2) ** 2)
+        got = np.trace(out.cov_enu_m2[-1][:2, :2])
+        assert got >= bound * (1 - 1e-9), (dt, got, bound)
+        ratio.append(np.trace(p[2:, 2:]) * dt**2 / bound)
+        checked += 1
+    assert checked >= 5
+    # the velocity's share is no rounding error here: the test would fail without it
+    assert max(ratio) > 0.1, ratio
