@@ -1,6 +1,6 @@
 """Byte corruption on every driver's stream: what is recovered, lost and wrongly accepted.
 
-Run: python benchmarks/bench_corruption.py [n_records] [seeds]
+Run: python benchmarks/bench_corruption.py [n_records] [seeds] [driver ...]
 For each driver (the gx1 with three reply types mixed, the imu400cc in its three families),
 each byte of a clean stream of ``n_records`` (default 20000) is flipped with probability
 1 % and 0.1 %, and the stream decoded in 4 KiB chunks. Printed per driver and rate, summed
@@ -51,7 +51,10 @@ def main() -> None:
     seeds = int(sys.argv[2]) if len(sys.argv) > 2 else 3
     print(f"{'driver':32s} {'rate':>6s} {'intact':>8s} {'recovered':>10s} {'lost':>6s} "
           f"{'wrong/1e5':>10s}")
+    only = sys.argv[3:]
     for label, (inst, data) in streams(n, np.random.default_rng(0)).items():
+        if only and not any(label.startswith(o) for o in only):
+            continue
         for rate in (0.01, 0.001):
             tot = dict.fromkeys(("intact", "recovered", "lost", "wrong"), 0)
             decoded = 0

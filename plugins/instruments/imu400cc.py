@@ -311,6 +311,14 @@ class IMU400Decoder(FramedDecoder):
                          _check_rows8)
         self.timer = Timer16(down=True)  # counts down (research 1.5)
 
+    def _plausible(self, raw: np.ndarray, sl: dict[str, slice]) -> np.ndarray:
+        """Packets whose words can be what the unit sends, (n,) bool: the temperature word,
+        and in voltage mode every sensor word, is a 12-bit ADC count (research 1.5:
+        volts = counts * 5 / 4096), so its top 4 bits are 0."""
+        adc = raw[:, sl["temp"]] if self.instrument.options.mode != "voltage" \
+            else raw[:, :sl["timer"].start]
+        return np.all((adc.view(">u2") >> 12) == 0, axis=1)
+
     def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
                offset: int) -> dict[str, Records]:
         inst: IMU400CC = self.instrument
@@ -321,6 +329,12 @@ class IMU400Decoder(FramedDecoder):
         byte_end = offset + starts + L
         raw = np.ascontiguousarray(rows[:, 1:L - 1]).view(">i2")  # (n, words), big-endian
         sl = _word_slices(inst.layout)
+        keep = self._plausible(raw, sl)
+        if not keep.all():  # a damaged packet the 8-bit sum let through (docs: Corruption)
+            self.counters.bad_records += int((~keep).sum())
+            raw, byte_end, n = raw[keep], byte_end[keep], int(keep.sum())
+            if not n:
+                return {}
         ticks = raw[:, sl["timer"].start].view(">u2")
         total, step = self.timer(ticks)
         nominal = 1.0 / (opt.nominal_rate_hz * opt.tick_s)

@@ -354,3 +354,15 @@ def test_a_late_packet_beyond_the_gap_factor_counts_one_gap():
     ticks = np.rint(60000 - step * np.array([0, 1, 2.3, 3.3])).astype(np.int64)
     r, dec = decode_all(inst, inst.encode("inertial", {"timer_ticks": ticks}).data)
     assert dec.counters.gaps == 1 and len(r["inertial"]["t_dev_s"]) == 4
+
+
+def test_a_temperature_word_beyond_its_12_bit_adc_is_a_bad_record():
+    """Two damaged bytes that cancel in the 8-bit sum pass it; in the temperature word (a
+    12-bit ADC count, research 1.5) they leave the ADC's range: refused, counted."""
+    counts = np.zeros((6, 7), int)
+    counts[:, 6] = 1587  # 25 degC
+    counts[3, 6] = 4096
+    ticks = (60000 - 9447 * np.arange(6)) % 65536
+    recs, dec = decode_all(IMU400CC(), _packets(counts, ticks))
+    assert np.array_equal(recs["inertial"]["timer_ticks"], np.delete(ticks, 3))
+    assert dec.counters.bad_records == 1
