@@ -196,11 +196,15 @@ def resolve_wraps(t_dev_s: np.ndarray, t_rx_s: np.ndarray, wrap_s: float,
 
     Latency only delays a reception, so over a run of records ``min(t_rx - t_dev)`` is the
     clock offset plus the least latency, steady to a millisecond. Where the reception step
-    exceeds the device step by more than half a wrap (a wrap may hide there: latency is far
-    below a wrap), the wraps lost are that offset's jump across the step, in wraps:
-    k = round((min after - min before) / wrap_s), over up to ``window`` records each side
-    bounded by the neighbouring candidate steps. A latency spike is no jump of the minimum,
-    so it adds nothing; drift over the gap (1e-4 * 3 s = 0.3 ms) is far below half a wrap.
+    exceeds the device step by more than half a wrap (a wrap may hide there), the wraps lost
+    are that offset's jump across the step, in whole wraps, rounded *down*:
+    k = floor((min after - min before + tol) / wrap_s), over up to ``window`` records each
+    side bounded by the neighbouring candidate steps. Rounded down because latency only
+    delays: records that all arrive late after the step (a loaded host reading a burst)
+    raise the minimum after it by up to a wrap less ``tol`` without adding one, where
+    rounding to the nearest added a wrap at half of it (26 ms at 134 Hz: seen under load).
+    ``tol`` covers what can lower the minimum after the step: the least latency before it
+    and the drift over the step (1e-4 of a crystal, taken twice).
     """
     x = np.asarray(t_dev_s, dtype=float)
     y = np.asarray(t_rx_s, dtype=float)
@@ -215,7 +219,8 @@ def resolve_wraps(t_dev_s: np.ndarray, t_rx_s: np.ndarray, wrap_s: float,
     for j, c in enumerate(cand):
         a, b = max(bounds[j], c + 1 - window), c + 1           # the records before the step
         d, e = c + 1, min(bounds[j + 2], c + 1 + window)       # and after it
-        k = np.rint((z[d:e].min() - z[a:b].min()) / wrap_s)
+        tol = 0.1 * wrap_s + 2e-4 * (y[c + 1] - y[c])
+        k = np.floor((z[d:e].min() - z[a:b].min() + tol) / wrap_s)
         add[c + 1:] += max(k, 0.0) * wrap_s
     return x + add
 

@@ -134,6 +134,21 @@ def test_latency_spikes_add_no_wraps():
     assert np.max(np.abs(t_s - t_true)) < 0.5e-3 and fit.gaps == 1
 
 
+def test_a_loaded_host_reading_late_bursts_adds_no_wraps():
+    # seen in `ns1002 record` at load 9: the reader stalled 40 ms three times in a row, so the
+    # records after each stall arrived 40-77 ms late together; rounding the envelope's jump
+    # (>= 40 ms, over half the 51.8 ms wrap) to the nearest wrap added one, and every record
+    # after it was timed 51.8 ms late against the ones before
+    t_dev, t_rx, t_true = _imu_across_a_gap(np.random.default_rng(3))
+    i = int(np.searchsorted(t_true, 5.0 + 12.0))  # after the gap
+    for s in range(3):  # three 6-record bursts, each read 40 ms after its last record
+        j = i + 6 * s
+        t_rx[j:j + 6] = t_true[j + 5] + 0.040 + np.arange(6) * 1e-5  # t_true: session time
+    t_s, _, fit = timebase.sync_clock(t_dev, t_rx, wrap_s=65536 * 0.79e-6)
+    assert np.max(np.abs(t_s - t_true)) < 0.5e-3
+    assert fit.gaps == 1  # the 3 s cable pull only
+
+
 def test_one_line_over_a_gap_was_the_old_mistake():
     # the single fit over the decoder's device time: seconds off after the gap
     t_dev, t_rx, t_true = _imu_across_a_gap(np.random.default_rng(1))
