@@ -10,13 +10,20 @@ rotation of the estimated body frame in NED::
 
 State layout (``IDX``): position p (3), velocity v (3), attitude psi (3), gyro bias bg (3),
 accelerometer bias ba (3), gyro scale factor sg (3), odometer scale factor k (1), compass
-deviation-coefficient errors dc (5: A, B, C, D, E of the deviation series). The corrected IMU
+deviation-coefficient errors dc (5: A, B, C, D, E of the deviation series), and the error of
+the INS's signed forward distance since the start, s (1), that the odometer measures. The corrected IMU
 outputs are ``w = (w_meas - bg_est) / (1 + sg_est)`` and ``f = f_meas - ba_est``, so::
 
     d(dp)/dt  = dv
     d(dv)/dt  = -[f_n x] psi - C_nb dba + C_nb n_a          (Groves sec. 14.2.4, flat Earth)
     d(psi)/dt = -C_nb dbg - C_nb diag(w_b) dsg + C_nb n_g   (Groves sec. 14.2.4)
     d(db)/dt  = -db / tau + n_b                                 (first-order Gauss-Markov)
+    d(ds)/dt  = C_bn[0] dv + (C_bn [v_n x])[0] psi               (s = integral of (C_bn v)_x)
+
+The distance state makes the odometer a measurement of distance, not of speed: its reading
+errors do not accumulate (an integrated measurement carried by an augmented state, as in
+Brown & Hwang, *Introduction to Random Signals and Applied Kalman Filtering*, ch. 9; the
+row is the forward body velocity's error, the H of :func:`odometer_speed`, integrated).
 
 Every measurement model below returns ``(dz, H, R)`` with ``dz = h(x_est) - z`` (predicted
 minus measured), so ``dz = H dx + noise`` and the estimated error is subtracted
@@ -35,8 +42,10 @@ P, V, PSI, BG, BA, SG = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), sl
                          slice(15, 18))
 K_ODO = 18
 DC = slice(19, 24)
-N_STATES = 24
-IDX = {"p": P, "v": V, "psi": PSI, "bg": BG, "ba": BA, "sg": SG, "k_odo": K_ODO, "dc": DC}
+S_DIST = 24
+N_STATES = 25
+IDX = {"p": P, "v": V, "psi": PSI, "bg": BG, "ba": BA, "sg": SG, "k_odo": K_ODO, "dc": DC,
+       "s": S_DIST}
 
 
 def skew(a: np.ndarray) -> np.ndarray:
@@ -47,12 +56,13 @@ def skew(a: np.ndarray) -> np.ndarray:
 # --- dynamics -----------------------------------------------------------------------------------
 
 def transition(c_nb: np.ndarray, f_n: np.ndarray, w_b: np.ndarray, dt: float,
-               tau_g_s: float, tau_a_s: float) -> np.ndarray:
+               tau_g_s: float, tau_a_s: float, vel_n: np.ndarray | None = None) -> np.ndarray:
     """First-order transition matrix ``Phi = I + F dt`` (N_STATES, N_STATES) over ``dt``.
 
     c_nb : (3, 3) attitude, f_n : (3,) specific force in NED, w_b : (3,) body rate, mean over
     the interval (the interval is a few IMU samples, so F is constant to first order;
-    Groves eq. 14.72 / 3.34)."""
+    Groves eq. 14.72 / 3.34); vel_n : (3,) the velocity, for the distance row (None: the
+    distance error held)."""
     phi = np.eye(N_STATES)
     phi[P, V] = dt * np.eye(3)
     phi[V, PSI] = -dt * skew(f_n)
@@ -61,6 +71,10 @@ def transition(c_nb: np.ndarray, f_n: np.ndarray, w_b: np.ndarray, dt: float,
     phi[PSI, SG] = -dt * c_nb * w_b[None, :]
     phi[BG, BG] = math.exp(-dt / tau_g_s) * np.eye(3)
     phi[BA, BA] = math.exp(-dt / tau_a_s) * np.eye(3)
+    if vel_n is not None:  # ds' = the forward body velocity's error (odometer_speed's H)
+        c_bn = c_nb.T
+        phi[S_DIST, V] = dt * c_bn[0]
+        phi[S_DIST, PSI] = dt * (c_bn @ skew(np.asarray(vel_n, float)))[0]
     return phi
 
 
@@ -203,6 +217,17 @@ def odometer_speed(c_nb: np.ndarray, vel_n: np.ndarray, speed_ins_mps: float,
     h[0, K_ODO] = speed_ins_mps
     return (np.array([(1 + k_est) * speed_ins_mps - speed_meas_mps]), h,
             np.array([[sigma_mps ** 2]]))
+
+
+def odometer_distance(s_ins_m: float, d_meas_m: float, k_est: float, sigma_m: float):
+    """Odometer distance since its first reading: it reads (1 + k) times the distance
+    driven (signed: reversing counts down); predicted (1 + k_est) times the INS's signed
+    forward distance over the same time (module docstring: the distance state).
+    H_s = 1 + k, H_k = the INS distance. sigma_m: one reading's error (quantisation, timing)."""
+    h = np.zeros((1, N_STATES))
+    h[0, S_DIST] = 1 + k_est
+    h[0, K_ODO] = s_ins_m
+    return (np.array([(1 + k_est) * s_ins_m - d_meas_m]), h, np.array([[sigma_m ** 2]]))
 
 
 def body_velocity(c_nb: np.ndarray, vel_n: np.ndarray, vel_meas_b: np.ndarray, k_est: float,

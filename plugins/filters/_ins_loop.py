@@ -56,7 +56,7 @@ DONE, FULL, KNOWN = 0, 1, 2
  C_GATE1, C_GATE2, C_GATE3, C_PRIOR_USE, C_PRIOR_HEADING, C_PRIOR_SIGMA, C_T_MOTION,
  C_HAVE_HEADING, C_HAVE_DIST, C_HAVE_FIXES, C_HAVE_LEV, C_HAVE_LEVER, C_LEV_MOUNT0,
  C_LEV_MOUNT1, C_KP_DIST, C_DISTURB_SIGMA, C_DISTURB_LENGTH, C_GAP_S, C_GAP_ACCEL, C_GAP_TILT,
- C_GAP_YAW, C_SIZE) = range(47)
+ C_GAP_YAW, C_ODO_SLIP, C_ODO_WALK, C_ODO_TIME, C_SIZE) = range(50)
 NIS_ROOM = 8  # the updates of one epoch besides its odometer records and fixes
 
 _mech = kernel(mechanise_block)
@@ -86,6 +86,7 @@ def apply(kind, m, xs, ws, out, cfg):  # pragma: no cover - compiled
         ba[i] -= dx[12 + i]
         sg[i] -= dx[15 + i]
     st[S_KODO] -= dx[18]
+    st[S_S_FWD] -= dx[24]
     if cfg[C_HAVE_HEADING]:
         for i in range(5):
             coeffs[i] -= dx[19 + i]
@@ -222,10 +223,12 @@ def s_fwd_at(t, t_k, xs, ws):  # pragma: no cover - compiled
 
 @kernel
 def odometer_updates(dist, t_k, xs, ws, out, cfg):  # pragma: no cover - compiled
-    """Mean forward speed between odometer epochs (InsForward._odometer_updates/_epoch)."""
+    """The distance since the first odometer record, about every odometer interval
+    (InsForward._odometer_updates/_odometer_epoch). st[S_SAT_D:+4] = the last update's time,
+    the INS distance and the reading at the first record, valid."""
     td, dd, res = dist
-    nav, st = xs[0], xs[7]
-    c, dz, h, r = ws[0], ws[2], ws[3], ws[4]
+    st = xs[7]
+    dz, h, r = ws[2], ws[3], ws[4]
     i = int(st[S_PTR_D])
     while i < len(td) and td[i] <= t_k:
         t = td[i]
@@ -233,12 +236,14 @@ def odometer_updates(dist, t_k, xs, ws, out, cfg):  # pragma: no cover - compile
         if not st[S_SAT_D + 3]:
             st[S_SAT_D], st[S_SAT_D + 1], st[S_SAT_D + 2], st[S_SAT_D + 3] = t, s, dd[i], 1.0
         elif t - st[S_SAT_D] >= cfg[C_ODO_INT] * 0.999:
-            t0, s0, d0 = st[S_SAT_D], st[S_SAT_D + 1], st[S_SAT_D + 2]
-            st[S_SAT_D], st[S_SAT_D + 1], st[S_SAT_D + 2] = t, s, dd[i]
-            span = t - t0
+            st[S_SAT_D] = t
             sigma = cfg[C_ODO_SIGMA] if math.isfinite(cfg[C_ODO_SIGMA]) else res[i]
-            m = mdl.odometer_speed(c, nav[4:7], (s - s0) / span, (dd[i] - d0) / span,
-                                   st[S_KODO], sigma / span, dz, h, r)
+            c, v = ws[0], xs[0][4:7]  # c is C_nb now (s_fwd_at)
+            fwd = c[0, 0] * v[0] + c[1, 0] * v[1] + c[2, 0] * v[2]
+            # the reading's time tag: an error dt in it is fwd dt of distance
+            sigma = math.hypot(sigma, fwd * cfg[C_ODO_TIME])
+            m = mdl.odometer_distance(s - st[S_SAT_D + 1], dd[i] - st[S_SAT_D + 2],
+                                      st[S_KODO], sigma, dz, h, r)
             apply(ODOMETER, m, xs, ws, out, cfg)
         i += 1
     st[S_PTR_D] = i
@@ -315,10 +320,13 @@ def epoch(k, static, imu, inputs, kp_t, xs, ws, out, store, cfg):  # pragma: no 
     mdl.c_nb_of(nav[0:4], c)
     if dt > 0:
         mdl.transition(phi, c, acc[1:4] / dt, acc[4:7] / dt, dt, cfg[C_TAU])
+        mdl.distance_row(phi, c, nav[4:7], dt)
         vrw = cfg[C_VRW] if static or not cfg[C_VIBRATION] else moving_vrw(f, t, k, cfg[C_VRW])
         mdl.propagate(cov, phi, work, ws[9], ws[10], ws[11])
         mdl.add_process_noise(cov, c, dt, cfg[C_ARW], vrw, cfg[C_GYRO_BI], cfg[C_ACCEL_BI],
                               cfg[C_TAU])
+        # the counter's error grows with the distance driven (a cable's stretch and snaking)
+        cov[24, 24] += cfg[C_ODO_WALK] ** 2 * acc[8]
         if acc[9] > 0:  # an IMU gap coasted over: the motion inside it is unknown
             mdl.add_gap_noise(cov, acc[9], cfg[C_GAP_ACCEL], cfg[C_GAP_TILT], cfg[C_GAP_YAW])
         mdl.symmetrise(cov)
@@ -337,6 +345,7 @@ def epoch(k, static, imu, inputs, kp_t, xs, ws, out, store, cfg):  # pragma: no 
             st[S_END_STATIC] = math.nan
         elif math.isnan(st[S_END_STATIC]):
             st[S_END_STATIC] = t_k
+            cov[24, 24] += cfg[C_ODO_SLIP] ** 2  # the wheel's slip as it comes to rest
     if cfg[C_HAVE_HEADING]:
         compass_updates(head, sig_table, t_k, xs, ws, out, cfg)
     if not st[S_PRIOR_DONE] and t_k >= cfg[C_T_MOTION]:

@@ -3,7 +3,7 @@
 The same equations as :mod:`ns1002_core.nav.errorstate` (which has them in matrix form, with
 their sources, and is the reference the tests hold these to), written over scalars and
 preallocated arrays so numba compiles them: no allocation per epoch. State layout as there:
-p 0:3, v 3:6, psi 6:9, bg 9:12, ba 12:15, sg 15:18, k_odo 18, dc 19:24.
+p 0:3, v 3:6, psi 6:9, bg 9:12, ba 12:15, sg 15:18, k_odo 18, dc 19:24, s 24.
 
 Every measurement model fills ``dz (3,)``, ``h (3, 24)`` and the diagonal of R, ``r (3,)``,
 in its first ``m`` rows and returns ``m``; ``dz`` is predicted minus measured.
@@ -17,7 +17,7 @@ import numpy as np
 
 from ns1002_plugins.filters._jit import kernel
 
-N = 24
+N = 25
 TWO_PI = 2.0 * math.pi
 
 
@@ -327,6 +327,13 @@ def _body_velocity_rows(c, vel_n, scale, row, h, a):  # pragma: no cover - compi
 
 
 @kernel
+def distance_row(phi, c, vel_n, dt):  # pragma: no cover - compiled
+    """The distance error's row of Phi (errorstate.transition with vel_n): ds' = the
+    forward body velocity's error, dt (C_bn[0], (C_bn [v x])[0]) in the v and psi columns."""
+    _body_velocity_rows(c, vel_n, dt, 0, phi, 24)
+
+
+@kernel
 def non_holonomic(c, vel_n, sigma_mps, dz, h, r):  # pragma: no cover - compiled
     """No lateral, no vertical body velocity (Groves sec. 15.4.2): rows y, z of
     v_b = C_bn v_n; H_v = C_bn[1:], H_psi = (C_bn [v_n x])[1:]."""
@@ -347,6 +354,18 @@ def odometer_speed(c, vel_n, speed_ins_mps, speed_meas_mps, k_est, sigma_mps,
     h[0, 18] = speed_ins_mps
     dz[0] = (1 + k_est) * speed_ins_mps - speed_meas_mps
     r[0] = sigma_mps * sigma_mps
+    return 1
+
+
+@kernel
+def odometer_distance(s_ins_m, d_meas_m, k_est, sigma_m, dz, h, r):  # pragma: no cover
+    """Odometer distance since its first reading (errorstate.odometer_distance):
+    dz = (1 + k) s_ins - measured, H_s = 1 + k, H_k = s_ins."""
+    _clear(h, 1)
+    h[0, 24] = 1.0 + k_est
+    h[0, 18] = s_ins_m
+    dz[0] = (1 + k_est) * s_ins_m - d_meas_m
+    r[0] = sigma_m * sigma_m
     return 1
 
 

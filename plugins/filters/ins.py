@@ -176,8 +176,19 @@ class InsOptions:
     odometer_interval_s: float = option(1.0, unit="s", validator=_gt0,
                                         doc="Odometer updates: distance over about this time")
     odometer_sigma_m: float | None = option(
-        None, unit="m", validator=_opt_gt0, doc="Sigma of one distance difference (default: "
-        "the stream's resolution, i.e. two readings each within +-1/2 count, plus slip)")
+        None, unit="m", validator=_opt_gt0, doc="Sigma of one reading of the distance since "
+        "the first (default: the stream's resolution: +-1/2 count and the reading's time tag)")
+    odometer_slip_sigma_m: float = option(
+        0.005, unit="m", validator=_ge0, doc="Wheel slip each time the vehicle comes to rest, "
+        "N(0, s), a random walk of the distance reading (assumed, as the simulator's 5 mm)")
+    odometer_walk_sigma_m_per_sqrt_m: float = option(
+        0.0, unit="m/m**0.5", validator=_ge0, doc="Random walk of the distance reading with "
+        "the distance driven: variance s^2 per metre (0: a wheel; a cable counter's cable "
+        "stretches and snakes on pushed legs, examples/inspection.toml)")
+    odometer_time_sigma_s: float = option(
+        0.03, unit="s", validator=_ge0, doc="Sigma of an odometer reading's time tag (the "
+        "serial link's latency the clock model leaves, assumed): the speed times it is "
+        "added to the reading's sigma")
     odometer_scale_sigma: float = option(0.01, validator=_gt0,
                                          doc="Prior sigma of the odometer scale factor")
     # compass
@@ -654,6 +665,9 @@ class InsForward:
         p[es.BA, es.BA] = np.eye(3) * o.accel_bias_sigma_mps2 ** 2
         p[es.SG, es.SG] = np.eye(3) * o.gyro_scale_sigma ** 2
         p[es.K_ODO, es.K_ODO] = o.odometer_scale_sigma ** 2
+        # the distance error starts at 0 (s = 0 here); a floor keeps P positive definite for
+        # the smoother's Cholesky factor
+        p[es.S_DIST, es.S_DIST] = 1e-3 ** 2
         p[es.DC, es.DC] = self._dev_cov if "heading" in self.refs else np.eye(5) * 1e-12
         self.cov = p
         # the levelling update with the standstill's mean specific force (Groves 5.6.2):
@@ -759,6 +773,7 @@ class InsForward:
         self.ba -= dx[es.BA]
         self.sg -= dx[es.SG]
         self.k_odo -= dx[es.K_ODO]
+        self._s_fwd -= dx[es.S_DIST]
         self._coeffs = self._coeffs - dx[es.DC] if "heading" in self.refs else self._coeffs
         self._dx_epoch += dx
 
@@ -923,6 +938,9 @@ class InsForward:
             loop.C_ZARU: o.zaru, loop.C_NHC: o.nhc, loop.C_LEVEL_REST: o.levelling_at_rest,
             loop.C_ZUPT_SIGMA: o.zupt_sigma_mps, loop.C_NHC_SIGMA: o.nhc_sigma_mps,
             loop.C_ODO_SIGMA: math.nan if o.odometer_sigma_m is None else o.odometer_sigma_m,
+            loop.C_ODO_SLIP: o.odometer_slip_sigma_m,
+            loop.C_ODO_WALK: o.odometer_walk_sigma_m_per_sqrt_m,
+            loop.C_ODO_TIME: o.odometer_time_sigma_s,
             loop.C_INCL_SIGMA: o.inclinometer_sigma_rad,
             loop.C_FIX_POSITION: o.fixes_use == "position", loop.C_ARW: nz.arw,
             loop.C_VRW: nz.vrw, loop.C_GYRO_BI: nz.gyro_bi, loop.C_ACCEL_BI: nz.accel_bi,
@@ -1007,10 +1025,13 @@ class InsForward:
         c_nb = self._c_nb()
         if dt > 0:
             f_n, w_b = acc[1:4] / dt, acc[4:7] / dt
-            phi = es.transition(c_nb, f_n, w_b, dt, self.noise.tau_s, self.noise.tau_s)
+            phi = es.transition(c_nb, f_n, w_b, dt, self.noise.tau_s, self.noise.tau_s,
+                                self.nav[4:7])
             vrw = self.noise.vrw if static or not o.vibration else self._moving_vrw(k)
             q = es.process_noise(c_nb, dt, self.noise.arw, vrw, self.noise.gyro_bi,
                                  self.noise.tau_s, self.noise.accel_bi, self.noise.tau_s)
+            # the counter's error grows with the distance driven (cable stretch, snaking)
+            q[es.S_DIST, es.S_DIST] += o.odometer_walk_sigma_m_per_sqrt_m ** 2 * acc[8]
             if acc[9] > 0:  # an IMU gap coasted over (docs/estimator.md, IMU gaps)
                 q = q + es.gap_noise(acc[9], o.gap_accel_sigma_mps2,
                                      o.gap_tilt_rate_sigma_radps, o.gap_yaw_rate_sigma_radps)
@@ -1031,6 +1052,8 @@ class InsForward:
                 self._apply(*es.non_holonomic(c_nb, self.nav[4:7].copy(), o.nhc_sigma_mps),
                             "nhc")
             if static:
+                if self._end_static_from is None:  # the wheel's slip as it comes to rest
+                    self.cov[es.S_DIST, es.S_DIST] += o.odometer_slip_sigma_m ** 2
                 self._end_static_from = t_k if self._end_static_from is None else \
                     self._end_static_from
             else:
@@ -1147,20 +1170,24 @@ class InsForward:
         return self._s_fwd - fwd * (t_k - t)
 
     def _odometer_epoch(self, t: float, dist: float, t_k: float, res: float) -> None:
+        """The odometer's distance since its first record against the INS's
+        (errorstate.odometer_distance), about every ``odometer_interval_s``.
+        ``_s_at["distance"]`` = (time of the last update, INS distance and reading at the
+        first record)."""
         s = self._s_fwd_at(t, t_k)
         last = self._s_at.get("distance")
         if last is None:
             self._s_at["distance"] = (t, s, dist)
             return
-        t0, s0, d0 = last
+        t0, s_ref, d_ref = last
         if t - t0 < self.o.odometer_interval_s * 0.999:
             return
-        self._s_at["distance"] = (t, s, dist)
-        span = t - t0
+        self._s_at["distance"] = (t, s_ref, d_ref)
         sigma = self.o.odometer_sigma_m if self.o.odometer_sigma_m is not None else res
-        speed_ins = (s - s0) / span
-        self._apply(*es.odometer_speed(self._c_nb(), self.nav[4:7].copy(), speed_ins,
-                                       (dist - d0) / span, self.k_odo, sigma / span),
+        # the reading's time tag: an error dt in it is the forward speed times dt of distance
+        fwd = float((self._c_nb().T @ self.nav[4:7])[0])
+        sigma = math.hypot(sigma, fwd * self.o.odometer_time_sigma_s)
+        self._apply(*es.odometer_distance(s - s_ref, dist - d_ref, self.k_odo, sigma),
                     "odometer")
 
     def _fix_updates(self, t_k: float) -> None:
