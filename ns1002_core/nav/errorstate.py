@@ -11,8 +11,8 @@ rotation of the estimated body frame in NED::
 State layout (``IDX``): position p (3), velocity v (3), attitude psi (3), gyro bias bg (3),
 accelerometer bias ba (3), gyro scale factor sg (3), odometer scale factor k (1), compass
 deviation-coefficient errors dc (5: A, B, C, D, E of the deviation series), and the error of
-the INS's signed forward distance since the start, s (1), that the odometer measures. The corrected IMU
-outputs are ``w = (w_meas - bg_est) / (1 + sg_est)`` and ``f = f_meas - ba_est``, so::
+the INS's signed forward distance since the start, s (1), that the odometer measures. The
+corrected IMU outputs are ``w = (w_meas - bg_est) / (1 + sg_est)`` and ``f = f_meas - ba_est``, so::
 
     d(dp)/dt  = dv
     d(dv)/dt  = -[f_n x] psi - C_nb dba + C_nb n_a          (Groves sec. 14.2.4, flat Earth)
@@ -116,6 +116,21 @@ def gap_noise(gap_s: float, accel_sigma_mps2: float, tilt_rate_sigma_radps: floa
     return q
 
 
+
+def gap_distance_noise(gap_s: float, accel_sigma_mps2: float, fwd_n: np.ndarray) -> np.ndarray:
+    """The distance state's part of :func:`gap_noise`: coasting, the INS's forward distance
+    moves as its position along the forward axis fwd_n (3,) (the body x axis in NED), so the
+    gap's unknown motion enters s as it enters p along fwd_n: var s = sigma_a^2 T^4 / 3,
+    cov(s, p) = fwd_n var s, cov(s, v) = fwd_n sigma_a^2 T^3 / 2."""
+    q = np.zeros((N_STATES, N_STATES))
+    a2, t = accel_sigma_mps2 ** 2, gap_s
+    u = np.asarray(fwd_n, float)
+    q[S_DIST, S_DIST] = a2 * t ** 4 / 3
+    q[S_DIST, P] = q[P, S_DIST] = u * a2 * t ** 4 / 3
+    q[S_DIST, V] = q[V, S_DIST] = u * a2 * t ** 3 / 2
+    return q
+
+
 # --- the update ---------------------------------------------------------------------------------
 
 def update(cov: np.ndarray, dz: np.ndarray, h: np.ndarray, r: np.ndarray, gate: float
@@ -143,6 +158,7 @@ def update(cov: np.ndarray, dz: np.ndarray, h: np.ndarray, r: np.ndarray, gate: 
     k = pht @ s_inv
     cov = cov - k @ pht.T
     return k @ dz, 0.5 * (cov + cov.T), nis
+
 
 
 def correct(q_nb: np.ndarray, vel_n: np.ndarray, pos_n: np.ndarray, dx: np.ndarray

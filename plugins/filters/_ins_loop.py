@@ -39,6 +39,7 @@ from ns1002_plugins.filters._ins_kernel import (
     S_SAT_D,
     S_SAT_F,
     S_TICK_PREV,
+    S_WAS_STATIC,
     mechanise_block,
 )
 from ns1002_plugins.filters._jit import kernel
@@ -325,10 +326,15 @@ def epoch(k, static, imu, inputs, kp_t, xs, ws, out, store, cfg):  # pragma: no 
         mdl.propagate(cov, phi, work, ws[9], ws[10], ws[11])
         mdl.add_process_noise(cov, c, dt, cfg[C_ARW], vrw, cfg[C_GYRO_BI], cfg[C_ACCEL_BI],
                               cfg[C_TAU])
-        # the counter's error grows with the distance driven (a cable's stretch and snaking)
+        # the counter's error grows with the distance driven (a cable's stretch and snaking),
+        # and by the wheel's slip each time the vehicle comes to rest
         cov[24, 24] += cfg[C_ODO_WALK] ** 2 * acc[8]
+        if static and not st[S_WAS_STATIC]:
+            cov[24, 24] += cfg[C_ODO_SLIP] ** 2
+        st[S_WAS_STATIC] = 1.0 if static else 0.0
         if acc[9] > 0:  # an IMU gap coasted over: the motion inside it is unknown
             mdl.add_gap_noise(cov, acc[9], cfg[C_GAP_ACCEL], cfg[C_GAP_TILT], cfg[C_GAP_YAW])
+            mdl.add_gap_distance_noise(cov, acc[9], cfg[C_GAP_ACCEL], c)
         mdl.symmetrise(cov)
     else:
         phi[:, :] = np.eye(N)
@@ -345,7 +351,6 @@ def epoch(k, static, imu, inputs, kp_t, xs, ws, out, store, cfg):  # pragma: no 
             st[S_END_STATIC] = math.nan
         elif math.isnan(st[S_END_STATIC]):
             st[S_END_STATIC] = t_k
-            cov[24, 24] += cfg[C_ODO_SLIP] ** 2  # the wheel's slip as it comes to rest
     if cfg[C_HAVE_HEADING]:
         compass_updates(head, sig_table, t_k, xs, ws, out, cfg)
     if not st[S_PRIOR_DONE] and t_k >= cfg[C_T_MOTION]:

@@ -110,6 +110,20 @@ def add_gap_noise(cov, gap_s, accel_sigma, tilt_rate_sigma, yaw_rate_sigma):  # 
 
 
 @kernel
+def add_gap_distance_noise(cov, gap_s, accel_sigma, c):  # pragma: no cover - compiled
+    """cov += the distance state's part of an IMU gap's Q (errorstate.gap_distance_noise),
+    the forward axis u = C_nb[:, 0]."""
+    a2, t = accel_sigma * accel_sigma, gap_s
+    cov[24, 24] += a2 * t ** 4 / 3
+    for i in range(3):
+        u = c[i, 0]
+        cov[24, i] += u * a2 * t ** 4 / 3
+        cov[i, 24] += u * a2 * t ** 4 / 3
+        cov[24, 3 + i] += u * a2 * t ** 3 / 2
+        cov[3 + i, 24] += u * a2 * t ** 3 / 2
+
+
+@kernel
 def sparse_of(phi, rows, cols, vals):  # pragma: no cover - compiled
     """The entries of Phi - I that are not zero (a few dozen of 576) into rows, cols, vals
     (each (N * N,)); returns their number."""

@@ -370,6 +370,7 @@ class InsForward:
     _last_zaru_k = _Scalar(kern.S_LAST_ZARU_K, int)
     _end_static_from = _Scalar(kern.S_END_STATIC, None)
     k_odo = _Scalar(kern.S_KODO)
+    _was_static = _Scalar(kern.S_WAS_STATIC, bool)
     _path = _Scalar(kern.S_PATH)                   # driven ground, either way (m)
     _path_compass = _Scalar(kern.S_PATH_COMPASS)   # _path at the last compass update
     _n = _Scalar(kern.S_N, int)   # epochs stored
@@ -1030,11 +1031,16 @@ class InsForward:
             vrw = self.noise.vrw if static or not o.vibration else self._moving_vrw(k)
             q = es.process_noise(c_nb, dt, self.noise.arw, vrw, self.noise.gyro_bi,
                                  self.noise.tau_s, self.noise.accel_bi, self.noise.tau_s)
-            # the counter's error grows with the distance driven (cable stretch, snaking)
+            # the counter's error grows with the distance driven (cable stretch, snaking),
+            # and by the wheel's slip each time the vehicle comes to rest
             q[es.S_DIST, es.S_DIST] += o.odometer_walk_sigma_m_per_sqrt_m ** 2 * acc[8]
+            if static and not self._was_static:
+                q[es.S_DIST, es.S_DIST] += o.odometer_slip_sigma_m ** 2
+            self._was_static = static
             if acc[9] > 0:  # an IMU gap coasted over (docs/estimator.md, IMU gaps)
                 q = q + es.gap_noise(acc[9], o.gap_accel_sigma_mps2,
                                      o.gap_tilt_rate_sigma_radps, o.gap_yaw_rate_sigma_radps)
+                q = q + es.gap_distance_noise(acc[9], o.gap_accel_sigma_mps2, c_nb[:, 0])
             self.cov = phi @ self.cov @ phi.T + q
             self.cov = 0.5 * (self.cov + self.cov.T)
         else:
@@ -1052,8 +1058,6 @@ class InsForward:
                 self._apply(*es.non_holonomic(c_nb, self.nav[4:7].copy(), o.nhc_sigma_mps),
                             "nhc")
             if static:
-                if self._end_static_from is None:  # the wheel's slip as it comes to rest
-                    self.cov[es.S_DIST, es.S_DIST] += o.odometer_slip_sigma_m ** 2
                 self._end_static_from = t_k if self._end_static_from is None else \
                     self._end_static_from
             else:

@@ -5,6 +5,7 @@ overconfident (mean NIS not above its degrees of freedom)."""
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -92,19 +93,24 @@ def _run(session, zupt: float, nhc: float):
 
 @pytest.mark.parametrize("zupt", [0.01, "example"])
 def test_a_standstill_wanders_only_as_the_zupt_random_walk(session, zupt):
-    """Position is seen at rest only through v = 0 each tick (dt = 0.1 s) with white noise
-    sigma, so its variance per horizontal axis grows by sigma^2 dt per second (the Kalman
+    """Across the vehicle, position is seen at rest only through v = 0 each tick (dt = 0.1
+    s) with white noise sigma, so its variance grows by sigma^2 dt per second (the Kalman
     steady state of p' = v, z = v + n: Maybeck vol. 1, 5.x; nothing else moves it there).
     The accelerometer's white noise adds about 10 % at 1 mm/s (the same two-state filter
-    with VRW 0.1 m/s/sqrt(h): 1.09e-7 against 1e-7 m^2/s), less at 1 cm/s; hence 0.85-1.3."""
+    with VRW 0.1 m/s/sqrt(h): 1.09e-7 against 1e-7 m^2/s), less at 1 cm/s; hence 0.85-1.3.
+    Along it the odometer's reading, unchanged, holds the position too (its distance state):
+    the variance grows by less there (more so the weaker the ZUPT)."""
     z, n = _example_sigmas()
     sigma = z if zupt == "example" else zupt
     track = _run(session, sigma, n).filtered
     t, cov = track.t_s, track.cov_enu_m2
     i0, i1 = np.searchsorted(t, [5.0, 25.0])  # inside the 30 s standstill
-    grown = 0.5 * (cov[i1, 0, 0] - cov[i0, 0, 0] + cov[i1, 1, 1] - cov[i0, 1, 1])
+    yaw = track.att_rpy_rad[i0, 2]  # grid yaw: forward is (sin, cos) in E, N
+    fwd, side = np.array([math.sin(yaw), math.cos(yaw)]), np.array([math.cos(yaw), -math.sin(yaw)])
+    d = cov[i1, :2, :2] - cov[i0, :2, :2]
     expected = sigma ** 2 * 0.1 * (t[i1] - t[i0])
-    assert 0.85 * expected < grown < 1.3 * expected
+    assert 0.85 * expected < side @ d @ side < 1.3 * expected
+    assert fwd @ d @ fwd < side @ d @ side
 
 
 def test_the_example_sigmas_are_not_overconfident(session):
