@@ -120,9 +120,9 @@ odometer_scale_sigma = 1e-4, smooth = false }}
 
 def test_a_creeping_run_with_a_perfect_counter_stays_on_its_count(tmp_path):
     """12 legs of 1 m at 0.15 m/s, 3 s stops, due south. With the counter's scale known
-    (1e-4 prior), the forward filter's along-track error at each stop is the count's +-5 mm
-    and the ZUPT's mm, so 2 cm; the mean speeds over 1 s windows this state replaced left
-    2-3 cm per leg (TVInspection seed 1: 0.08 m after 3.4 m, docs/estimator.md)."""
+    (1e-4 prior), the forward filter's along-track error at each stop is the count's +-5 mm,
+    its time tag's and the ZUPT's mm: 2 cm. The mean speeds over 1 s windows this state
+    replaced left 0.074 m on this run (measured; docs/estimator.md)."""
     path = simulate(parse_scenario(CREEP, "creep.toml"), tmp_path / "creep.h5", seed=3)
     with h5py.File(path) as f:  # the truth, for the test only; processing never reads it
         tr = f["truth"]
