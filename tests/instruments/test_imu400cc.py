@@ -377,3 +377,15 @@ def test_scaled_mode_encodes_the_temperature_in_degrees():
                                    "timer_ticks": np.array([100], dtype=np.uint16)})
     recs, _ = decode_all(inst, enc.data)
     assert recs["inertial"]["temp_C"][0] == pytest.approx(25.0, abs=0.054 / 2)
+
+
+def test_a_temperature_word_beyond_its_12_bit_adc_is_a_bad_record():
+    """Two damaged bytes that cancel in the 8-bit sum pass it; in the temperature word (a
+    12-bit ADC count, research 1.5) they leave the ADC's range: refused, counted."""
+    counts = np.zeros((6, 7), int)
+    counts[:, 6] = 1587  # 25 degC
+    counts[3, 6] = 4096
+    ticks = (60000 - 9447 * np.arange(6)) % 65536
+    recs, dec = decode_all(IMU400CC(), _packets(counts, ticks))
+    assert np.array_equal(recs["inertial"]["timer_ticks"], np.delete(ticks, 3))
+    assert dec.counters.bad_records == 1
