@@ -36,6 +36,7 @@ from ns1002_plugins.filters._ins_kernel import (
     S_PTR_H,
     S_PTR_L,
     S_S_FWD,
+    S_S_NOM,
     S_SAT_D,
     S_SAT_F,
     S_TICK_PREV,
@@ -136,6 +137,7 @@ def mechanise(imu, a, b, lever, xs, ws, cfg):  # pragma: no cover - compiled
         _mech(t[a:b], w[a:b], fo, 0, b - a, nav, bg, ba, sg, cfg[C_GRAVITY], cfg[C_GAP_S],
               acc)
     st[S_S_FWD] += acc[7]
+    st[S_S_NOM] += acc[7]
     st[S_PATH] += acc[8]
     dt = acc[0]
     if dt > 0 and abs(acc[6] / dt) > cfg[C_TURN]:
@@ -214,12 +216,13 @@ def compass_updates(head, sig_table, t_k, xs, ws, out, cfg):  # pragma: no cover
 
 
 @kernel
-def s_fwd_at(t, t_k, xs, ws):  # pragma: no cover - compiled
-    """The signed forward distance at a time just before the current sample."""
+def s_fwd_at(t, t_k, xs, ws, slot=S_S_FWD):  # pragma: no cover - compiled
+    """The signed forward distance at a time just before the current sample (slot
+    S_S_FWD: corrected by the distance state; S_S_NOM: as mechanised)."""
     nav, st, c = xs[0], xs[7], ws[0]
     mdl.c_nb_of(nav[0:4], c)
     fwd = c[0, 0] * nav[4] + c[1, 0] * nav[5] + c[2, 0] * nav[6]
-    return st[S_S_FWD] - fwd * (t_k - t)
+    return st[slot] - fwd * (t_k - t)
 
 
 @kernel
@@ -268,7 +271,9 @@ def fix_updates(fixes, t_k, fix_lever, xs, ws, out, cfg):  # pragma: no cover - 
             apply(GNSS, m, xs, ws, out, cfg)
             i += 1
             continue
-        s = s_fwd_at(t, t_k, xs, ws)
+        # the mechanised distance: the fix distance's H is the mean velocity error (as the
+        # distance state's corrections are not in it: they would count twice)
+        s = s_fwd_at(t, t_k, xs, ws, S_S_NOM)
         valid = st[S_SAT_F + 3]
         t0, s0, i0 = st[S_SAT_F], st[S_SAT_F + 1], int(st[S_SAT_F + 2])
         st[S_SAT_F], st[S_SAT_F + 1], st[S_SAT_F + 2], st[S_SAT_F + 3] = t, s, i, 1.0

@@ -364,7 +364,8 @@ class InsForward:
     """
 
     _t_prev_tick = _Scalar(kern.S_TICK_PREV)
-    _s_fwd = _Scalar(kern.S_S_FWD)
+    _s_fwd = _Scalar(kern.S_S_FWD)   # signed forward distance, the distance state's fed back
+    _s_nom = _Scalar(kern.S_S_NOM)   # the same as mechanised (the fix distances')
     _last_turn_t = _Scalar(kern.S_LAST_TURN)
     _prior_done = _Scalar(kern.S_PRIOR_DONE, bool)
     _last_zaru_k = _Scalar(kern.S_LAST_ZARU_K, int)
@@ -681,6 +682,7 @@ class InsForward:
         self._k = 1            # next IMU sample to mechanise
         self._t_prev_tick = float(t[0])
         self._s_fwd = 0.0      # signed forward distance since the start (m)
+        self._s_nom = 0.0      # the same without the distance state's corrections
         self._path = 0.0
         self._path_compass = -math.inf
         self._s_at: dict[str, tuple[float, float]] = {}  # key -> (t, s_fwd) at its last update
@@ -1001,6 +1003,7 @@ class InsForward:
                        self.nav, self.bg, self.ba, self.sg, self.gravity, self.o.imu_gap_s, acc)
         self._acc = acc
         self._s_fwd += acc[7]
+        self._s_nom += acc[7]
         self._path += acc[8]
         dt = acc[0]
         if dt > 0 and abs(acc[6] / dt) > self.o.turn_rate_radps:
@@ -1168,10 +1171,11 @@ class InsForward:
             i += 1
         self._ptr["distance"] = i
 
-    def _s_fwd_at(self, t: float, t_k: float) -> float:
-        """The signed forward distance at a time just before the current sample."""
+    def _s_fwd_at(self, t: float, t_k: float, nominal: bool = False) -> float:
+        """The signed forward distance at a time just before the current sample
+        (``nominal``: as mechanised, without the distance state's corrections)."""
         fwd = float((self._c_nb().T @ self.nav[4:7])[0])
-        return self._s_fwd - fwd * (t_k - t)
+        return (self._s_nom if nominal else self._s_fwd) - fwd * (t_k - t)
 
     def _odometer_epoch(self, t: float, dist: float, t_k: float, res: float) -> None:
         """The odometer's distance since its first record against the INS's
@@ -1231,7 +1235,9 @@ class InsForward:
                                              self.buf["fixes"]["vel_ned_mps"][i],
                                              o.fix_velocity_sigma_mps), "gnss_velocity")
             return
-        s = self._s_fwd_at(t, t_k)
+        # the mechanised distance: the fix distance's H is the mean velocity error (the
+        # distance state's corrections are not in it: they would count twice)
+        s = self._s_fwd_at(t, t_k, nominal=True)
         last = self._s_at.get("fixes")
         self._s_at["fixes"] = (t, s, i)
         if last is None:

@@ -322,3 +322,33 @@ def test_the_loop_resumes_when_the_store_is_full(runs, monkeypatch):
     assert len(whole["t"]) > 256 * 2  # it filled up at least twice
     for key, value in whole.items():
         np.testing.assert_array_equal(resumed[key], value, err_msg=key)
+
+
+def test_the_fix_distance_does_not_read_the_distance_state(runs):
+    """The distance between fixes is a mean speed (H on the velocity error): the INS's
+    distance it is held against is the mechanised one. The distance state's corrections
+    (errorstate.S_DIST, fed back into the signed distance for the odometer) must not enter
+    it, or they count twice: without an odometer they are unobserved, and reading them
+    cost the seed example 219 -> 30 of 33 runs x seeds within 0.5 m (hold-out seeds 11-13,
+    docs/estimator.md). Here every correction of that distance is disturbed at random: the
+    track with fix distances must not change at all."""
+    entry = runs.spec.filters["seed"]
+    ctx = step_context(runs.spec, entry, runs)
+    plugin = Ins(attrs.evolve(entry.options, known_points=False))  # no chainage trigger
+    _, base, _ = _pass(plugin, ctx, False, T_MAX_S)
+    rng = np.random.default_rng(7)
+    original = InsForward._apply
+
+    def jolted(self, dz, h, r, kind):
+        ok = original(self, dz, h, r, kind)
+        self._s_fwd += rng.normal(0.0, 0.05)  # as a large distance-state correction
+        return ok
+
+    InsForward._apply = jolted
+    try:
+        fwd, arr, _ = _pass(plugin, ctx, False, T_MAX_S)
+    finally:
+        InsForward._apply = original
+    assert fwd.stats["fix_distance"].accepted > 30
+    np.testing.assert_array_equal(arr["p"], base["p"])
+    np.testing.assert_array_equal(arr["v"], base["v"])
