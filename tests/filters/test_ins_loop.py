@@ -329,9 +329,10 @@ def test_the_fix_distance_does_not_read_the_distance_state(runs):
     distance it is held against is the mechanised one. The distance state's corrections
     (errorstate.S_DIST, fed back into the signed distance for the odometer) must not enter
     it, or they count twice: without an odometer they are unobserved, and reading them
-    cost the seed example 219 -> 30 of 33 runs x seeds within 0.5 m (hold-out seeds 11-13,
-    docs/estimator.md). Here every correction of that distance is disturbed at random: the
-    track with fix distances must not change at all."""
+    cost the seed example 3 of 33 runs x seeds over 0.5 m and 84 % inside 3 sigma (hold-out
+    seeds 11-13, docs/estimator.md; none over and 99.8 % without). Here every correction
+    of that distance is disturbed at random: the track with fix distances must not change
+    at all."""
     entry = runs.spec.filters["seed"]
     ctx = step_context(runs.spec, entry, runs)
     plugin = Ins(attrs.evolve(entry.options, known_points=False))  # no chainage trigger
