@@ -176,8 +176,19 @@ class InsOptions:
     odometer_interval_s: float = option(1.0, unit="s", validator=_gt0,
                                         doc="Odometer updates: distance over about this time")
     odometer_sigma_m: float | None = option(
-        None, unit="m", validator=_opt_gt0, doc="Sigma of one distance difference (default: "
-        "the stream's resolution, i.e. two readings each within +-1/2 count, plus slip)")
+        None, unit="m", validator=_opt_gt0, doc="Sigma of one reading of the distance since "
+        "the first (default: the stream's resolution: +-1/2 count and the reading's time tag)")
+    odometer_slip_sigma_m: float = option(
+        0.005, unit="m", validator=_ge0, doc="Wheel slip each time the vehicle comes to rest, "
+        "N(0, s), a random walk of the distance reading (assumed, as the simulator's 5 mm)")
+    odometer_walk_sigma_m_per_sqrt_m: float = option(
+        0.0, unit="m/m**0.5", validator=_ge0, doc="Random walk of the distance reading with "
+        "the distance driven: variance s^2 per metre (0: a wheel; a cable counter's cable "
+        "stretches and snakes on pushed legs, examples/inspection.toml)")
+    odometer_time_sigma_s: float = option(
+        0.03, unit="s", validator=_ge0, doc="Sigma of an odometer reading's time tag (the "
+        "serial link's latency the clock model leaves, assumed): the speed times it is "
+        "added to the reading's sigma")
     odometer_scale_sigma: float = option(0.01, validator=_gt0,
                                          doc="Prior sigma of the odometer scale factor")
     # compass
@@ -353,12 +364,14 @@ class InsForward:
     """
 
     _t_prev_tick = _Scalar(kern.S_TICK_PREV)
-    _s_fwd = _Scalar(kern.S_S_FWD)
+    _s_fwd = _Scalar(kern.S_S_FWD)   # signed forward distance, the distance state's fed back
+    _s_nom = _Scalar(kern.S_S_NOM)   # the same as mechanised (the fix distances')
     _last_turn_t = _Scalar(kern.S_LAST_TURN)
     _prior_done = _Scalar(kern.S_PRIOR_DONE, bool)
     _last_zaru_k = _Scalar(kern.S_LAST_ZARU_K, int)
     _end_static_from = _Scalar(kern.S_END_STATIC, None)
     k_odo = _Scalar(kern.S_KODO)
+    _was_static = _Scalar(kern.S_WAS_STATIC, bool)
     _path = _Scalar(kern.S_PATH)                   # driven ground, either way (m)
     _path_compass = _Scalar(kern.S_PATH_COMPASS)   # _path at the last compass update
     _n = _Scalar(kern.S_N, int)   # epochs stored
@@ -654,6 +667,9 @@ class InsForward:
         p[es.BA, es.BA] = np.eye(3) * o.accel_bias_sigma_mps2 ** 2
         p[es.SG, es.SG] = np.eye(3) * o.gyro_scale_sigma ** 2
         p[es.K_ODO, es.K_ODO] = o.odometer_scale_sigma ** 2
+        # the distance error starts at 0 (s = 0 here); a floor keeps P positive definite for
+        # the smoother's Cholesky factor
+        p[es.S_DIST, es.S_DIST] = 1e-3 ** 2
         p[es.DC, es.DC] = self._dev_cov if "heading" in self.refs else np.eye(5) * 1e-12
         self.cov = p
         # the levelling update with the standstill's mean specific force (Groves 5.6.2):
@@ -666,6 +682,7 @@ class InsForward:
         self._k = 1            # next IMU sample to mechanise
         self._t_prev_tick = float(t[0])
         self._s_fwd = 0.0      # signed forward distance since the start (m)
+        self._s_nom = 0.0      # the same without the distance state's corrections
         self._path = 0.0
         self._path_compass = -math.inf
         self._s_at: dict[str, tuple[float, float]] = {}  # key -> (t, s_fwd) at its last update
@@ -759,6 +776,7 @@ class InsForward:
         self.ba -= dx[es.BA]
         self.sg -= dx[es.SG]
         self.k_odo -= dx[es.K_ODO]
+        self._s_fwd -= dx[es.S_DIST]
         self._coeffs = self._coeffs - dx[es.DC] if "heading" in self.refs else self._coeffs
         self._dx_epoch += dx
 
@@ -923,6 +941,9 @@ class InsForward:
             loop.C_ZARU: o.zaru, loop.C_NHC: o.nhc, loop.C_LEVEL_REST: o.levelling_at_rest,
             loop.C_ZUPT_SIGMA: o.zupt_sigma_mps, loop.C_NHC_SIGMA: o.nhc_sigma_mps,
             loop.C_ODO_SIGMA: math.nan if o.odometer_sigma_m is None else o.odometer_sigma_m,
+            loop.C_ODO_SLIP: o.odometer_slip_sigma_m,
+            loop.C_ODO_WALK: o.odometer_walk_sigma_m_per_sqrt_m,
+            loop.C_ODO_TIME: o.odometer_time_sigma_s,
             loop.C_INCL_SIGMA: o.inclinometer_sigma_rad,
             loop.C_FIX_POSITION: o.fixes_use == "position", loop.C_ARW: nz.arw,
             loop.C_VRW: nz.vrw, loop.C_GYRO_BI: nz.gyro_bi, loop.C_ACCEL_BI: nz.accel_bi,
@@ -982,6 +1003,7 @@ class InsForward:
                        self.nav, self.bg, self.ba, self.sg, self.gravity, self.o.imu_gap_s, acc)
         self._acc = acc
         self._s_fwd += acc[7]
+        self._s_nom += acc[7]
         self._path += acc[8]
         dt = acc[0]
         if dt > 0 and abs(acc[6] / dt) > self.o.turn_rate_radps:
@@ -1007,13 +1029,21 @@ class InsForward:
         c_nb = self._c_nb()
         if dt > 0:
             f_n, w_b = acc[1:4] / dt, acc[4:7] / dt
-            phi = es.transition(c_nb, f_n, w_b, dt, self.noise.tau_s, self.noise.tau_s)
+            phi = es.transition(c_nb, f_n, w_b, dt, self.noise.tau_s, self.noise.tau_s,
+                                self.nav[4:7])
             vrw = self.noise.vrw if static or not o.vibration else self._moving_vrw(k)
             q = es.process_noise(c_nb, dt, self.noise.arw, vrw, self.noise.gyro_bi,
                                  self.noise.tau_s, self.noise.accel_bi, self.noise.tau_s)
+            # the counter's error grows with the distance driven (cable stretch, snaking),
+            # and by the wheel's slip each time the vehicle comes to rest
+            q[es.S_DIST, es.S_DIST] += o.odometer_walk_sigma_m_per_sqrt_m ** 2 * acc[8]
+            if static and not self._was_static:
+                q[es.S_DIST, es.S_DIST] += o.odometer_slip_sigma_m ** 2
+            self._was_static = static
             if acc[9] > 0:  # an IMU gap coasted over (docs/estimator.md, IMU gaps)
                 q = q + es.gap_noise(acc[9], o.gap_accel_sigma_mps2,
                                      o.gap_tilt_rate_sigma_radps, o.gap_yaw_rate_sigma_radps)
+                q = q + es.gap_distance_noise(acc[9], o.gap_accel_sigma_mps2, c_nb[:, 0])
             self.cov = phi @ self.cov @ phi.T + q
             self.cov = 0.5 * (self.cov + self.cov.T)
         else:
@@ -1141,26 +1171,31 @@ class InsForward:
             i += 1
         self._ptr["distance"] = i
 
-    def _s_fwd_at(self, t: float, t_k: float) -> float:
-        """The signed forward distance at a time just before the current sample."""
+    def _s_fwd_at(self, t: float, t_k: float, nominal: bool = False) -> float:
+        """The signed forward distance at a time just before the current sample
+        (``nominal``: as mechanised, without the distance state's corrections)."""
         fwd = float((self._c_nb().T @ self.nav[4:7])[0])
-        return self._s_fwd - fwd * (t_k - t)
+        return (self._s_nom if nominal else self._s_fwd) - fwd * (t_k - t)
 
     def _odometer_epoch(self, t: float, dist: float, t_k: float, res: float) -> None:
+        """The odometer's distance since its first record against the INS's
+        (errorstate.odometer_distance), about every ``odometer_interval_s``.
+        ``_s_at["distance"]`` = (time of the last update, INS distance and reading at the
+        first record)."""
         s = self._s_fwd_at(t, t_k)
         last = self._s_at.get("distance")
         if last is None:
             self._s_at["distance"] = (t, s, dist)
             return
-        t0, s0, d0 = last
+        t0, s_ref, d_ref = last
         if t - t0 < self.o.odometer_interval_s * 0.999:
             return
-        self._s_at["distance"] = (t, s, dist)
-        span = t - t0
+        self._s_at["distance"] = (t, s_ref, d_ref)
         sigma = self.o.odometer_sigma_m if self.o.odometer_sigma_m is not None else res
-        speed_ins = (s - s0) / span
-        self._apply(*es.odometer_speed(self._c_nb(), self.nav[4:7].copy(), speed_ins,
-                                       (dist - d0) / span, self.k_odo, sigma / span),
+        # the reading's time tag: an error dt in it is the forward speed times dt of distance
+        fwd = float((self._c_nb().T @ self.nav[4:7])[0])
+        sigma = math.hypot(sigma, fwd * self.o.odometer_time_sigma_s)
+        self._apply(*es.odometer_distance(s - s_ref, dist - d_ref, self.k_odo, sigma),
                     "odometer")
 
     def _fix_updates(self, t_k: float) -> None:
@@ -1200,7 +1235,9 @@ class InsForward:
                                              self.buf["fixes"]["vel_ned_mps"][i],
                                              o.fix_velocity_sigma_mps), "gnss_velocity")
             return
-        s = self._s_fwd_at(t, t_k)
+        # the mechanised distance: the fix distance's H is the mean velocity error (the
+        # distance state's corrections are not in it: they would count twice)
+        s = self._s_fwd_at(t, t_k, nominal=True)
         last = self._s_at.get("fixes")
         self._s_at["fixes"] = (t, s, i)
         if last is None:
