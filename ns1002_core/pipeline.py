@@ -8,6 +8,7 @@ Nothing here reads ``/truth``.
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import sys
 import tempfile
@@ -230,6 +231,7 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
                 # presenters read tracks; a filter's per-epoch states (1 kB each) stay on disk
                 result.fused[name] = fused if keep_streams else attrs.evolve(fused, extras={})
                 registry.hooks.fused(name, fused)
+                del fused  # its extras held to the end of the run were 0.6 GB on a day
             bar.update()
         if not keep_streams:
             _release(spec, result, len(spec.order) - 1)
@@ -243,6 +245,9 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
                            results_path=result.results_path, spec_path=spec.path)
         with plugin_step("presenters", name):
             result.files.extend(entry.create().present(ctx))
+        # a presenter's cyclic garbage (matplotlib figures holding views of a day's /truth,
+        # 0.5 GB) is freed now, not at some later collection while the next one reads its own
+        gc.collect()
     registry.hooks.run_finished(result)
     return result
 

@@ -68,6 +68,10 @@ def is_fused(name: str, ctx: Context) -> bool:
     return part in ("filtered", "smoothed") and head in ctx.fused
 
 
+#: the most epochs of /truth a presenter holds (5.8 h at 200 Hz)
+MAX_TRUTH_EPOCHS = 2**22
+
+
 def read_truth(session_path: Path | None, crs: str | None = None) -> Track | None:
     """The simulated ground truth ``/truth`` (datasets ``t_s`` (n,), ``enu_m`` (n, 3) in the
     grid named by its ``crs`` attribute) as a Track with zero covariance, or None when absent.
@@ -84,8 +88,17 @@ def read_truth(session_path: Path | None, crs: str | None = None) -> Track | Non
         g = f.get("truth")
         if g is None or "t_s" not in g or "enu_m" not in g:
             return None
-        t_s = np.asarray(g["t_s"][()], dtype=float)
-        enu_m = np.asarray(g["enu_m"][()], dtype=float)
+        # a day at 200 Hz is 17 M epochs (0.55 GB): a longer truth is read every k-th epoch,
+        # so at most MAX_TRUTH_EPOCHS; linear interpolation between samples dt apart is then
+        # off by at most a dt^2 / 8 (0.2 mm at 1 m/s^2 and dt = 25 ms)
+        step = max(1, -(-len(g["t_s"]) // MAX_TRUTH_EPOCHS))
+        if step > 1:
+            log.info("%s: /truth read every %d-th of its %d epochs", session_path, step,
+                     len(g["t_s"]))
+        last = slice(-1, None) if (len(g["t_s"]) - 1) % step else slice(0, 0)  # the end too
+        t_s, enu_m = (np.asarray(g[k][()] if step == 1 else
+                                 np.concatenate([g[k][::step], g[k][last]]), dtype=float)
+                      for k in ("t_s", "enu_m"))
         session = f["session"].attrs if "session" in f else {}
         truth_crs = str(g.attrs.get("crs", session.get("crs", "local")))
         start = np.asarray(g.attrs.get("start_enu_m", session.get("start_enu_m", np.zeros(3))),
