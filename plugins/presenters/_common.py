@@ -72,6 +72,16 @@ def is_fused(name: str, ctx: Context) -> bool:
 MAX_TRUTH_EPOCHS = 2**22
 
 
+def _every(dataset, step: int, block: int = 2**20) -> np.ndarray:
+    """Rows 0, step, 2 step, ... and the last row of an HDF5 dataset, read a block at a time
+    (h5py's own strided read of a day's truth held 2 GB at once)."""
+    n = len(dataset)
+    parts = [dataset[a:min(a + block, n)][(-a) % step::step] for a in range(0, n, block)]
+    if (n - 1) % step:
+        parts.append(dataset[n - 1:n])  # the route's end
+    return np.concatenate(parts)
+
+
 def read_truth(session_path: Path | None, crs: str | None = None) -> Track | None:
     """The simulated ground truth ``/truth`` (datasets ``t_s`` (n,), ``enu_m`` (n, 3) in the
     grid named by its ``crs`` attribute) as a Track with zero covariance, or None when absent.
@@ -95,9 +105,7 @@ def read_truth(session_path: Path | None, crs: str | None = None) -> Track | Non
         if step > 1:
             log.info("%s: /truth read every %d-th of its %d epochs", session_path, step,
                      len(g["t_s"]))
-        last = slice(-1, None) if (len(g["t_s"]) - 1) % step else slice(0, 0)  # the end too
-        t_s, enu_m = (np.asarray(g[k][()] if step == 1 else
-                                 np.concatenate([g[k][::step], g[k][last]]), dtype=float)
+        t_s, enu_m = (np.asarray(g[k][()] if step == 1 else _every(g[k], step), dtype=float)
                       for k in ("t_s", "enu_m"))
         session = f["session"].attrs if "session" in f else {}
         truth_crs = str(g.attrs.get("crs", session.get("crs", "local")))

@@ -193,3 +193,23 @@ def test_local_tracks_are_compared_with_the_truth_as_offsets(scene, tmp_path):
         text = Summary().present(ctx)[0].read_text(encoding="utf-8")
         rows[name] = next(ln for ln in text.splitlines() if ln.startswith("| dr_ak"))
     assert rows["grid"].split(" | ")[1:] == rows["local"].split(" | ")[1:]
+
+
+def test_a_long_truth_is_read_every_kth_epoch_with_its_end(tmp_path, monkeypatch):
+    # a day at 200 Hz is 17 M epochs: the presenters hold at most MAX_TRUTH_EPOCHS of it; a
+    # circle at 1 m/s of radius 10 m (centripetal 0.1 m/s^2) sampled 30 ms apart is off a
+    # chord by at most a dt^2 / 8 = 0.1 * 0.03^2 / 8 = 11 um between samples
+    import h5py
+
+    import ns1002_plugins.presenters._common as common
+
+    t = np.arange(0.0, 20.0, 0.005)  # 4000 epochs
+    enu = np.c_[10 * np.cos(t / 10), 10 * np.sin(t / 10), np.zeros_like(t)]
+    path = tmp_path / "s.h5"
+    with h5py.File(path, "w") as f:
+        f["truth/t_s"], f["truth/enu_m"] = t, enu
+    monkeypatch.setattr(common, "MAX_TRUTH_EPOCHS", 700)  # -> every 6th epoch, 30 ms
+    truth = common.read_truth(path)
+    assert len(truth) == 4000 // 6 + 2 and truth.t_s[-1] == t[-1] and truth.t_s[1] == t[6]
+    ref = np.interp(t, truth.t_s, truth.enu_m[:, 0])
+    assert np.max(np.abs(ref - enu[:, 0])) < 1.2e-5
