@@ -200,12 +200,14 @@ def _env(work: Path, target: Target) -> dict[str, str]:
 
 
 def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None,
-           seed: int, fresh_after: tuple[int, ...] = ()) -> int:
+           seed: int, fresh_after: tuple[int, ...] = (), fresh_size: int | None = None) -> int:
     """Drop the mutants outside ``functions`` (if given) or inside annotations, then all but
     ``sample`` of the rest; returns how many were in scope before sampling. The draw is over
     the mutants sorted by place and operator (cosmic-ray's job ids are random), so a seed
     draws the same mutants from the same source; ``fresh_after`` first leaves out what those
-    seeds drew (with the same ``sample``), so a second sample shares no mutant with the first."""
+    seeds drew (with ``fresh_size`` mutants each, default ``sample``), so a second sample
+    shares no mutant with the first (random.sample's draws are prefix-consistent: a larger
+    ``fresh_size`` leaves out a superset of a smaller draw's mutants)."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
@@ -217,7 +219,8 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
     total = len(jobs)
     if sample is not None:
         for earlier in fresh_after:
-            drawn = set(random.Random(earlier).sample(jobs, min(sample, len(jobs))))
+            size = fresh_size or sample
+            drawn = set(random.Random(earlier).sample(jobs, min(size, len(jobs))))
             jobs = [j for j in jobs if j not in drawn]
         jobs = random.Random(seed).sample(jobs, min(sample, len(jobs)))
     keep = {j for _, j in jobs}
@@ -250,7 +253,8 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
 
 
 def run_module(name: str, target: Target, work: Path, sample: int | None, seed: int,
-               retry: bool = False, fresh_after: tuple[int, ...] = ()) -> dict:
+               retry: bool = False, fresh_after: tuple[int, ...] = (),
+               fresh_size: int | None = None) -> dict:
     """Mutate one module in ``work``; ``retry`` re-runs only the survivors of its last session
     (after new tests were copied in)."""
     env = _env(work, target)
@@ -281,7 +285,7 @@ def run_module(name: str, target: Target, work: Path, sample: int | None, seed: 
         db.unlink(missing_ok=True)
         subprocess.run(["cosmic-ray", "init", str(config), str(db)], cwd=work, env=env,
                        check=True)
-        total = _prune(db, source, target.functions, sample, seed, fresh_after)
+        total = _prune(db, source, target.functions, sample, seed, fresh_after, fresh_size)
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
         con.execute("INSERT INTO meta VALUES ('in_scope', ?)", (str(total),))
@@ -321,6 +325,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fresh-after", type=int, nargs="*", default=(), metavar="SEED",
                     help="with --sample: leave out the mutants these seeds draw first, so the "
                          "sample is fresh")
+    ap.add_argument("--fresh-size", type=int, metavar="N",
+                    help="with --fresh-after: how many mutants those seeds drew per module "
+                         "(default: --sample; give the earlier samples' size when this one "
+                         "is smaller)")
     ap.add_argument("--keep", type=Path, help="scratch folder to keep (default: a temporary one)")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="with --keep: copy the checkout's tests and docs in again and re-run "
@@ -364,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
             r = summarise(n, TARGETS[n], work)
         else:
             r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
-                           tuple(args.fresh_after))
+                           tuple(args.fresh_after), args.fresh_size)
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
         pooled[0] += r["killed"]
         pooled[1] += r["run"]
