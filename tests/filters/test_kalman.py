@@ -660,3 +660,24 @@ def test_the_log_counts_the_restarts(caplog):
         with caplog.at_level("INFO", logger="ns1002_plugins.filters.kalman"):
             run_method(method)
         assert f"method {method}, 201 epochs, {restarts} restarts" in caplog.text
+
+
+def test_a_full_acceleration_covariance_is_taken_as_given():
+    """Sigma_w as a full (2, 2) covariance (E and N accelerations correlated) enters the
+    prediction as it is: over dt with no observation, P = F P0 F' + G Sigma_w G' with the
+    white-acceleration G of spec 6 written out here; a (3, 3) is refused."""
+    sw = np.array([[0.25, 0.12], [0.12, 0.36]])
+    q = process_noise(sw)
+    dt = 0.5
+    out = kalman_forward(np.array([0.0, dt]), np.zeros((2, 1, 2)), np.tile(np.eye(2), (2, 1, 1, 1)),
+                         np.zeros((2, 1), bool), np.zeros(4), P0, q)
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+    # the cross term E-vN = dt^3/2 * 0.12: only the off-diagonal of Sigma_w makes it
+    ref = f @ P0 @ f.T + g @ sw @ g.T
+    # arithmetic only: a few roundings of O(1e-2) numbers
+    np.testing.assert_allclose(out.cov_pred[1], ref, rtol=1e-12, atol=1e-15)
+    assert out.cov_pred[1][0, 3] == pytest.approx(dt**3 / 2 * 0.12, rel=1e-12)
+    with pytest.raises(ValueError, match="shape"):
+        process_noise(np.eye(3))
