@@ -322,3 +322,21 @@ def test_the_loop_resumes_when_the_store_is_full(runs, monkeypatch):
     assert len(whole["t"]) > 256 * 2  # it filled up at least twice
     for key, value in whole.items():
         np.testing.assert_array_equal(resumed[key], value, err_msg=key)
+
+
+def test_the_compass_sigma_table_takes_centres_given_on_minus_pi_to_pi():
+    """A compass calibration whose sector centres are given on (-pi, pi] (here -90, 0, 90,
+    180 deg) gives the loop's table (np.interp without period) the linear interpolation
+    around the circle, worked out by hand between the neighbouring centres."""
+    fwd = object.__new__(InsForward)  # only the table's inputs: no stream is needed
+    fwd.refs = {"heading": "compass"}
+    fwd.o = attrs.make_class("O", {"compass_sigma_rad": attrs.field(default=None)})()
+    mrad = 1e-3
+    fwd._sigma_dirs = (np.array([-math.pi / 2, 0.0, math.pi / 2, math.pi]),
+                       np.array([1.0, 2.0, 3.0, 4.0]) * mrad)
+    x, y = fwd._sigma_table()
+    # (heading, sigma): halfway 180->270 deg (4 -> 1), 270->360 (1 -> 2), 0->90 (2 -> 3),
+    # and a quarter of the way 180 -> 270
+    for h, want in ((5 * math.pi / 4, 2.5), (7 * math.pi / 4, 1.5), (math.pi / 4, 2.5),
+                    (9 * math.pi / 8, 3.25), (3 * math.pi / 2, 1.0)):
+        assert np.interp(h % (2 * math.pi), x, y) == pytest.approx(want * mrad, rel=1e-12), h
