@@ -145,6 +145,16 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
     ("dr_ak", "if np.any(np.diff(t_d) <= 0):", "core/ReplaceComparisonOperator_LtE_Lt"):
         "equal times are merged before (_distance_epochs keeps the last of each), so a "
         "difference of exactly 0 never reaches this check",
+    ("dr_imu", "self._t_ref, self._cov0 = float(self._t[0]), np.zeros((3, 3))  # growth "
+               "restart point", "core/NumberReplacer", 63):
+        "the start's restart covariance is all zeros, and it is only added where "
+        "`self._cov0.any()` (a restart overwrites it with a (3, 3)): zeros of any shape "
+        "are never read",
+    ("dr_imu", "self._t_ref, self._cov0 = float(self._t[0]), np.zeros((3, 3))  # growth "
+               "restart point", "core/NumberReplacer", 66):
+        "the start's restart covariance is all zeros, and it is only added where "
+        "`self._cov0.any()` (a restart overwrites it with a (3, 3)): zeros of any shape "
+        "are never read",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
