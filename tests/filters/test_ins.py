@@ -253,3 +253,23 @@ def test_evaluate_reports_nis_and_rejections_per_aiding(route):
     nis = result.fused["ins"].extras["nis_zaru"][0]
     assert stats["zaru"].mean_nis == pytest.approx(float(np.mean(nis)))
     assert "zupt" in format_aiding(list(stats.values()))
+
+
+def test_without_compass_or_typed_heading_the_start_takes_the_first_ahrs_yaw():
+    """No compass and no typed-in heading: the start heading is the AHRS yaw of its first
+    record (the vehicle's heading at alignment), not a later one (the stated yaws step
+    0.25 rad from record to record, far beyond round-off)."""
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    fwd = SimpleNamespace(o=InsOptions(), buf={}, name="ins", _att_c_bs=np.eye(3),
+                          site=SimpleNamespace(start_heading_rad=None))
+    n = 5
+    InsForward.add(fwd, "attitude", {
+        "t_s": np.arange(n, dtype=float), "roll_rad": np.full(n, 0.01),
+        "pitch_rad": np.full(n, -0.02), "yaw_rad": 0.4 + 0.25 * np.arange(n),
+        "cov_att_rad2": np.tile(np.eye(3) * np.radians(2.0) ** 2, (n, 1, 1))})
+    heading, source = InsForward._initial_heading(fwd, 0.0, 1.0)
+    assert source == "attitude"
+    assert heading == pytest.approx(0.4, abs=1e-12)
