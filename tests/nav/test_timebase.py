@@ -230,3 +230,16 @@ def test_a_short_piece_takes_the_long_pieces_drift():
     t_s, _, fit = timebase.sync_clock(t_dev, t_rx, reconnects_s=np.array([61.0]))
     assert fit.pieces == 2 and fit.drift == pytest.approx(drift, abs=1e-9)
     np.testing.assert_allclose(t_s, t_true, rtol=0, atol=1e-6)
+
+
+def test_a_device_clock_stepping_back_less_than_the_cut_splits_the_fit():
+    # 10 Hz, the device clock steps back 0.5 s at 30 s: the device difference there is
+    # 0.1 - 0.5 = -0.4 s, within cut_s (1 s) of the reception's 0.1 s, so only "dx < 0"
+    # marks it; one line would put the second half 0.5 s early and reverse time at the step
+    t_rx = np.arange(0, 600) * 0.1 + 0.05
+    t_dev = np.where(t_rx < 30, t_rx, t_rx - 0.5) + 1000.0
+    t_s, _, fit = timebase.sync_clock(t_dev, t_rx, name="gps.grid")
+    assert fit.pieces == 2
+    assert np.all(np.diff(t_s) > 0)
+    # each piece on its own latency-free envelope: the reception times to round-off
+    np.testing.assert_allclose(t_s, t_rx, atol=1e-9)
