@@ -243,3 +243,14 @@ def test_a_device_clock_stepping_back_less_than_the_cut_splits_the_fit():
     assert np.all(np.diff(t_s) > 0)
     # each piece on its own latency-free envelope: the reception times to round-off
     np.testing.assert_allclose(t_s, t_rx, atol=1e-9)
+
+
+def test_a_stuck_device_clock_and_no_record_give_an_offset_only_fit():
+    # a device clock that never advances (five records stamped 3.0 s) gives no drift to
+    # fit: the offset is the least reception - device difference (4.1 - 3.0), drift 0;
+    # no record at all gives the empty fit, not an error
+    fit = timebase.fit_clock(np.full(5, 3.0), np.array([4.3, 4.2, 4.1, 4.5, 4.4]))
+    assert (fit.drift, fit.n) == (0.0, 5)
+    assert fit.offset_s == pytest.approx(1.1, abs=1e-12)
+    empty = timebase.fit_clock(np.zeros(0), np.zeros(0))
+    assert (empty.offset_s, empty.drift, empty.n) == (0.0, 0.0, 0)
