@@ -254,3 +254,13 @@ def test_a_stuck_device_clock_and_no_record_give_an_offset_only_fit():
     assert fit.offset_s == pytest.approx(1.1, abs=1e-12)
     empty = timebase.fit_clock(np.zeros(0), np.zeros(0))
     assert (empty.offset_s, empty.drift, empty.n) == (0.0, 0.0, 0)
+
+
+def test_a_reconnect_outside_the_records_starts_no_piece():
+    # reconnects before the first and after the last of 400 records (10 Hz) have no record
+    # after them to start a piece; with min_points=0 no empty piece would be merged away
+    t_rx = np.arange(400) * 0.1 + 0.05
+    t_s, _, fit = timebase.sync_clock(t_rx + 1000.0, t_rx, min_points=0,
+                                      reconnects_s=np.array([-1.0, 45.0]))
+    assert fit.pieces == 1 and fit.method == "lower-envelope"
+    np.testing.assert_allclose(t_s, t_rx, atol=1e-9)
