@@ -111,6 +111,19 @@ def test_bad_shapes_name_the_argument():
         rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt[:, :2])
 
 
+def test_a_pass_with_more_epochs_or_states_than_t_s_is_refused():
+    # larger shapes too: one more stored epoch than t_s, or a 5-state covariance, would be
+    # silently misaligned (the loop reads n epochs of 4 states), so both are refused
+    t, _, fp = forward(np.random.default_rng(4), 10)
+    x_more = np.vstack([fp.x_pred, fp.x_pred[-1:]])
+    with pytest.raises(ValueError, match=r"x_pred must have shape \(10, 4\), got \(11, 4\)"):
+        rts_backward(t, x_more, fp.cov_pred, fp.x_filt, fp.cov_filt)
+    cov5 = np.zeros((10, 5, 5))
+    cov5[:, :4, :4] = fp.cov_pred
+    with pytest.raises(ValueError, match="cov_pred must have shape"):
+        rts_backward(t, fp.x_pred, cov5, fp.x_filt, fp.cov_filt)
+
+
 def kalman_result(rng):
     t, _, z, _, _ = simulate(rng, 100)
     n = len(t)
