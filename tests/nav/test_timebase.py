@@ -264,3 +264,14 @@ def test_a_reconnect_outside_the_records_starts_no_piece():
                                       reconnects_s=np.array([-1.0, 45.0]))
     assert fit.pieces == 1 and fit.method == "lower-envelope"
     np.testing.assert_allclose(t_s, t_rx, atol=1e-9)
+
+
+def test_a_wrap_hidden_right_after_the_first_record_is_restored():
+    # a 65.536 s timer (1 ms ticks); the first record, then 70 s of silence, then 10 Hz:
+    # the decoder sees 70 mod 65.536 = 4.464 s, the reception 70 s, 1 ms latency each. The
+    # window before the step is the first record alone: one whole wrap is restored.
+    wrap = 65.536
+    t_true = np.concatenate([[0.0], 70.0 + 0.1 * np.arange(50)])
+    t_dev = np.concatenate([[0.0], 70.0 - wrap + 0.1 * np.arange(50)])
+    fixed = timebase.resolve_wraps(t_dev, t_true + 0.001, wrap)
+    np.testing.assert_allclose(fixed, t_true, atol=1e-9)
