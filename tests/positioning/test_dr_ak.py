@@ -16,6 +16,7 @@ from ns1002_plugins.positioning.dr_ak import (
     DrAkOptions,
     accepted_steps,
     dead_reckon,
+    heading_of,
     step_covariance,
 )
 from tests.realdata import need
@@ -355,3 +356,29 @@ def test_live_with_a_single_compass_reading_after_the_steps(caplog):
         batch = DrAk().compute(context(heading, odo))
     np.testing.assert_allclose(batch.enu_m[:, 0] - START[0], east, atol=1e-9)
     assert "3 steps without a compass reading use the last reading" in caplog.text
+
+
+def _rz(a):
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+def _ry(a):
+    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+
+def _rx(a):
+    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+
+def test_a_full_attitude_through_a_tilted_mounting_gives_the_bodys_yaw():
+    # an AHRS mounted 30 deg in azimuth and tilted 20 deg about the body's y axis, reading
+    # roll 0.1, pitch -0.2, yaw 1.0 rad: the body's yaw is that of C_nb = C_ns C_bs^T (Z-Y-X
+    # written out here), not the yaw less the mounting's azimuth, which differs by ~0.02 rad
+    c_bs = _rz(math.radians(30)) @ _ry(math.radians(20))
+    roll, pitch, yaw = 0.1, -0.2, 1.0
+    c_nb = _rz(yaw) @ _ry(pitch) @ _rx(roll) @ c_bs.T
+    want = math.atan2(c_nb[1, 0], c_nb[0, 0])
+    assert abs(want - (yaw - math.radians(30))) > 0.01  # the two rules are told apart
+    got = heading_of({"yaw_rad": np.array([yaw]), "roll_rad": np.array([roll]),
+                      "pitch_rad": np.array([pitch])}, c_bs)
+    assert got[0] == pytest.approx(want, abs=1e-12)  # rotations of O(1) numbers: round-off
