@@ -382,3 +382,19 @@ def test_a_full_attitude_through_a_tilted_mounting_gives_the_bodys_yaw():
     got = heading_of({"yaw_rad": np.array([yaw]), "roll_rad": np.array([roll]),
                       "pitch_rad": np.array([pitch])}, c_bs)
     assert got[0] == pytest.approx(want, abs=1e-12)  # rotations of O(1) numbers: round-off
+
+
+def test_the_standstill_end_inside_the_distances_starts_the_dead_reckoning():
+    # imu_static's standstill ends at 4 s, inside the odometer's 0-9 s: the vehicle stood on
+    # the start point until then, so the 1 m the odometer counted before (a wheel turned
+    # while parking) moves nothing; from 4 s on 0.5 m/s: 2.5 m from the start at 9 s
+    t = np.arange(0.0, 10.0)
+    d = np.where(t < 4, 0.25 * t, 1.0 + 0.5 * (t - 4))
+    odo = stream(ODO, t_s=t, distance_m=d)
+    heading = stream(HEADING, t_s=np.arange(0.05, 10.0, 0.1), heading_rad=np.full(100, 0.3))
+    static = CalibrationResult({"t1_s": (4.0, "s")})
+    track = DrAk().compute(context(heading, odo, {"imu_bias": static}))
+    assert track.t_s[0] >= 4.0
+    moved = np.hypot(*(track.enu_m[-1, :2] - np.array(START[:2])))
+    assert track.t_s[-1] == 9.0
+    assert moved == pytest.approx(2.5, abs=1e-9)  # steps along one bearing: exact sums
