@@ -389,3 +389,33 @@ def test_a_temperature_word_beyond_its_12_bit_adc_is_a_bad_record():
     recs, dec = decode_all(IMU400CC(), _packets(counts, ticks))
     assert np.array_equal(recs["inertial"]["timer_ticks"], np.delete(ticks, 3))
     assert dec.counters.bad_records == 1
+
+
+def test_ahrs400_magnetometer_words_are_mr_times_1_5_gauss_over_2_to_the_15():
+    # research 1.5: B = counts * MR * 1.5 / 2^15 gauss, 1 gauss = 1e-4 T; MR = 1.25 (the
+    # default): 16384 counts = 0.9375 gauss = 9.375e-5 T. The packet is built here after the
+    # manual (header, 3 rate, 3 accel, 3 mag, temp, timer, sum of the body mod 256).
+    import struct
+
+    mag = [16384, -8192, 1000]
+    body = struct.pack(">9hHH", 0, 0, 0, 0, 0, 0, *mag, 2048, 500)
+    packet = b"\xff" + body + bytes([sum(body) % 256])
+    recs, dec = decode_all(IMU400CC(Options(family="ahrs400")), packet)
+    assert dec.counters.per_stream == {"inertial": 1, "magnetic": 1}
+    np.testing.assert_allclose(recs["magnetic"]["mag_T"][0],
+                               np.array(mag) * 1.25 * 1.5 / 32768 * 1e-4, rtol=1e-12)
+    assert recs["magnetic"]["mag_T"][0, 0] == pytest.approx(9.375e-5, rel=1e-12)
+    # and the encoder writes those words back from the flux density
+    enc = IMU400CC(Options(family="ahrs400")).encode(
+        "inertial", {"mag_T": np.array([[9.375e-5, -4.6875e-5, 0.0]]),
+                     "timer_ticks": np.array([500], dtype=np.uint16)})
+    assert np.frombuffer(enc.data[13:19], ">i2").tolist() == [16384, -8192, 0]
+
+
+def test_rates_beyond_full_scale_saturate_at_the_words_limits():
+    # the device's words are 16-bit two's complement: a rate beyond +-RR * 1.5 deg/s
+    # (150 deg/s) is written as the extreme word, -32768 or 32767, never wrapped around
+    inst = IMU400CC()
+    enc = inst.encode("inertial", {"gyro_radps": np.array([[-100.0, 100.0, 0.0]]),
+                                   "timer_ticks": np.array([1], dtype=np.uint16)})
+    assert np.frombuffer(enc.data[1:7], ">i2").tolist() == [-32768, 32767, 0]
