@@ -461,3 +461,63 @@ def test_each_reference_bearing_pairs_with_the_nearest_compass_reading():
                                                heading_rad=(10 * k * DEG) % (2 * np.pi))]})
     cal = CompassDeviation(CompassDeviationOptions(max_gap_s=1.0)).calibrate(ctx)
     np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)
+
+
+def test_a_reference_bearing_exactly_max_gap_s_from_a_reading_is_paired():
+    # as above, but each bearing is taken 0.25 s after a reading (exact in binary) and
+    # max_gap_s = 0.25: "within max_gap_s" includes the limit, so every bearing is paired
+    k = np.arange(1, 37)
+    t_c = np.arange(0.0, 370.0)
+    true_b = np.floor(t_c / 10.0) * 10 * DEG
+    h = true_b.copy()
+    a, b, c, d, e = TRUE_COEFFS
+    for _ in range(30):
+        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
+    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
+                          attrs={"reference": "grid"})
+    ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
+                          "reference": [stream(ref_spec, t_s=10.0 * k + 0.25,
+                                               heading_rad=(10 * k * DEG) % (2 * np.pi))]})
+    cal = CompassDeviation(CompassDeviationOptions(max_gap_s=0.25)).calibrate(ctx)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)
+
+
+def test_a_typed_in_table_needs_no_input_stream():
+    # pairs_deg alone (the original's prism table): the spec checks without any instrument
+    from pathlib import Path
+
+    from ns1002_core.spec import check_spec_text
+
+    text = ('version = 1\n[calibration.dev]\nplugin = "compass_deviation"\n'
+            'options = { pairs_deg = [[0, 1], [90, 92], [180, 183], [270, 274], [45, 46], '
+            '[135, 137], [225, 228], [315, 319]] }\n')
+    spec, problems = check_spec_text(text, Path("table.toml"))
+    assert problems == [] and spec.calibration["dev"].inputs == ()
+
+
+def test_a_date_beyond_the_last_wmm_epoch_is_extrapolated_with_a_warning(caplog):
+    # WMM 2025 covers 2025.0-2030.0: 2027.5 is inside (no warning), 2031.0 is extrapolated
+    lon, lat = 9.92, 57.04
+    declination_wmm_rad(lon, lat, 0.0, 2027.5)
+    assert "outside WMM" not in caplog.text
+    declination_wmm_rad(lon, lat, 0.0, 2031.0)
+    assert "2031.00 is outside WMM 2025's five years" in caplog.text
+
+
+def test_a_joint_fit_over_too_few_legs_is_explained():
+    # the first five legs of the swing drive: an order-2 series (5 coefficients) with the
+    # gyro's unknown start heading needs more than 1 + 2 * 2 = 5 legs
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(0), decl, conv)
+
+    def cut(s, t_max=5 * 13.0 - 0.5):
+        sel = np.asarray(s.records["t_s"]) < t_max
+        return attrs.evolve(s, records={k: np.asarray(v)[sel] for k, v in s.records.items()})
+
+    ctx = Context(inputs={"heading": [cut(heading)], "reference": [cut(grid)],
+                          "gyro": [cut(imu)]}, site=Site("local", (552000.0, 6322000.0, 0.0)),
+                  name="cal")
+    with pytest.raises(ProcessingError, match=r"only 5 straight legs.*needs more than 5"):
+        CompassDeviation(CompassDeviationOptions(
+            declination_rad=decl, convergence_source="option", convergence_rad=conv)
+        ).calibrate(ctx)
