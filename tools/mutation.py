@@ -134,6 +134,11 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
         "the product of two boolean arrays is their logical and, of dtype bool",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
+    ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):
+        "the first prefix's length only: a prefix's windows are the whole's (full windows, "
+        "cumulative sums accumulated in order, so bit for bit), and the prefix doubles until a "
+        "window moves or it is the whole, so any length of at least one window gives the "
+        "same first moving window",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",

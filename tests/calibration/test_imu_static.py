@@ -232,3 +232,20 @@ def test_a_noise_free_standstill_is_found():
     accel[t > 20.0, 0] += 0.3
     n = detect_standstill(t, gyro, accel)
     assert 19.0 <= t[n - 1] <= 20.0
+
+
+def test_max_duration_s_keeps_the_standstills_first_seconds():
+    # a 60 s standstill (starting at t = 100 s) cut to its first 20 s: the samples before
+    # 100 + 20 s, i.e. 20 s * 134 Hz = 2680 of them, the last at 100 + 2679 / 134 s
+    res = calibrate(static_imu(np.random.default_rng(21)), max_duration_s=20.0,
+                    bank_rad=BANK, elevation_rad=ELEV)
+    assert res["n_samples"] == 2680
+    assert res["t1_s"] == pytest.approx(100.0 + 2679 / RATE_HZ, abs=1e-9)
+
+
+def test_a_given_levelling_keeps_its_own_sigma():
+    # bank and elevation typed in (or from an inclinometer): their sigma is the option's
+    # sigma_levelling_rad, not the accelerometers' first-order tilt sigma (2e-5 rad here)
+    res = calibrate(static_imu(np.random.default_rng(22)), bank_rad=BANK, elevation_rad=ELEV,
+                    sigma_levelling_rad=1e-3)
+    assert res["sigma_bank_rad"] == res["sigma_elevation_rad"] == 1e-3
