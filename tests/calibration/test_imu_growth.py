@@ -173,3 +173,15 @@ def test_the_standstill_rule_is_imu_statics():
     o, s = Options(), StaticOptions()
     assert (o.gyro_threshold_radps, o.accel_threshold_mps2, o.noise_factor, o.window_s) == (
         s.gyro_threshold_radps, s.accel_threshold_mps2, s.noise_factor, s.window_s)
+
+
+def test_the_standstill_times_are_its_first_and_last_samples():
+    # the whole 120 s record (50 Hz) stands still: t0_s, t1_s are its first and last sample
+    # (DR and DR-AK start where a calibration's t1_s says the standstill ended)
+    imu = white_imu(np.random.default_rng(31), 120.0)
+    imu.records["t_s"] = imu.records["t_s"] + 40.0
+    res = ImuGrowth(Options(methods=("allan",))).calibrate(
+        Context(inputs={"imu": [imu]}, site=SITE))
+    assert res["t0_s"] == 40.0
+    assert res["t1_s"] == pytest.approx(40.0 + 5999 / 50.0, abs=1e-9)
+    assert res["duration_s"] == pytest.approx(5999 / 50.0, abs=1e-9)
