@@ -101,8 +101,10 @@ TARGETS: dict[str, Target] = {
 
 #: survivors judged equivalent (no input can tell them from the original), by module, the
 #: mutated line (stripped), the operator and, where the line has other mutants of that
-#: operator that are not equivalent, the column; each with its reason (docs/testing.md)
-EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
+#: operator that are not equivalent, the column, and where the same place has such mutants
+#: (a number's + 1 and - 1), the mutant's line; each with its reason (docs/testing.md)
+EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, str, str, int, str],
+                 str] = {
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/NumberReplacer"):
         "on success only info[1] (the code) is read; the epoch and observation are unused",
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/ReplaceUnaryOperator_USub_Invert"):
@@ -111,6 +113,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
         "the PSD check's elimination: c ^ 1 adds rows c - 1 (c = 1: rows 0 and 1) and drops "
         "row c + 1 only where c ^ 1 > c + 1 (never for c < 4); the extra rows are at or above "
         "the pivot, which no later pivot reads, so the check gives the same answer",
+    ("kalman", "for j in range(i + 1, 4):", "core/NumberReplacer", 31, "for j in range(i + 0, 4):"):
+        "the prediction's symmetrisation from the diagonal on: v = 0.5 * (p[i, i] + p[i, i]) "
+        "is p[i, i] exactly (a + a and the halving are exact in binary floating point)",
     ("kalman", "r[:, :, 0, 0] = r[:, :, 1, 1] = 1.0  # placeholders where absent (never "
                "read)", "core/NumberReplacer"):
         "placeholders of absent observations: the loop skips them (present False) and never "
@@ -247,22 +252,32 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
     return total
 
 
+def _mutated_line(diff: str | None) -> str:
+    """The mutant's version of the mutated line (the diff's first added line, stripped)."""
+    return next((ln[1:].strip() for ln in (diff or "").splitlines()
+                 if ln.startswith("+") and not ln.startswith("+++")), "")
+
+
 def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, list[str]]:
     """(mutants run, killed, equivalent left out, the survivors' descriptions)."""
     con = sqlite3.connect(db)
     rows = con.execute(
         "SELECT r.test_outcome, m.start_pos_row, m.start_pos_col, m.operator_name, "
-        "m.occurrence FROM work_results r JOIN mutation_specs m ON r.job_id = m.job_id"
+        "m.occurrence, r.diff FROM work_results r JOIN mutation_specs m ON r.job_id = m.job_id"
     ).fetchall()
     con.close()
     spans = _annotation_spans(source)
     lines = source.splitlines()
+
+    def judged(r) -> bool:
+        line = lines[r[1] - 1].strip()
+        return ((name, line, r[3]) in EQUIVALENT or (name, line, r[3], r[2]) in EQUIVALENT
+                or (name, line, r[3], r[2], _mutated_line(r[5])) in EQUIVALENT)
+
     equivalent = [r for r in rows if any(a <= (r[1], r[2]) < b for a, b in spans)
-                  or (r[0] == "SURVIVED"
-                      and ((name, lines[r[1] - 1].strip(), r[3]) in EQUIVALENT
-                           or (name, lines[r[1] - 1].strip(), r[3], r[2]) in EQUIVALENT))]
+                  or (r[0] == "SURVIVED" and judged(r))]
     rows = [r for r in rows if r not in equivalent]
-    survived = sorted((row, op, occ) for out, row, _, op, occ in rows if out == "SURVIVED")
+    survived = sorted((row, op, occ) for out, row, _, op, occ, _ in rows if out == "SURVIVED")
     return len(rows), len(rows) - len(survived), len(equivalent), [
         f"line {r}: {op} #{o}: {lines[r - 1].strip()[:70]}" for r, op, o in survived]
 

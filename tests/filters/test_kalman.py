@@ -236,6 +236,22 @@ def test_an_indefinite_covariance_with_a_positive_diagonal_is_refused():
     fp = kalman_forward(t, z, r, np.zeros((2, 1), bool), np.zeros(4), p, SW)
     assert fp.cov_filt[0, 0, 2] == pytest.approx(0.9)
 
+
+@pytest.mark.parametrize("bad", ["variance", "state"])
+def test_a_negative_variance_or_a_nan_state_is_refused_at_its_epoch(bad):
+    # a start covariance with a negative vE variance, or a NaN start state: the diagonal
+    # check (before the elimination) names epoch 0, with the covariance's message
+    p, x0 = np.diag([1.0, 1.0, 1.0, 1.0]), np.zeros(4)
+    if bad == "variance":
+        p[2, 2] = -0.25
+    else:
+        x0[3] = np.nan
+    t = np.array([0.0, 0.1])
+    with pytest.raises(ProcessingError, match=r"epoch 0 .*not positive semi-definite or not "
+                                              r"finite"):
+        kalman_forward(t, np.zeros((2, 1, 2)), np.tile(np.eye(2), (2, 1, 1, 1)),
+                       np.zeros((2, 1), bool), x0, p, SW)
+
 # --- the plugin and its methods ---------------------------------------------------------------
 
 START = (552000.0, 6320000.0, 10.0)
