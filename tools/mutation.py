@@ -137,6 +137,17 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("ins", 'sel = (h["t_s"] >= t0) & (h["t_s"] <= max(t1, t0 + 1.0))',
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
+    ("ins", "return moving[:1] + k0", "core/NumberReplacer", 31, "return moving[: 2] + k0"):
+        "_first_moving's one caller (_align) reads only whether the array is empty and its "
+        "first element: [:2] has the same first element and is empty exactly when [:1] is",
+    ("ins", "lo = max(a - 1, 0)", "core/NumberReplacer", 21, "lo = max(a - 2, 0)"):
+        "the lever-arm force's backward difference at row a uses rows a - 1 and a only; one "
+        "more row before them is computed and cut off again by fo[a - lo:] (row for row the "
+        "same numbers)",
+    ("dr_ak", "len(grid_rad) - 1)", "core/ReplaceBinaryOperator_Sub_Mul", 33):
+        "the clip's upper bound never binds: searchsorted over the r reading times returns at "
+        "most r, so the index before it is at most r - 1 (t_read_s and grid_rad have the "
+        "same length r)",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):

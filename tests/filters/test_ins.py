@@ -273,3 +273,87 @@ def test_without_compass_or_typed_heading_the_start_takes_the_first_ahrs_yaw():
     heading, source = InsForward._initial_heading(fwd, 0.0, 1.0)
     assert source == "attitude"
     assert heading == pytest.approx(0.4, abs=1e-12)
+
+
+# --- found by mutation testing (seed 22; tools/mutation.py, docs/testing.md) ---------------
+
+def test_the_deviation_covariance_from_pairs_is_s2_over_the_sector_means():
+    # the pairs path of deviation_covariance with only the constant term (p = 1): pairs in
+    # four 10-degree sectors (5/6, 95/96, 185, 275 deg) whose residuals average 0.01, -0.01,
+    # 0.02, -0.02 rad per sector; the sectors are the observations, so the variance of the
+    # constant is s^2 (A'A)^-1 = [sum m^2 / (4 - 1)] / 4 (A a column of ones)
+    from ns1002_core.interfaces import CalibrationResult
+    from ns1002_plugins.filters.ins import deviation_covariance
+
+    c0 = 0.02
+    h = np.radians([5.0, 6.0, 95.0, 96.0, 185.0, 275.0])
+    resid = np.array([0.005, 0.015, -0.02, 0.0, 0.02, -0.02])
+    cal = CalibrationResult({"pair_heading_rad": (h, "rad"),
+                             "pair_deviation_rad": (c0 + resid, "rad"),
+                             "sigma_heading_rad": (0.01, "rad")})
+    cov = deviation_covariance(cal, np.array([c0]))
+    want = (0.01**2 + 0.01**2 + 0.02**2 + 0.02**2) / 3 / 4
+    assert cov[0, 0] == pytest.approx(want, rel=1e-12)
+    np.testing.assert_array_equal(cov[1:, 1:], np.eye(4) * 1e-12)
+
+
+def test_without_a_compass_calibration_the_compass_sigma_is_1_6_deg(caplog):
+    # spec 7.3: an uncalibrated compass is used with 1.6 deg, whatever its heading
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    fwd = SimpleNamespace(o=InsOptions(), name="ins")
+    head = SimpleNamespace(attrs={}, spec=SimpleNamespace(attrs={}))
+    InsForward._compass(fwd, Context(), head)
+    assert "no compass_deviation calibration" in caplog.text
+    for h in (0.0, 2.0, 5.0):
+        assert InsForward._compass_sigma(fwd, h) == pytest.approx(math.radians(1.6), rel=1e-12)
+
+
+def test_a_wheel_twist_of_exactly_three_sigma_is_no_motion():
+    # velocity sigma 0.25 m/s: 3 sigma = 0.75 m/s exactly (binary); a twist of 0.75 is not
+    # "more than 3 sigma", 0.8 m/s at 4-5 s is; each epoch looks 0.5 s either side
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    fwd = SimpleNamespace(o=InsOptions(velocity_sigma_mps=0.25, zupt_window_s=0.5), buf={})
+    t = np.arange(0.0, 10.0, 0.1)
+    speed = np.where((t >= 4.0) & (t < 5.0), 0.8, 0.75)
+    fwd.buf["velocity"] = {"t_s": t, "vel_body_mps": np.c_[0 * t, speed, 0 * t]}
+    tt = np.array([2.0, 3.45, 3.55, 4.5, 5.35, 5.45, 8.0])
+    np.testing.assert_array_equal(InsForward._wheels_turning(fwd, tt),
+                                  [False, False, True, True, True, False, False])
+
+
+def test_the_euler_jacobians_are_the_derivative_of_the_angles_by_a_small_rotation():
+    # d(roll, pitch, yaw) / d psi for a small rotation psi of the body in the navigation
+    # frame (C_nb -> R(psi) C_nb), by central differences of the Z-Y-X angles written out
+    # here; step 1e-6 rad: truncation ~1e-12, rounding ~1e-10 on O(1) angles
+    from ns1002_plugins.filters.ins import euler_jacobians
+
+    def dcm(r, p, y):
+        cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                                  math.cos(y), math.sin(y))
+        return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                         [-sp, cp * sr, cp * cr]])
+
+    def angles(c):
+        return np.array([math.atan2(c[2, 1], c[2, 2]), -math.asin(c[2, 0]),
+                         math.atan2(c[1, 0], c[0, 0])])
+
+    def rot(v):
+        a = np.linalg.norm(v)
+        k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]) / a
+        return np.eye(3) + math.sin(a) * k + (1 - math.cos(a)) * k @ k
+
+    rpy = np.array([[0.1, -0.3, 2.0], [-0.5, 0.6, -1.0], [0.0, 0.0, 0.0]])
+    jac = euler_jacobians(rpy)
+    eps = 1e-6
+    for row, j in zip(rpy, jac, strict=True):
+        c = dcm(*row)
+        num = np.stack([(angles(rot(eps * e) @ c) - angles(rot(-eps * e) @ c)) / (2 * eps)
+                        for e in np.eye(3)], axis=1)
+        np.testing.assert_allclose(j, num, atol=1e-8)

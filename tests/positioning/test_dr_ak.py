@@ -398,3 +398,14 @@ def test_the_standstill_end_inside_the_distances_starts_the_dead_reckoning():
     moved = np.hypot(*(track.enu_m[-1, :2] - np.array(START[:2])))
     assert track.t_s[-1] == 9.0
     assert moved == pytest.approx(2.5, abs=1e-9)  # steps along one bearing: exact sums
+
+
+def test_dead_reckon_sums_the_steps_from_the_start():
+    # 3 m due north, then 4 m due east, then 2 m due south (bearings clockwise from grid
+    # north): from (10, 20) to (10, 23), (14, 23), (14, 21); from 0 by default
+    dist, bearing = np.array([3.0, 4.0, 2.0]), np.array([0.0, math.pi / 2, math.pi])
+    want = np.array([[10.0, 23.0], [14.0, 23.0], [14.0, 21.0]])
+    en, _ = dead_reckon(dist, bearing, 0.01, 0.01, en0_m=np.array([10.0, 20.0]))
+    np.testing.assert_allclose(en, want, atol=1e-12)  # sin/cos of pi/2, pi: round-off only
+    en, _ = dead_reckon(dist, bearing, 0.01, 0.01)
+    np.testing.assert_allclose(en, want - [10.0, 20.0], atol=1e-12)
