@@ -623,3 +623,50 @@ def test_the_start_attitude_covariance_is_the_prior():
                 sigma_heading_rad=sig_head)
     np.testing.assert_allclose(np.diag(track.cov_att_rad2[0]),
                                [sig_tilt**2, sig_tilt**2, sig_head**2], rtol=1e-12)
+
+
+# --- seed 22's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def _compass_after(t0: float = 20.0) -> StreamInput:
+    # a 10 Hz compass from just after t0: 123 deg over the first alignment_s (10 s), then 300
+    t_c = np.arange(t0 + 0.05, 40.0, 0.1)
+    deg = np.where(t_c <= t0 + 10.0, 123.0, 300.0)
+    return StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad": np.radians(deg)},
+                       Mounting(), "azimuth1000", {"reference": "grid"})
+
+
+@pytest.mark.parametrize("sigma_deg", [None, 3.0])
+def test_without_readings_before_the_start_the_compass_after_it_sets_the_heading(sigma_deg):
+    # no imu_static and no reading in the alignment_s before the start (20 s): the readings
+    # of the alignment_s after it, 20.05-29.95 s, 100 at 10 Hz. Their variance (no deviation
+    # calibration) is sigma^2 x (readings per independent one) / 100, 2 x 0.6 s x 10 Hz = 12
+    # of them; sigma the option, 1.6 deg by default (spec 7.3)
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [_compass_after()]},
+                  calibration={}, site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    extra = {} if sigma_deg is None else {"sigma_heading_rad": math.radians(sigma_deg)}
+    track = DrImu(Options(t_start_s=20.0, covariances="all", **extra)).compute(ctx)
+    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
+    sigma = math.radians(1.6 if sigma_deg is None else sigma_deg)
+    assert track.cov_att_rad2[0, 2, 2] == pytest.approx(sigma**2 * 12 / 100, rel=1e-9)
+
+
+def test_by_default_the_track_carries_position_covariances_only():
+    track = run(_still(2.0))
+    assert track.cov_vel_m2ps2 is None and track.cov_att_rad2 is None
+    assert track.cov_enu_m2.shape == (len(track.t_s), 3, 3)
+
+
+def test_a_named_calibration_is_used_and_a_missing_one_refused():
+    cal = {"static": CalibrationResult({"gyro_bias_radps": (np.full(3, 1e-4), "rad/s"),
+                                        "accel_bias_mps2": (np.zeros(3), "m/s^2")})}
+    run(_still(2.0), cal, calibration="static")
+    with pytest.raises(ValueError, match="calibration 'other' is not among"):
+        run(_still(2.0), cal, calibration="other")
+
+
+def test_a_repeated_time_is_explained():
+    t = times(2.0)
+    t[100] = t[99]  # a repeat: no time passes, no step to integrate
+    n = len(t)
+    with pytest.raises(ValueError, match=r"t_s does not increase at record 100 "):
+        run(imu_input(t, np.zeros((n, 3)), np.tile([0, 0, -G], (n, 1))))
