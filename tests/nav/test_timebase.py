@@ -275,3 +275,17 @@ def test_a_wrap_hidden_right_after_the_first_record_is_restored():
     t_dev = np.concatenate([[0.0], 70.0 - wrap + 0.1 * np.arange(50)])
     fixed = timebase.resolve_wraps(t_dev, t_true + 0.001, wrap)
     np.testing.assert_allclose(fixed, t_true, atol=1e-9)
+
+
+def test_a_long_record_of_an_odd_length_is_fitted_over_its_block_minima():
+    # 40001 records (over 20000: the hull runs over block minima, blocks of 2, one record
+    # left over): 100 Hz, clock 50 ppm fast, offset 5 s, latency 1 ms at every 1000th record
+    # and 1-3 ms elsewhere. The least-latency line passes through the 1 ms records: offset
+    # 5.001 s and drift 50 ppm to round-off of ~1e-12 s on 400 s
+    k = np.arange(40001)
+    t_dev = k * 0.01
+    latency = np.where(k % 1000 == 0, 0.001, 0.001 + 0.002 * ((k * 7919) % 1000 + 1) / 1000)
+    t_rx = 5.0 + (1 + 50e-6) * t_dev + latency
+    fit = timebase.fit_clock(t_dev, t_rx)
+    assert fit.offset_s == pytest.approx(5.001, abs=1e-9)
+    assert fit.drift == pytest.approx(50e-6, abs=1e-11)
