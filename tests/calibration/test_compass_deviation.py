@@ -521,3 +521,42 @@ def test_a_joint_fit_over_too_few_legs_is_explained():
         CompassDeviation(CompassDeviationOptions(
             declination_rad=decl, convergence_source="option", convergence_rad=conv)
         ).calibrate(ctx)
+
+
+# --- seed 22's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def test_the_joint_fit_takes_a_gyro_drift_with_knots_every_drift_knot_s():
+    # 21 noise-free legs over 100 s (one per 5 s, headings 17 deg apart): the gyro heading is
+    # the grid heading less an offset and a drift that is piecewise linear with corners at
+    # 0, 20, ..., 100 s, the knots of drift_knot_s = 20 s; so the fit is exact to round-off,
+    # while other knots could not follow the corners
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    t = np.arange(0.0, 101.0, 5.0)
+    b = np.radians(17.0 * np.arange(21)) % (2 * np.pi)  # grid bearing of each leg
+    corr = 0.02  # declination - convergence
+    m = b.copy()
+    a, b1, c, d, e = TRUE_COEFFS
+    for _ in range(60):  # the reading whose corrected value is the bearing
+        m = b - corr - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
+                        + e * np.cos(2 * m))
+    drift = np.interp(t, np.arange(0.0, 101.0, 20.0),
+                      np.radians([0.0, 0.4, -0.3, 0.5, 0.1, -0.6]))
+    g = b - 0.7 - drift
+    fit = fit_deviation_gyro(m, b, g, t, corr, drift_knot_s=20.0)
+    np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-9)
+    assert np.all(fit["kept"])
+
+
+def test_steps_of_the_bearing_pairs_start_at_the_last_kept_position():
+    # a reference driving due north in 0.1 m steps: with min_step_m = 0.5 every 5th position
+    # starts a step (0, 5, 10, ...), each 0.5 m from the one before, bearing 0
+    from ns1002_plugins.calibration import compass_deviation as cd
+
+    n_pos = np.arange(0, 31) * 0.1
+    t = np.arange(31.0)
+    mean, bearing, t0, t1 = cd._bearing_steps(t, np.zeros(31), t, np.zeros(31), n_pos, 0.5,
+                                              0.1)
+    np.testing.assert_array_equal(t0, [0.0, 5.0, 10.0, 15.0, 20.0, 25.0])
+    np.testing.assert_array_equal(t1, [5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
+    np.testing.assert_allclose(bearing, 0.0, atol=1e-12)
