@@ -185,3 +185,16 @@ def test_the_standstill_times_are_its_first_and_last_samples():
     assert res["t0_s"] == 40.0
     assert res["t1_s"] == pytest.approx(40.0 + 5999 / 50.0, abs=1e-9)
     assert res["duration_s"] == pytest.approx(5999 / 50.0, abs=1e-9)
+
+
+def test_the_bias_instability_is_the_allan_floor_over_0_664():
+    # IEEE 952 C.1: a flicker floor B sits at B sqrt(2 ln 2 / pi) = 0.664 B on the Allan
+    # curve; a hand-made curve N / sqrt(tau) + 0.664 B at its floor reads back B
+    from ns1002_plugins.calibration.imu_growth import noise_parameters
+
+    tau = np.logspace(-2, 3, 51)
+    n_, b_ = 1e-4, 2e-5  # the floor from tau = 56 s on
+    floor = b_ * math.sqrt(2 * math.log(2) / math.pi)
+    adev = np.maximum(n_ / np.sqrt(tau), floor)[:, None]
+    _, b = noise_parameters(tau, adev)
+    assert b[0] == pytest.approx(b_, rel=1e-12)

@@ -249,3 +249,17 @@ def test_a_given_levelling_keeps_its_own_sigma():
     res = calibrate(static_imu(np.random.default_rng(22)), bank_rad=BANK, elevation_rad=ELEV,
                     sigma_levelling_rad=1e-3)
     assert res["sigma_bank_rad"] == res["sigma_elevation_rad"] == 1e-3
+
+
+def test_a_slow_tilt_ends_the_standstill_by_its_mean_not_its_spread():
+    # after 20 s of standstill the trolley is tilted slowly: the x force ramps 0.02 m/s^2 per
+    # second. Within a 1 s window that adds 0.02 / sqrt(12) = 0.006 m/s^2 of spread (below
+    # the noise's 3 x 0.019), but the window mean leaves the first one's by 0.05 m/s^2 (the
+    # threshold) once the window starts 2 s into the ramp: the standstill ends at 22 s
+    # (windows every 0.5 s; +-0.5 s for the noise of a window mean, 0.0017 m/s^2)
+    imu = static_imu(np.random.default_rng(23), duration_s=40.0)
+    rec = imu.records
+    t = rec["t_s"] - rec["t_s"][0]
+    rec["accel_mps2"][:, 0] += 0.02 * np.maximum(t - 20.0, 0.0)
+    k = detect_standstill(rec["t_s"], rec["gyro_radps"], rec["accel_mps2"])
+    assert 21.5 <= t[k] <= 22.5
