@@ -148,6 +148,11 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "the clip's upper bound never binds: searchsorted over the r reading times returns at "
         "most r, so the index before it is at most r - 1 (t_read_s and grid_rad have the "
         "same length r)",
+    ("timebase", "j = int(np.clip(np.searchsorted(xs_h[hull], xm) - 1, 0, len(hull) - 2))",
+     "core/ReplaceBinaryOperator_Sub_Add", 70):
+        "the clip's upper bound never binds: the hull's last point is the largest abscissa "
+        "searched (the last record, or the last block's least-latency one) and the mean xm lies "
+        "below it (the points are not all at one abscissa), so searchsorted - 1 <= len - 2",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):

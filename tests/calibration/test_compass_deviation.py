@@ -555,7 +555,7 @@ def test_steps_of_the_bearing_pairs_start_at_the_last_kept_position():
 
     n_pos = np.arange(0, 31) * 0.1
     t = np.arange(31.0)
-    mean, bearing, t0, t1 = cd._bearing_steps(t, np.zeros(31), t, np.zeros(31), n_pos, 0.5,
+    _, bearing, t0, t1 = cd._bearing_steps(t, np.zeros(31), t, np.zeros(31), n_pos, 0.5,
                                               0.1)
     np.testing.assert_array_equal(t0, [0.0, 5.0, 10.0, 15.0, 20.0, 25.0])
     np.testing.assert_array_equal(t1, [5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
