@@ -560,3 +560,25 @@ def test_steps_of_the_bearing_pairs_start_at_the_last_kept_position():
     np.testing.assert_array_equal(t0, [0.0, 5.0, 10.0, 15.0, 20.0, 25.0])
     np.testing.assert_array_equal(t1, [5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
     np.testing.assert_allclose(bearing, 0.0, atol=1e-12)
+
+
+def test_a_joint_drive_ending_on_a_leg_keeps_it_and_its_readings_fill_every_sector():
+    # the swing drive cut 10 s into its 36th leg (no turn after it): that leg still counts,
+    # up to 0.5 s before the data end; and the noise per direction is over the readings'
+    # headings on [0, 2 pi): all eight 45-degree sectors, centred on 0, 45, ... 315 deg
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(1), decl, conv)
+
+    def cut(s, t_max=35 * 13.0 + 10.0):
+        sel = np.asarray(s.records["t_s"]) < t_max
+        return attrs.evolve(s, records={k: np.asarray(v)[sel] for k, v in s.records.items()})
+
+    ctx = Context(inputs={"heading": [cut(heading)], "reference": [cut(grid)],
+                          "gyro": [cut(imu)]}, site=Site("local", (552000.0, 6322000.0, 0.0)),
+                  name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 36
+    np.testing.assert_allclose(cal["sector_centre_rad"], np.radians(np.arange(0.0, 360.0, 45.0)),
+                               atol=1e-12)
