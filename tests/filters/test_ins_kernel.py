@@ -94,3 +94,40 @@ def test_scale_factors_are_applied_per_axis():
         compiled()(t, w, f, 1, len(t), nav, z, z, sg_est, G, np.inf, np.zeros(11))
         out.append(nav.copy())
     np.testing.assert_allclose(out[1], out[0], atol=1e-12)
+
+
+def test_a_slow_rotation_takes_the_series_and_is_the_closed_form_quaternion():
+    # 1e-5 rad/s (7.5e-8 rad per 134 Hz step, below the series branch's 1e-6): the series
+    # 1/2 - |a|^2/48 errs by |a|^4/3840, nothing at this size, so q = exp(w t / 2) to rounding
+    t = np.arange(0.0, 2.0 + 1e-9, 1 / 134)
+    rate = np.array([6e-6, 0.0, -8e-6])
+    w = np.tile(rate, (len(t), 1))
+    f = np.tile([0.0, 0.0, -G], (len(t), 1))
+    nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
+    nav[10:13] = rate
+    z = np.zeros(3)
+    compiled()(t, w, f, 1, len(t), nav, z, z, z, G, np.inf, np.zeros(11))
+    want = quat_from_rotvec(rate * (t[-1] - t[0]))
+    np.testing.assert_allclose(nav[0:4], want, atol=1e-15)
+
+
+def test_the_block_integrals_of_rate_and_forward_distance():
+    # level, heading north, reversing at a steady 2 m/s (v_n = -2 north) for 1 s while
+    # turning about x at 0.01 rad/s: the block's integral of w_b is the rate times 1 s, the
+    # signed forward distance -2 m to first order in the 0.01 rad of tilt (cos 0.005 ~ 1 -
+    # 1.3e-5: 3e-5 m), the path +2 m, and over level ground f_n integrates to (0, 0, -g)
+    t = np.arange(0.0, 1.0 + 1e-9, 0.01)
+    rate = np.array([0.01, 0.0, 0.0])
+    w = np.tile(rate, (len(t), 1))
+    nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
+    nav[4] = -2.0
+    nav[10:13] = rate
+    acc = np.zeros(11)
+    f = np.tile([0.0, 0.0, -G], (len(t), 1))
+    z = np.zeros(3)
+    compiled()(t, w, f, 1, len(t), nav, z, z, z, G, np.inf, acc)
+    assert acc[0] == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(acc[4:7], rate * 1.0, atol=1e-15)
+    assert acc[7] == pytest.approx(-2.0, abs=1e-4)
+    assert acc[8] == pytest.approx(2.0, abs=1e-4)
+    assert acc[3] == pytest.approx(-G, rel=1e-4)
