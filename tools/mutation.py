@@ -153,6 +153,8 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "the clip's upper bound never binds: the hull's last point is the largest abscissa "
         "searched (the last record, or the last block's least-latency one) and the mean xm lies "
         "below it (the points are not all at one abscissa), so searchsorted - 1 <= len - 2",
+    ("ins_models", "phi[12 + i, 12 + i] = e", "core/ReplaceBinaryOperator_Add_BitXor"):
+        "i runs over 0..2 and 12 = 0b1100 has its two low bits clear: 12 ^ i = 12 + i",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):

@@ -340,3 +340,20 @@ def test_the_compass_sigma_table_takes_centres_given_on_minus_pi_to_pi():
     for h, want in ((5 * math.pi / 4, 2.5), (7 * math.pi / 4, 1.5), (math.pi / 4, 2.5),
                     (9 * math.pi / 8, 3.25), (3 * math.pi / 2, 1.0)):
         assert np.interp(h % (2 * math.pi), x, y) == pytest.approx(want * mrad, rel=1e-12), h
+
+
+def test_the_small_inverse_is_the_adjugate_over_the_determinant():
+    # 1x1, 2x2 and 3x3 symmetric blocks with their inverses worked out by hand (cofactors);
+    # a singular block is refused. Exact binary fractions up to the division: round-off
+    cases = [([[4.0]], [[0.25]]),
+             ([[4.0, 1.0], [1.0, 3.0]], np.array([[3.0, -1.0], [-1.0, 4.0]]) / 11),
+             ([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]],
+              np.array([[5.0, -2.0, 1.0], [-2.0, 8.0, -4.0], [1.0, -4.0, 11.0]]) / 18)]
+    for s, want in cases:
+        m = len(s)
+        big = np.zeros((4, 4))
+        big[:m, :m] = s
+        out = np.zeros((3, 3))
+        assert mdl.inverse(big, m, out)
+        np.testing.assert_allclose(out[:m, :m], want, rtol=1e-14, atol=1e-16)
+    assert not mdl.inverse(np.zeros((4, 4)), 2, np.zeros((3, 3)))
