@@ -409,3 +409,16 @@ def test_dead_reckon_sums_the_steps_from_the_start():
     np.testing.assert_allclose(en, want, atol=1e-12)  # sin/cos of pi/2, pi: round-off only
     en, _ = dead_reckon(dist, bearing, 0.01, 0.01)
     np.testing.assert_allclose(en, want - [10.0, 20.0], atol=1e-12)
+
+
+def test_two_distance_epochs_suffice_and_a_small_step_back_is_refused():
+    # the fewest epochs DR-AK can use is two (one step of 1 m north); a distance time going
+    # back by 0.5 s (less than a second) is refused like any other
+    heading = stream(HEADING, t_s=np.arange(0.05, 3.0, 0.1), heading_rad=np.zeros(30))
+    odo = stream(ODO, t_s=np.array([0.0, 1.0]), distance_m=np.array([0.0, 1.0]))
+    track = DrAk().compute(context(heading, odo))
+    assert track.t_s.tolist() == [0.0, 1.0]
+    assert np.hypot(*(track.enu_m[-1, :2] - np.array(START[:2]))) == pytest.approx(1.0, abs=1e-9)
+    back = stream(ODO, t_s=np.array([0.0, 1.0, 0.5, 2.0]), distance_m=np.arange(4.0))
+    with pytest.raises(ProcessingError, match="does not follow the previous one"):
+        DrAk().compute(context(heading, back))
