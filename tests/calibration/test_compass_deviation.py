@@ -582,3 +582,22 @@ def test_a_joint_drive_ending_on_a_leg_keeps_it_and_its_readings_fill_every_sect
     assert cal.attrs["n_legs"] == 36
     np.testing.assert_allclose(cal["sector_centre_rad"], np.radians(np.arange(0.0, 360.0, 45.0)),
                                atol=1e-12)
+
+
+# --- seed 23's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def test_each_pairs_deviation_is_the_bearing_less_reading_and_corrections():
+    # a typed-in table with declination 1.446 deg and convergence 0.4 deg (grid north): the
+    # stored deviation of a pair is b - h - (decl - conv), written out from the table here;
+    # convergence_source = "option" without a value means 0
+    decl, conv = 1.446 * DEG, 0.4 * DEG
+    pairs = table(np.random.default_rng(9), decl=decl, conv=conv)
+    h, b = (np.radians(np.array(pairs)[:, i]) for i in (0, 1))
+    cal = CompassDeviation(CompassDeviationOptions(
+        pairs_deg=pairs, declination_rad=decl, convergence_source="option",
+        convergence_rad=conv)).calibrate(Context(name="compass"))
+    want = np.remainder(b - h - (decl - conv) + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(cal["pair_deviation_rad"], want, atol=1e-12)
+    bare = CompassDeviation(CompassDeviationOptions(
+        pairs_deg=pairs, convergence_source="option")).calibrate(Context(name="compass"))
+    assert bare["convergence_rad"] == 0.0 and bare["declination_rad"] == 0.0
