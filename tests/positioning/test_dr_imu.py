@@ -670,3 +670,18 @@ def test_a_repeated_time_is_explained():
     n = len(t)
     with pytest.raises(ValueError, match=r"t_s does not increase at record 100 "):
         run(imu_input(t, np.zeros((n, 3)), np.tile([0, 0, -G], (n, 1))))
+
+
+def test_compass_readings_all_at_one_time_count_as_one_rate():
+    # two readings stamped alike (one log line), the only ones in the alignment_s after the
+    # start: no rate can be measured over no time, so one reading per second is assumed and
+    # the variance is sigma^2 x max(2 x 0.6 s x 1 Hz, 1) / 2, finite
+    t_c = np.array([20.5, 20.5])
+    compass = StreamInput("compass.heading", HEADING,
+                          {"t_s": t_c, "heading_rad": np.radians([123.0, 123.0])},
+                          Mounting(), "azimuth1000", {"reference": "grid"})
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(t_start_s=20.0, covariances="all")).compute(ctx)
+    assert track.cov_att_rad2[0, 2, 2] == pytest.approx(math.radians(1.6) ** 2 * 1.2 / 2,
+                                                        rel=1e-12)
