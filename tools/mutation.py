@@ -162,6 +162,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "cumulative sums accumulated in order, so bit for bit), and the prefix doubles until a "
         "window moves or it is the whole, so any length of at least one window gives the "
         "same first moving window",
+    ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/ReplaceBinaryOperator_LShift_Sub"):
+        "1 - 16 makes the first prefix 16 windows long: the prefix's length does not change "
+        "the answer (see the NumberReplacer entry of this line)",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",
