@@ -357,3 +357,19 @@ def test_the_euler_jacobians_are_the_derivative_of_the_angles_by_a_small_rotatio
         num = np.stack([(angles(rot(eps * e) @ c) - angles(rot(-eps * e) @ c)) / (2 * eps)
                         for e in np.eye(3)], axis=1)
         np.testing.assert_allclose(j, num, atol=1e-8)
+
+
+def test_the_numpy_paths_compass_sigma_interpolates_around_the_circle():
+    # the sigma by direction (centres 0, 90, 180, 270 deg: 1, 2, 3, 4 mrad), as the numpy
+    # reference pass reads it: at 45 deg halfway 1 -> 2, at 315 deg halfway 4 -> 1 (across
+    # north), at 405 deg = 45 deg again; worked out by hand
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    fwd = SimpleNamespace(o=InsOptions(), _sigma_compass=0.05,
+                          _sigma_dirs=(np.radians([0.0, 90.0, 180.0, 270.0]),
+                                       np.array([1.0, 2.0, 3.0, 4.0]) * 1e-3))
+    for deg, want in ((45.0, 1.5), (315.0, 2.5), (405.0, 1.5), (180.0, 3.0)):
+        got = InsForward._compass_sigma(fwd, math.radians(deg))
+        assert got == pytest.approx(want * 1e-3, rel=1e-12), deg
