@@ -263,3 +263,18 @@ def test_a_slow_tilt_ends_the_standstill_by_its_mean_not_its_spread():
     rec["accel_mps2"][:, 0] += 0.02 * np.maximum(t - 20.0, 0.0)
     k = detect_standstill(rec["t_s"], rec["gyro_radps"], rec["accel_mps2"])
     assert 21.5 <= t[k] <= 22.5
+
+
+def test_a_vibration_ends_a_quiet_standstill():
+    # a quiet unit (accelerometer noise 0.002 m/s^2) whose engine starts at 20 s: the force
+    # then scatters by 0.02 m/s^2 about the same mean. That is over 3 x the first window's
+    # spread (0.006) and over the floor of a tenth of the threshold (0.005), though under
+    # the 0.05 m/s^2 threshold itself: the standstill ends there (windows every 0.5 s)
+    rng = np.random.default_rng(24)
+    t = np.arange(0.0, 40.0, 1 / RATE_HZ)
+    n = len(t)
+    gyro = BG + rng.normal(0, 1e-5, (n, 3))
+    sigma = np.where(t < 20.0, 0.002, 0.02)[:, None]
+    accel = expected_specific_force(BANK, ELEV, G) + sigma * rng.normal(0, 1, (n, 3))
+    k = detect_standstill(t, gyro, accel)
+    assert 19.0 <= t[k] <= 20.0
