@@ -198,3 +198,13 @@ def test_the_bias_instability_is_the_allan_floor_over_0_664():
     adev = np.maximum(n_ / np.sqrt(tau), floor)[:, None]
     _, b = noise_parameters(tau, adev)
     assert b[0] == pytest.approx(b_, rel=1e-12)
+
+
+def test_the_default_polynomials_are_of_degree_6():
+    # the option's default (docs/validation.md: degree 6, the original 17): seven
+    # coefficients per axis, the constant 0 (no growth at the start)
+    imu = white_imu(np.random.default_rng(25), 1800.0, rate_hz=20.0)
+    res = ImuGrowth(Options(methods=("interval",))).calibrate(
+        Context(inputs={"imu": [imu]}, site=SITE))
+    assert res["degree"] == 6
+    assert len(res["poly_e_m2"]) == 7 and res["poly_e_m2"][0] == 0.0
