@@ -67,3 +67,15 @@ def test_sigma_of_sigma_is_the_normal_theory_value_and_min_fixes_is_at_least_3()
     np.testing.assert_allclose(res["mean_enu_m"], [1.5, 0.0, 1.0], rtol=1e-15)
     with pytest.raises(ValueError, match="min_fixes"):  # 2 fixes give no spread to speak of
         Options(min_fixes=2)
+
+
+def test_fixes_without_times_give_the_sigmas_and_no_duration():
+    # a table of fixes typed without times: the spread is still the point sigma; there is
+    # no duration to state
+    gps = grid_input(np.random.default_rng(8), 50)
+    del gps.records["t_s"]
+    res = GpsStatic().calibrate(Context(inputs={"gps": [gps]}))
+    assert res["n_fixes"] == 50 and "duration_s" not in res.values
+    enu = np.stack([gps.records[k] for k in ("e_m", "n_m", "u_m")], axis=1)
+    np.testing.assert_allclose([res[f"sigma_{a}_m"] for a in "enu"],
+                               np.sqrt(((enu - enu.mean(0)) ** 2).sum(0) / 49), rtol=1e-12)
