@@ -155,6 +155,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "below it (the points are not all at one abscissa), so searchsorted - 1 <= len - 2",
     ("ins_models", "phi[12 + i, 12 + i] = e", "core/ReplaceBinaryOperator_Add_BitXor"):
         "i runs over 0..2 and 12 = 0b1100 has its two low bits clear: 12 ^ i = 12 + i",
+    ("ins", 'if n > len(self._store["t"]):', "core/ReplaceComparisonOperator_Gt_Eq"):
+        "_reserve only pre-allocates: without it the loop grows its store and resumes, the "
+        "same pass to the bit (test_the_loop_resumes_when_the_store_is_full)",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):

@@ -251,9 +251,11 @@ def _pass(plugin, ctx, compiled, t_max_s):
             rec = item.records
             sel = rec["t_s"] <= t_max_s
             fwd.add(key, {k: v[sel] for k, v in rec.items()})
-    fwd.advance(math.inf, final=True)
+    new = fwd.advance(math.inf, final=True)
     fwd.finish()
     arr = fwd.arrays()
+    # advance returns the epochs its loop added: all but the start, stored by the alignment
+    assert new == len(arr["t"]) - 1
     return fwd, arr, (smooth_compiled(arr) if compiled else smooth(arr))
 
 
