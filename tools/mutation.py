@@ -158,6 +158,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("ins", 'if n > len(self._store["t"]):', "core/ReplaceComparisonOperator_Gt_Eq"):
         "_reserve only pre-allocates: without it the loop grows its store and resumes, the "
         "same pass to the bit (test_the_loop_resumes_when_the_store_is_full)",
+    ("kalman", "buf = _Buffer(sum(len(t) for t in tracks) + 1, len(tracks))",
+     "core/ReplaceBinaryOperator_Add_Mod"):
+        "the buffer's first capacity only: _Buffer.window grows it to max(2 x capacity, the "
+        "epochs needed) and copies what it holds, so a capacity of 0 gives the same arrays",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):
