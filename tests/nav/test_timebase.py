@@ -289,3 +289,10 @@ def test_a_long_record_of_an_odd_length_is_fitted_over_its_block_minima():
     fit = timebase.fit_clock(t_dev, t_rx)
     assert fit.offset_s == pytest.approx(5.001, abs=1e-9)
     assert fit.drift == pytest.approx(50e-6, abs=1e-11)
+
+
+def test_a_tiny_last_piece_joins_the_one_before_it():
+    # pieces 0-40, 40-80, 80-95 with min_points = 20: the last (15 records) joins the one
+    # before it, 40-95; the others stand
+    np.testing.assert_array_equal(timebase._merge_tiny(np.array([0, 40, 80, 95]), 20),
+                                  [0, 40, 95])
