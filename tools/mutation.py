@@ -127,6 +127,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
                  "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_Sub"):
         "the words are cast to big-endian uint16 (astype('>u2')), which wraps modulo 2^16 = "
         "TIMER_MODULUS: x - 65536 and x % 65536 give the same bytes",
+    ("imu400cc", "return (TIMER_MODULUS - 1 - np.rint(t / tick_s).astype(np.int64)) % "
+                 "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_BitXor"):
+        "x ^ 65536 flips bit 16 only, and the words are cast to big-endian uint16, which keeps "
+        "the low 16 bits: the same bytes (as x - 65536 above)",
     ("compass_deviation", "sector = np.floor(((np.asarray(heading_rad) + width / 2) % "
                           "(2 * np.pi)) / width).astype(int)",
      "core/ReplaceBinaryOperator_Div_FloorDiv", 76):

@@ -419,3 +419,14 @@ def test_rates_beyond_full_scale_saturate_at_the_words_limits():
     enc = inst.encode("inertial", {"gyro_radps": np.array([[-100.0, 100.0, 0.0]]),
                                    "timer_ticks": np.array([1], dtype=np.uint16)})
     assert np.frombuffer(enc.data[1:7], ">i2").tolist() == [-32768, 32767, 0]
+
+
+def test_the_row_checksum_covers_every_body_byte_up_to_the_last():
+    # research 1.4 on packets laid end to end: the sum of bytes 1 .. length-2 mod 256. A row
+    # whose last body byte differs (3 -> 4, the timer's low byte) no longer sums to its
+    # checksum; a body summing past 255 wraps (200 + 100 = 300 = 44 mod 256)
+    from ns1002_plugins.instruments.imu400cc import _check_rows8
+
+    rows = np.array([[0xFF, 1, 2, 3, 6], [0xFF, 1, 2, 4, 6], [0xFF, 200, 0, 100, 44]],
+                    dtype=np.uint8)
+    np.testing.assert_array_equal(_check_rows8(rows), [True, False, True])
