@@ -101,8 +101,10 @@ TARGETS: dict[str, Target] = {
 
 #: survivors judged equivalent (no input can tell them from the original), by module, the
 #: mutated line (stripped), the operator and, where the line has other mutants of that
-#: operator that are not equivalent, the column; each with its reason (docs/testing.md)
-EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
+#: operator that are not equivalent, the column, and where the same place has such mutants
+#: (a number's + 1 and - 1), the mutant's line; each with its reason (docs/testing.md)
+EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, str, str, int, str],
+                 str] = {
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/NumberReplacer"):
         "on success only info[1] (the code) is read; the epoch and observation are unused",
     ("kalman", "info[0], info[1], info[2] = -1, 0, -1", "core/ReplaceUnaryOperator_USub_Invert"):
@@ -111,6 +113,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
         "the PSD check's elimination: c ^ 1 adds rows c - 1 (c = 1: rows 0 and 1) and drops "
         "row c + 1 only where c ^ 1 > c + 1 (never for c < 4); the extra rows are at or above "
         "the pivot, which no later pivot reads, so the check gives the same answer",
+    ("kalman", "for j in range(i + 1, 4):", "core/NumberReplacer", 31, "for j in range(i + 0, 4):"):
+        "the prediction's symmetrisation from the diagonal on: v = 0.5 * (p[i, i] + p[i, i]) "
+        "is p[i, i] exactly (a + a and the halving are exact in binary floating point)",
     ("kalman", "r[:, :, 0, 0] = r[:, :, 1, 1] = 1.0  # placeholders where absent (never "
                "read)", "core/NumberReplacer"):
         "placeholders of absent observations: the loop skips them (present False) and never "
@@ -122,6 +127,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
                  "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_Sub"):
         "the words are cast to big-endian uint16 (astype('>u2')), which wraps modulo 2^16 = "
         "TIMER_MODULUS: x - 65536 and x % 65536 give the same bytes",
+    ("imu400cc", "return (TIMER_MODULUS - 1 - np.rint(t / tick_s).astype(np.int64)) % "
+                 "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_BitXor"):
+        "x ^ 65536 flips bit 16 only, and the words are cast to big-endian uint16, which keeps "
+        "the low 16 bits: the same bytes (as x - 65536 above)",
     ("compass_deviation", "sector = np.floor(((np.asarray(heading_rad) + width / 2) % "
                           "(2 * np.pi)) / width).astype(int)",
      "core/ReplaceBinaryOperator_Div_FloorDiv", 76):
@@ -132,8 +141,41 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
     ("ins", 'sel = (h["t_s"] >= t0) & (h["t_s"] <= max(t1, t0 + 1.0))',
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
+    ("ins", "return moving[:1] + k0", "core/NumberReplacer", 31, "return moving[: 2] + k0"):
+        "_first_moving's one caller (_align) reads only whether the array is empty and its "
+        "first element: [:2] has the same first element and is empty exactly when [:1] is",
+    ("ins", "lo = max(a - 1, 0)", "core/NumberReplacer", 21, "lo = max(a - 2, 0)"):
+        "the lever-arm force's backward difference at row a uses rows a - 1 and a only; one "
+        "more row before them is computed and cut off again by fo[a - lo:] (row for row the "
+        "same numbers)",
+    ("dr_ak", "len(grid_rad) - 1)", "core/ReplaceBinaryOperator_Sub_Mul", 33):
+        "the clip's upper bound never binds: searchsorted over the r reading times returns at "
+        "most r, so the index before it is at most r - 1 (t_read_s and grid_rad have the "
+        "same length r)",
+    ("timebase", "j = int(np.clip(np.searchsorted(xs_h[hull], xm) - 1, 0, len(hull) - 2))",
+     "core/ReplaceBinaryOperator_Sub_Add", 70):
+        "the clip's upper bound never binds: the hull's last point is the largest abscissa "
+        "searched (the last record, or the last block's least-latency one) and the mean xm lies "
+        "below it (the points are not all at one abscissa), so searchsorted - 1 <= len - 2",
+    ("ins_models", "phi[12 + i, 12 + i] = e", "core/ReplaceBinaryOperator_Add_BitXor"):
+        "i runs over 0..2 and 12 = 0b1100 has its two low bits clear: 12 ^ i = 12 + i",
+    ("ins", 'if n > len(self._store["t"]):', "core/ReplaceComparisonOperator_Gt_Eq"):
+        "_reserve only pre-allocates: without it the loop grows its store and resumes, the "
+        "same pass to the bit (test_the_loop_resumes_when_the_store_is_full)",
+    ("kalman", "buf = _Buffer(sum(len(t) for t in tracks) + 1, len(tracks))",
+     "core/ReplaceBinaryOperator_Add_Mod"):
+        "the buffer's first capacity only: _Buffer.window grows it to max(2 x capacity, the "
+        "epochs needed) and copies what it holds, so a capacity of 0 gives the same arrays",
     ("rts", "k = int(info[0])", "core/NumberReplacer"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
+    ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):
+        "the first prefix's length only: a prefix's windows are the whole's (full windows, "
+        "cumulative sums accumulated in order, so bit for bit), and the prefix doubles until a "
+        "window moves or it is the whole, so any length of at least one window gives the "
+        "same first moving window",
+    ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/ReplaceBinaryOperator_LShift_Sub"):
+        "1 - 16 makes the first prefix 16 windows long: the prefix's length does not change "
+        "the answer (see the NumberReplacer entry of this line)",
     ("imu_static", "if m == n:", "core/ReplaceComparisonOperator_Eq_Is"):
         "m = min(n, 2 m) is the very object n once it reaches it (CPython's min returns "
         "an argument), so `is` and `==` agree",
@@ -145,6 +187,16 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int], str] = {
     ("dr_ak", "if np.any(np.diff(t_d) <= 0):", "core/ReplaceComparisonOperator_LtE_Lt"):
         "equal times are merged before (_distance_epochs keeps the last of each), so a "
         "difference of exactly 0 never reaches this check",
+    ("dr_imu", "self._t_ref, self._cov0 = float(self._t[0]), np.zeros((3, 3))  # growth "
+               "restart point", "core/NumberReplacer", 63):
+        "the start's restart covariance is all zeros, and it is only added where "
+        "`self._cov0.any()` (a restart overwrites it with a (3, 3)): zeros of any shape "
+        "are never read",
+    ("dr_imu", "self._t_ref, self._cov0 = float(self._t[0]), np.zeros((3, 3))  # growth "
+               "restart point", "core/NumberReplacer", 66):
+        "the start's restart covariance is all zeros, and it is only added where "
+        "`self._cov0.any()` (a restart overwrites it with a (3, 3)): zeros of any shape "
+        "are never read",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
@@ -200,12 +252,14 @@ def _env(work: Path, target: Target) -> dict[str, str]:
 
 
 def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None,
-           seed: int, fresh_after: tuple[int, ...] = ()) -> int:
+           seed: int, fresh_after: tuple[int, ...] = (), fresh_size: int | None = None) -> int:
     """Drop the mutants outside ``functions`` (if given) or inside annotations, then all but
     ``sample`` of the rest; returns how many were in scope before sampling. The draw is over
     the mutants sorted by place and operator (cosmic-ray's job ids are random), so a seed
     draws the same mutants from the same source; ``fresh_after`` first leaves out what those
-    seeds drew (with the same ``sample``), so a second sample shares no mutant with the first."""
+    seeds drew (with ``fresh_size`` mutants each, default ``sample``), so a second sample
+    shares no mutant with the first (random.sample's draws are prefix-consistent: a larger
+    ``fresh_size`` leaves out a superset of a smaller draw's mutants)."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
@@ -217,7 +271,8 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
     total = len(jobs)
     if sample is not None:
         for earlier in fresh_after:
-            drawn = set(random.Random(earlier).sample(jobs, min(sample, len(jobs))))
+            size = fresh_size or sample
+            drawn = set(random.Random(earlier).sample(jobs, min(size, len(jobs))))
             jobs = [j for j in jobs if j not in drawn]
         jobs = random.Random(seed).sample(jobs, min(sample, len(jobs)))
     keep = {j for _, j in jobs}
@@ -229,28 +284,39 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
     return total
 
 
+def _mutated_line(diff: str | None) -> str:
+    """The mutant's version of the mutated line (the diff's first added line, stripped)."""
+    return next((ln[1:].strip() for ln in (diff or "").splitlines()
+                 if ln.startswith("+") and not ln.startswith("+++")), "")
+
+
 def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, list[str]]:
     """(mutants run, killed, equivalent left out, the survivors' descriptions)."""
     con = sqlite3.connect(db)
     rows = con.execute(
         "SELECT r.test_outcome, m.start_pos_row, m.start_pos_col, m.operator_name, "
-        "m.occurrence FROM work_results r JOIN mutation_specs m ON r.job_id = m.job_id"
+        "m.occurrence, r.diff FROM work_results r JOIN mutation_specs m ON r.job_id = m.job_id"
     ).fetchall()
     con.close()
     spans = _annotation_spans(source)
     lines = source.splitlines()
+
+    def judged(r) -> bool:
+        line = lines[r[1] - 1].strip()
+        return ((name, line, r[3]) in EQUIVALENT or (name, line, r[3], r[2]) in EQUIVALENT
+                or (name, line, r[3], r[2], _mutated_line(r[5])) in EQUIVALENT)
+
     equivalent = [r for r in rows if any(a <= (r[1], r[2]) < b for a, b in spans)
-                  or (r[0] == "SURVIVED"
-                      and ((name, lines[r[1] - 1].strip(), r[3]) in EQUIVALENT
-                           or (name, lines[r[1] - 1].strip(), r[3], r[2]) in EQUIVALENT))]
+                  or (r[0] == "SURVIVED" and judged(r))]
     rows = [r for r in rows if r not in equivalent]
-    survived = sorted((row, op, occ) for out, row, _, op, occ in rows if out == "SURVIVED")
+    survived = sorted((row, op, occ) for out, row, _, op, occ, _ in rows if out == "SURVIVED")
     return len(rows), len(rows) - len(survived), len(equivalent), [
         f"line {r}: {op} #{o}: {lines[r - 1].strip()[:70]}" for r, op, o in survived]
 
 
 def run_module(name: str, target: Target, work: Path, sample: int | None, seed: int,
-               retry: bool = False, fresh_after: tuple[int, ...] = ()) -> dict:
+               retry: bool = False, fresh_after: tuple[int, ...] = (),
+               fresh_size: int | None = None) -> dict:
     """Mutate one module in ``work``; ``retry`` re-runs only the survivors of its last session
     (after new tests were copied in)."""
     env = _env(work, target)
@@ -281,7 +347,7 @@ def run_module(name: str, target: Target, work: Path, sample: int | None, seed: 
         db.unlink(missing_ok=True)
         subprocess.run(["cosmic-ray", "init", str(config), str(db)], cwd=work, env=env,
                        check=True)
-        total = _prune(db, source, target.functions, sample, seed, fresh_after)
+        total = _prune(db, source, target.functions, sample, seed, fresh_after, fresh_size)
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
         con.execute("INSERT INTO meta VALUES ('in_scope', ?)", (str(total),))
@@ -321,6 +387,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fresh-after", type=int, nargs="*", default=(), metavar="SEED",
                     help="with --sample: leave out the mutants these seeds draw first, so the "
                          "sample is fresh")
+    ap.add_argument("--fresh-size", type=int, metavar="N",
+                    help="with --fresh-after: how many mutants those seeds drew per module "
+                         "(default: --sample; give the earlier samples' size when this one "
+                         "is smaller)")
     ap.add_argument("--keep", type=Path, help="scratch folder to keep (default: a temporary one)")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="with --keep: copy the checkout's tests and docs in again and re-run "
@@ -364,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
             r = summarise(n, TARGETS[n], work)
         else:
             r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
-                           tuple(args.fresh_after))
+                           tuple(args.fresh_after), args.fresh_size)
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
         pooled[0] += r["killed"]
         pooled[1] += r["run"]

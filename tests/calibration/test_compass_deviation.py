@@ -461,3 +461,143 @@ def test_each_reference_bearing_pairs_with_the_nearest_compass_reading():
                                                heading_rad=(10 * k * DEG) % (2 * np.pi))]})
     cal = CompassDeviation(CompassDeviationOptions(max_gap_s=1.0)).calibrate(ctx)
     np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)
+
+
+def test_a_reference_bearing_exactly_max_gap_s_from_a_reading_is_paired():
+    # as above, but each bearing is taken 0.25 s after a reading (exact in binary) and
+    # max_gap_s = 0.25: "within max_gap_s" includes the limit, so every bearing is paired
+    k = np.arange(1, 37)
+    t_c = np.arange(0.0, 370.0)
+    true_b = np.floor(t_c / 10.0) * 10 * DEG
+    h = true_b.copy()
+    a, b, c, d, e = TRUE_COEFFS
+    for _ in range(30):
+        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
+    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
+                          attrs={"reference": "grid"})
+    ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
+                          "reference": [stream(ref_spec, t_s=10.0 * k + 0.25,
+                                               heading_rad=(10 * k * DEG) % (2 * np.pi))]})
+    cal = CompassDeviation(CompassDeviationOptions(max_gap_s=0.25)).calibrate(ctx)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)
+
+
+def test_a_typed_in_table_needs_no_input_stream():
+    # pairs_deg alone (the original's prism table): the spec checks without any instrument
+    from pathlib import Path
+
+    from ns1002_core.spec import check_spec_text
+
+    text = ('version = 1\n[calibration.dev]\nplugin = "compass_deviation"\n'
+            'options = { pairs_deg = [[0, 1], [90, 92], [180, 183], [270, 274], [45, 46], '
+            '[135, 137], [225, 228], [315, 319]] }\n')
+    spec, problems = check_spec_text(text, Path("table.toml"))
+    assert problems == [] and spec.calibration["dev"].inputs == ()
+
+
+def test_a_date_beyond_the_last_wmm_epoch_is_extrapolated_with_a_warning(caplog):
+    # WMM 2025 covers 2025.0-2030.0: 2027.5 is inside (no warning), 2031.0 is extrapolated
+    lon, lat = 9.92, 57.04
+    declination_wmm_rad(lon, lat, 0.0, 2027.5)
+    assert "outside WMM" not in caplog.text
+    declination_wmm_rad(lon, lat, 0.0, 2031.0)
+    assert "2031.00 is outside WMM 2025's five years" in caplog.text
+
+
+def test_a_joint_fit_over_too_few_legs_is_explained():
+    # the first five legs of the swing drive: an order-2 series (5 coefficients) with the
+    # gyro's unknown start heading needs more than 1 + 2 * 2 = 5 legs
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(0), decl, conv)
+
+    def cut(s, t_max=5 * 13.0 - 0.5):
+        sel = np.asarray(s.records["t_s"]) < t_max
+        return attrs.evolve(s, records={k: np.asarray(v)[sel] for k, v in s.records.items()})
+
+    ctx = Context(inputs={"heading": [cut(heading)], "reference": [cut(grid)],
+                          "gyro": [cut(imu)]}, site=Site("local", (552000.0, 6322000.0, 0.0)),
+                  name="cal")
+    with pytest.raises(ProcessingError, match=r"only 5 straight legs.*needs more than 5"):
+        CompassDeviation(CompassDeviationOptions(
+            declination_rad=decl, convergence_source="option", convergence_rad=conv)
+        ).calibrate(ctx)
+
+
+# --- seed 22's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def test_the_joint_fit_takes_a_gyro_drift_with_knots_every_drift_knot_s():
+    # 21 noise-free legs over 100 s (one per 5 s, headings 17 deg apart): the gyro heading is
+    # the grid heading less an offset and a drift that is piecewise linear with corners at
+    # 0, 20, ..., 100 s, the knots of drift_knot_s = 20 s; so the fit is exact to round-off,
+    # while other knots could not follow the corners
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    t = np.arange(0.0, 101.0, 5.0)
+    b = np.radians(17.0 * np.arange(21)) % (2 * np.pi)  # grid bearing of each leg
+    corr = 0.02  # declination - convergence
+    m = b.copy()
+    a, b1, c, d, e = TRUE_COEFFS
+    for _ in range(60):  # the reading whose corrected value is the bearing
+        m = b - corr - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
+                        + e * np.cos(2 * m))
+    drift = np.interp(t, np.arange(0.0, 101.0, 20.0),
+                      np.radians([0.0, 0.4, -0.3, 0.5, 0.1, -0.6]))
+    g = b - 0.7 - drift
+    fit = fit_deviation_gyro(m, b, g, t, corr, drift_knot_s=20.0)
+    np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-9)
+    assert np.all(fit["kept"])
+
+
+def test_steps_of_the_bearing_pairs_start_at_the_last_kept_position():
+    # a reference driving due north in 0.1 m steps: with min_step_m = 0.5 every 5th position
+    # starts a step (0, 5, 10, ...), each 0.5 m from the one before, bearing 0
+    from ns1002_plugins.calibration import compass_deviation as cd
+
+    n_pos = np.arange(0, 31) * 0.1
+    t = np.arange(31.0)
+    _, bearing, t0, t1 = cd._bearing_steps(t, np.zeros(31), t, np.zeros(31), n_pos, 0.5,
+                                              0.1)
+    np.testing.assert_array_equal(t0, [0.0, 5.0, 10.0, 15.0, 20.0, 25.0])
+    np.testing.assert_array_equal(t1, [5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
+    np.testing.assert_allclose(bearing, 0.0, atol=1e-12)
+
+
+def test_a_joint_drive_ending_on_a_leg_keeps_it_and_its_readings_fill_every_sector():
+    # the swing drive cut 10 s into its 36th leg (no turn after it): that leg still counts,
+    # up to 0.5 s before the data end; and the noise per direction is over the readings'
+    # headings on [0, 2 pi): all eight 45-degree sectors, centred on 0, 45, ... 315 deg
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(1), decl, conv)
+
+    def cut(s, t_max=35 * 13.0 + 10.0):
+        sel = np.asarray(s.records["t_s"]) < t_max
+        return attrs.evolve(s, records={k: np.asarray(v)[sel] for k, v in s.records.items()})
+
+    ctx = Context(inputs={"heading": [cut(heading)], "reference": [cut(grid)],
+                          "gyro": [cut(imu)]}, site=Site("local", (552000.0, 6322000.0, 0.0)),
+                  name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 36
+    np.testing.assert_allclose(cal["sector_centre_rad"], np.radians(np.arange(0.0, 360.0, 45.0)),
+                               atol=1e-12)
+
+
+# --- seed 23's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def test_each_pairs_deviation_is_the_bearing_less_reading_and_corrections():
+    # a typed-in table with declination 1.446 deg and convergence 0.4 deg (grid north): the
+    # stored deviation of a pair is b - h - (decl - conv), written out from the table here;
+    # convergence_source = "option" without a value means 0
+    decl, conv = 1.446 * DEG, 0.4 * DEG
+    pairs = table(np.random.default_rng(9), decl=decl, conv=conv)
+    h, b = (np.radians(np.array(pairs)[:, i]) for i in (0, 1))
+    cal = CompassDeviation(CompassDeviationOptions(
+        pairs_deg=pairs, declination_rad=decl, convergence_source="option",
+        convergence_rad=conv)).calibrate(Context(name="compass"))
+    want = np.remainder(b - h - (decl - conv) + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(cal["pair_deviation_rad"], want, atol=1e-12)
+    bare = CompassDeviation(CompassDeviationOptions(
+        pairs_deg=pairs, convergence_source="option")).calibrate(Context(name="compass"))
+    assert bare["convergence_rad"] == 0.0 and bare["declination_rad"] == 0.0

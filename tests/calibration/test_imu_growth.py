@@ -173,3 +173,38 @@ def test_the_standstill_rule_is_imu_statics():
     o, s = Options(), StaticOptions()
     assert (o.gyro_threshold_radps, o.accel_threshold_mps2, o.noise_factor, o.window_s) == (
         s.gyro_threshold_radps, s.accel_threshold_mps2, s.noise_factor, s.window_s)
+
+
+def test_the_standstill_times_are_its_first_and_last_samples():
+    # the whole 120 s record (50 Hz) stands still: t0_s, t1_s are its first and last sample
+    # (DR and DR-AK start where a calibration's t1_s says the standstill ended)
+    imu = white_imu(np.random.default_rng(31), 120.0)
+    imu.records["t_s"] = imu.records["t_s"] + 40.0
+    res = ImuGrowth(Options(methods=("allan",))).calibrate(
+        Context(inputs={"imu": [imu]}, site=SITE))
+    assert res["t0_s"] == 40.0
+    assert res["t1_s"] == pytest.approx(40.0 + 5999 / 50.0, abs=1e-9)
+    assert res["duration_s"] == pytest.approx(5999 / 50.0, abs=1e-9)
+
+
+def test_the_bias_instability_is_the_allan_floor_over_0_664():
+    # IEEE 952 C.1: a flicker floor B sits at B sqrt(2 ln 2 / pi) = 0.664 B on the Allan
+    # curve; a hand-made curve N / sqrt(tau) + 0.664 B at its floor reads back B
+    from ns1002_plugins.calibration.imu_growth import noise_parameters
+
+    tau = np.logspace(-2, 3, 51)
+    n_, b_ = 1e-4, 2e-5  # the floor from tau = 56 s on
+    floor = b_ * math.sqrt(2 * math.log(2) / math.pi)
+    adev = np.maximum(n_ / np.sqrt(tau), floor)[:, None]
+    _, b = noise_parameters(tau, adev)
+    assert b[0] == pytest.approx(b_, rel=1e-12)
+
+
+def test_the_default_polynomials_are_of_degree_6():
+    # the option's default (docs/validation.md: degree 6, the original 17): seven
+    # coefficients per axis, the constant 0 (no growth at the start)
+    imu = white_imu(np.random.default_rng(25), 1800.0, rate_hz=20.0)
+    res = ImuGrowth(Options(methods=("interval",))).calibrate(
+        Context(inputs={"imu": [imu]}, site=SITE))
+    assert res["degree"] == 6
+    assert len(res["poly_e_m2"]) == 7 and res["poly_e_m2"][0] == 0.0

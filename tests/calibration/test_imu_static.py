@@ -232,3 +232,49 @@ def test_a_noise_free_standstill_is_found():
     accel[t > 20.0, 0] += 0.3
     n = detect_standstill(t, gyro, accel)
     assert 19.0 <= t[n - 1] <= 20.0
+
+
+def test_max_duration_s_keeps_the_standstills_first_seconds():
+    # a 60 s standstill (starting at t = 100 s) cut to its first 20 s: the samples before
+    # 100 + 20 s, i.e. 20 s * 134 Hz = 2680 of them, the last at 100 + 2679 / 134 s
+    res = calibrate(static_imu(np.random.default_rng(21)), max_duration_s=20.0,
+                    bank_rad=BANK, elevation_rad=ELEV)
+    assert res["n_samples"] == 2680
+    assert res["t1_s"] == pytest.approx(100.0 + 2679 / RATE_HZ, abs=1e-9)
+
+
+def test_a_given_levelling_keeps_its_own_sigma():
+    # bank and elevation typed in (or from an inclinometer): their sigma is the option's
+    # sigma_levelling_rad, not the accelerometers' first-order tilt sigma (2e-5 rad here)
+    res = calibrate(static_imu(np.random.default_rng(22)), bank_rad=BANK, elevation_rad=ELEV,
+                    sigma_levelling_rad=1e-3)
+    assert res["sigma_bank_rad"] == res["sigma_elevation_rad"] == 1e-3
+
+
+def test_a_slow_tilt_ends_the_standstill_by_its_mean_not_its_spread():
+    # after 20 s of standstill the trolley is tilted slowly: the x force ramps 0.02 m/s^2 per
+    # second. Within a 1 s window that adds 0.02 / sqrt(12) = 0.006 m/s^2 of spread (below
+    # the noise's 3 x 0.019), but the window mean leaves the first one's by 0.05 m/s^2 (the
+    # threshold) once the window starts 2 s into the ramp: the standstill ends at 22 s
+    # (windows every 0.5 s; +-0.5 s for the noise of a window mean, 0.0017 m/s^2)
+    imu = static_imu(np.random.default_rng(23), duration_s=40.0)
+    rec = imu.records
+    t = rec["t_s"] - rec["t_s"][0]
+    rec["accel_mps2"][:, 0] += 0.02 * np.maximum(t - 20.0, 0.0)
+    k = detect_standstill(rec["t_s"], rec["gyro_radps"], rec["accel_mps2"])
+    assert 21.5 <= t[k] <= 22.5
+
+
+def test_a_vibration_ends_a_quiet_standstill():
+    # a quiet unit (accelerometer noise 0.002 m/s^2) whose engine starts at 20 s: the force
+    # then scatters by 0.02 m/s^2 about the same mean. That is over 3 x the first window's
+    # spread (0.006) and over the floor of a tenth of the threshold (0.005), though under
+    # the 0.05 m/s^2 threshold itself: the standstill ends there (windows every 0.5 s)
+    rng = np.random.default_rng(24)
+    t = np.arange(0.0, 40.0, 1 / RATE_HZ)
+    n = len(t)
+    gyro = BG + rng.normal(0, 1e-5, (n, 3))
+    sigma = np.where(t < 20.0, 0.002, 0.02)[:, None]
+    accel = expected_specific_force(BANK, ELEV, G) + sigma * rng.normal(0, 1, (n, 3))
+    k = detect_standstill(t, gyro, accel)
+    assert 19.0 <= t[k] <= 20.0

@@ -251,9 +251,11 @@ def _pass(plugin, ctx, compiled, t_max_s):
             rec = item.records
             sel = rec["t_s"] <= t_max_s
             fwd.add(key, {k: v[sel] for k, v in rec.items()})
-    fwd.advance(math.inf, final=True)
+    new = fwd.advance(math.inf, final=True)
     fwd.finish()
     arr = fwd.arrays()
+    # advance returns the epochs its loop added: all but the start, stored by the alignment
+    assert new == len(arr["t"]) - 1
     return fwd, arr, (smooth_compiled(arr) if compiled else smooth(arr))
 
 
@@ -353,3 +355,38 @@ def test_the_fix_distance_does_not_read_the_distance_state(runs):
     assert fwd.stats["fix_distance"].accepted > 30
     np.testing.assert_array_equal(arr["p"], base["p"])
     np.testing.assert_array_equal(arr["v"], base["v"])
+
+
+def test_the_compass_sigma_table_takes_centres_given_on_minus_pi_to_pi():
+    """A compass calibration whose sector centres are given on (-pi, pi] (here -90, 0, 90,
+    180 deg) gives the loop's table (np.interp without period) the linear interpolation
+    around the circle, worked out by hand between the neighbouring centres."""
+    fwd = object.__new__(InsForward)  # only the table's inputs: no stream is needed
+    fwd.refs = {"heading": "compass"}
+    fwd.o = attrs.make_class("O", {"compass_sigma_rad": attrs.field(default=None)})()
+    mrad = 1e-3
+    fwd._sigma_dirs = (np.array([-math.pi / 2, 0.0, math.pi / 2, math.pi]),
+                       np.array([1.0, 2.0, 3.0, 4.0]) * mrad)
+    x, y = fwd._sigma_table()
+    # (heading, sigma): halfway 180->270 deg (4 -> 1), 270->360 (1 -> 2), 0->90 (2 -> 3),
+    # and a quarter of the way 180 -> 270
+    for h, want in ((5 * math.pi / 4, 2.5), (7 * math.pi / 4, 1.5), (math.pi / 4, 2.5),
+                    (9 * math.pi / 8, 3.25), (3 * math.pi / 2, 1.0)):
+        assert np.interp(h % (2 * math.pi), x, y) == pytest.approx(want * mrad, rel=1e-12), h
+
+
+def test_the_small_inverse_is_the_adjugate_over_the_determinant():
+    # 1x1, 2x2 and 3x3 symmetric blocks with their inverses worked out by hand (cofactors);
+    # a singular block is refused. Exact binary fractions up to the division: round-off
+    cases = [([[4.0]], [[0.25]]),
+             ([[4.0, 1.0], [1.0, 3.0]], np.array([[3.0, -1.0], [-1.0, 4.0]]) / 11),
+             ([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]],
+              np.array([[5.0, -2.0, 1.0], [-2.0, 8.0, -4.0], [1.0, -4.0, 11.0]]) / 18)]
+    for s, want in cases:
+        m = len(s)
+        big = np.zeros((4, 4))
+        big[:m, :m] = s
+        out = np.zeros((3, 3))
+        assert mdl.inverse(big, m, out)
+        np.testing.assert_allclose(out[:m, :m], want, rtol=1e-14, atol=1e-16)
+    assert not mdl.inverse(np.zeros((4, 4)), 2, np.zeros((3, 3)))

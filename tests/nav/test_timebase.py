@@ -245,3 +245,69 @@ def test_a_short_piece_takes_the_long_pieces_drift():
     t_s, _, fit = timebase.sync_clock(t_dev, t_rx, reconnects_s=np.array([61.0]))
     assert fit.pieces == 2 and fit.drift == pytest.approx(drift, abs=1e-9)
     np.testing.assert_allclose(t_s, t_true, rtol=0, atol=1e-6)
+
+
+def test_a_device_clock_stepping_back_less_than_the_cut_splits_the_fit():
+    # 10 Hz, the device clock steps back 0.5 s at 30 s: the device difference there is
+    # 0.1 - 0.5 = -0.4 s, within cut_s (1 s) of the reception's 0.1 s, so only "dx < 0"
+    # marks it; one line would put the second half 0.5 s early and reverse time at the step
+    t_rx = np.arange(0, 600) * 0.1 + 0.05
+    t_dev = np.where(t_rx < 30, t_rx, t_rx - 0.5) + 1000.0
+    t_s, _, fit = timebase.sync_clock(t_dev, t_rx, name="gps.grid")
+    assert fit.pieces == 2
+    assert np.all(np.diff(t_s) > 0)
+    # each piece on its own latency-free envelope: the reception times to round-off
+    np.testing.assert_allclose(t_s, t_rx, atol=1e-9)
+
+
+def test_a_stuck_device_clock_and_no_record_give_an_offset_only_fit():
+    # a device clock that never advances (five records stamped 3.0 s) gives no drift to
+    # fit: the offset is the least reception - device difference (4.1 - 3.0), drift 0;
+    # no record at all gives the empty fit, not an error
+    fit = timebase.fit_clock(np.full(5, 3.0), np.array([4.3, 4.2, 4.1, 4.5, 4.4]))
+    assert (fit.drift, fit.n) == (0.0, 5)
+    assert fit.offset_s == pytest.approx(1.1, abs=1e-12)
+    empty = timebase.fit_clock(np.zeros(0), np.zeros(0))
+    assert (empty.offset_s, empty.drift, empty.n) == (0.0, 0.0, 0)
+
+
+def test_a_reconnect_outside_the_records_starts_no_piece():
+    # reconnects before the first and after the last of 400 records (10 Hz) have no record
+    # after them to start a piece; with min_points=0 no empty piece would be merged away
+    t_rx = np.arange(400) * 0.1 + 0.05
+    t_s, _, fit = timebase.sync_clock(t_rx + 1000.0, t_rx, min_points=0,
+                                      reconnects_s=np.array([-1.0, 45.0]))
+    assert fit.pieces == 1 and fit.method == "lower-envelope"
+    np.testing.assert_allclose(t_s, t_rx, atol=1e-9)
+
+
+def test_a_wrap_hidden_right_after_the_first_record_is_restored():
+    # a 65.536 s timer (1 ms ticks); the first record, then 70 s of silence, then 10 Hz:
+    # the decoder sees 70 mod 65.536 = 4.464 s, the reception 70 s, 1 ms latency each. The
+    # window before the step is the first record alone: one whole wrap is restored.
+    wrap = 65.536
+    t_true = np.concatenate([[0.0], 70.0 + 0.1 * np.arange(50)])
+    t_dev = np.concatenate([[0.0], 70.0 - wrap + 0.1 * np.arange(50)])
+    fixed = timebase.resolve_wraps(t_dev, t_true + 0.001, wrap)
+    np.testing.assert_allclose(fixed, t_true, atol=1e-9)
+
+
+def test_a_long_record_of_an_odd_length_is_fitted_over_its_block_minima():
+    # 40001 records (over 20000: the hull runs over block minima, blocks of 2, one record
+    # left over): 100 Hz, clock 50 ppm fast, offset 5 s, latency 1 ms at every 1000th record
+    # and 1-3 ms elsewhere. The least-latency line passes through the 1 ms records: offset
+    # 5.001 s and drift 50 ppm to round-off of ~1e-12 s on 400 s
+    k = np.arange(40001)
+    t_dev = k * 0.01
+    latency = np.where(k % 1000 == 0, 0.001, 0.001 + 0.002 * ((k * 7919) % 1000 + 1) / 1000)
+    t_rx = 5.0 + (1 + 50e-6) * t_dev + latency
+    fit = timebase.fit_clock(t_dev, t_rx)
+    assert fit.offset_s == pytest.approx(5.001, abs=1e-9)
+    assert fit.drift == pytest.approx(50e-6, abs=1e-11)
+
+
+def test_a_tiny_last_piece_joins_the_one_before_it():
+    # pieces 0-40, 40-80, 80-95 with min_points = 20: the last (15 records) joins the one
+    # before it, 40-95; the others stand
+    np.testing.assert_array_equal(timebase._merge_tiny(np.array([0, 40, 80, 95]), 20),
+                                  [0, 40, 95])

@@ -16,6 +16,7 @@ from ns1002_plugins.positioning.dr_ak import (
     DrAkOptions,
     accepted_steps,
     dead_reckon,
+    heading_of,
     step_covariance,
 )
 from tests.realdata import need
@@ -355,3 +356,69 @@ def test_live_with_a_single_compass_reading_after_the_steps(caplog):
         batch = DrAk().compute(context(heading, odo))
     np.testing.assert_allclose(batch.enu_m[:, 0] - START[0], east, atol=1e-9)
     assert "3 steps without a compass reading use the last reading" in caplog.text
+
+
+def _rz(a):
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+def _ry(a):
+    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+
+def _rx(a):
+    return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+
+def test_a_full_attitude_through_a_tilted_mounting_gives_the_bodys_yaw():
+    # an AHRS mounted 30 deg in azimuth and tilted 20 deg about the body's y axis, reading
+    # roll 0.1, pitch -0.2, yaw 1.0 rad: the body's yaw is that of C_nb = C_ns C_bs^T (Z-Y-X
+    # written out here), not the yaw less the mounting's azimuth, which differs by ~0.02 rad
+    c_bs = _rz(math.radians(30)) @ _ry(math.radians(20))
+    roll, pitch, yaw = 0.1, -0.2, 1.0
+    c_nb = _rz(yaw) @ _ry(pitch) @ _rx(roll) @ c_bs.T
+    want = math.atan2(c_nb[1, 0], c_nb[0, 0])
+    assert abs(want - (yaw - math.radians(30))) > 0.01  # the two rules are told apart
+    got = heading_of({"yaw_rad": np.array([yaw]), "roll_rad": np.array([roll]),
+                      "pitch_rad": np.array([pitch])}, c_bs)
+    assert got[0] == pytest.approx(want, abs=1e-12)  # rotations of O(1) numbers: round-off
+
+
+def test_the_standstill_end_inside_the_distances_starts_the_dead_reckoning():
+    # imu_static's standstill ends at 4 s, inside the odometer's 0-9 s: the vehicle stood on
+    # the start point until then, so the 1 m the odometer counted before (a wheel turned
+    # while parking) moves nothing; from 4 s on 0.5 m/s: 2.5 m from the start at 9 s
+    t = np.arange(0.0, 10.0)
+    d = np.where(t < 4, 0.25 * t, 1.0 + 0.5 * (t - 4))
+    odo = stream(ODO, t_s=t, distance_m=d)
+    heading = stream(HEADING, t_s=np.arange(0.05, 10.0, 0.1), heading_rad=np.full(100, 0.3))
+    static = CalibrationResult({"t1_s": (4.0, "s")})
+    track = DrAk().compute(context(heading, odo, {"imu_bias": static}))
+    assert track.t_s[0] >= 4.0
+    moved = np.hypot(*(track.enu_m[-1, :2] - np.array(START[:2])))
+    assert track.t_s[-1] == 9.0
+    assert moved == pytest.approx(2.5, abs=1e-9)  # steps along one bearing: exact sums
+
+
+def test_dead_reckon_sums_the_steps_from_the_start():
+    # 3 m due north, then 4 m due east, then 2 m due south (bearings clockwise from grid
+    # north): from (10, 20) to (10, 23), (14, 23), (14, 21); from 0 by default
+    dist, bearing = np.array([3.0, 4.0, 2.0]), np.array([0.0, math.pi / 2, math.pi])
+    want = np.array([[10.0, 23.0], [14.0, 23.0], [14.0, 21.0]])
+    en, _ = dead_reckon(dist, bearing, 0.01, 0.01, en0_m=np.array([10.0, 20.0]))
+    np.testing.assert_allclose(en, want, atol=1e-12)  # sin/cos of pi/2, pi: round-off only
+    en, _ = dead_reckon(dist, bearing, 0.01, 0.01)
+    np.testing.assert_allclose(en, want - [10.0, 20.0], atol=1e-12)
+
+
+def test_two_distance_epochs_suffice_and_a_small_step_back_is_refused():
+    # the fewest epochs DR-AK can use is two (one step of 1 m north); a distance time going
+    # back by 0.5 s (less than a second) is refused like any other
+    heading = stream(HEADING, t_s=np.arange(0.05, 3.0, 0.1), heading_rad=np.zeros(30))
+    odo = stream(ODO, t_s=np.array([0.0, 1.0]), distance_m=np.array([0.0, 1.0]))
+    track = DrAk().compute(context(heading, odo))
+    assert track.t_s.tolist() == [0.0, 1.0]
+    assert np.hypot(*(track.enu_m[-1, :2] - np.array(START[:2]))) == pytest.approx(1.0, abs=1e-9)
+    back = stream(ODO, t_s=np.array([0.0, 1.0, 0.5, 2.0]), distance_m=np.arange(4.0))
+    with pytest.raises(ProcessingError, match="does not follow the previous one"):
+        DrAk().compute(context(heading, back))
