@@ -215,14 +215,13 @@ def resolve_wraps(t_dev_s: np.ndarray, t_rx_s: np.ndarray, wrap_s: float,
     if not len(cand):
         return x.copy()
     bounds = np.concatenate([[0], cand + 1, [len(x)]])  # segments between candidate steps
-    add = np.zeros(len(x))
-    for j, c in enumerate(cand):
+    step = np.zeros(len(x))  # wraps restored at each step, summed once below (not per step:
+    for j, c in enumerate(cand):  # a day with thousands of latency spikes made that O(n^2))
         a, b = max(bounds[j], c + 1 - window), c + 1           # the records before the step
         d, e = c + 1, min(bounds[j + 2], c + 1 + window)       # and after it
         tol = 0.1 * wrap_s + 2e-4 * (y[c + 1] - y[c])
-        k = np.floor((z[d:e].min() - z[a:b].min() + tol) / wrap_s)
-        add[c + 1:] += max(k, 0.0) * wrap_s
-    return x + add
+        step[c + 1] = max(np.floor((z[d:e].min() - z[a:b].min() + tol) / wrap_s), 0.0)
+    return x + np.cumsum(step) * wrap_s
 
 
 def _cuts(t_dev_s: np.ndarray, t_rx_s: np.ndarray, cut_s: float,
