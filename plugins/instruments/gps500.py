@@ -86,6 +86,73 @@ class Options:
                              "0 for no limit")
 
 
+class DateOrder:
+    """LLK/LLQ dates -> day numbers, in the order (``mmddyy`` / ``ddmmyy``) the stream's dates
+    have read in. Until one date has read in the configured order, a date impossible in it but
+    possible in the other switches the order at once (with ``detect``). Once an order is
+    learned, one damaged date must not flip it: only ``CONFIRM`` dates in a row that are
+    impossible in it and possible in the other, each within a day of the one before (a real
+    stream's date), switch it; those dates are then read in the new order. A date impossible
+    in the learned order is otherwise damaged: NaN, so its record takes the last date (the
+    clock's rule for undated sentences). The problem is logged once when it starts and once
+    when the dates read well again, with the count; a switch is logged once."""
+
+    CONFIRM = 3
+    OTHER: ClassVar[dict[str, str]] = {"mmddyy": "ddmmyy", "ddmmyy": "mmddyy"}
+
+    def __init__(self, order: str, detect: bool):
+        self.order, self.detect = order, detect
+        self.learned = False
+        self.run: list[tuple[int, float]] = []  # (index in this batch or -1, other-order day)
+        self.unreadable = 0  # dates impossible in the learned order since the problem began
+
+    def __call__(self, col: np.ndarray) -> np.ndarray:
+        present = np.char.str_len(col) > 0
+        six = (np.char.str_len(col) == 6) & (_nmea.to_int(col, -1, "int32") >= 0)
+        cur = np.where(six, _nmea.date_ordinals(col, self.order), np.nan)
+        oth = np.where(six, _nmea.date_ordinals(col, self.OTHER[self.order]), np.nan)
+        out = cur.copy()
+        self.run = [(-1, d) for _, d in self.run]  # the previous batch's are already out
+        if self.learned and not self.run and not self.unreadable and \
+                np.isfinite(cur[present]).all():
+            return out  # the common case: every date reads in the learned order
+        for i in np.flatnonzero(present):
+            if np.isfinite(cur[i]):
+                self.learned = True
+                self.run = []
+                if self.unreadable:
+                    log.warning("LLK/LLQ dates read as %s again after %d impossible in it",
+                                self.order, self.unreadable)
+                    self.unreadable = 0
+                continue
+            if self.detect and np.isfinite(oth[i]):
+                if self.run and abs(oth[i] - self.run[-1][1]) > 1:
+                    self.run = []
+                self.run.append((int(i), float(oth[i])))
+                if not self.learned or len(self.run) >= self.CONFIRM:
+                    self._switch(col[i], out)
+                    cur, oth = oth, cur
+                    continue
+            if not self.unreadable:
+                log.warning("LLK/LLQ date %r is impossible as %s, the order this stream's "
+                            "dates read in: a damaged sentence, its record takes the last "
+                            "date (%d such dates in a row as %s would switch the order; set "
+                            "date_order if it is known)", col[i].decode("ascii", "replace"),
+                            self.order, self.CONFIRM, self.OTHER[self.order])
+            self.unreadable += 1
+        return out
+
+    def _switch(self, last: bytes, out: np.ndarray) -> None:
+        other = self.OTHER[self.order]
+        log.warning("LLK/LLQ date %r is impossible as %s (%d in a row); reading dates as %s "
+                    "(set date_order to silence this)", last.decode("ascii", "replace"),
+                    self.order, len(self.run), other)
+        for j, d in self.run:
+            if j >= 0:
+                out[j] = d
+        self.order, self.learned, self.run, self.unreadable = other, True, [], 0
+
+
 class GnssParser:
     """LLK/LLQ/GGA/RMC/GLL/ZDA frames -> grid and geodetic records, with the UTC clock state
     carried from buffer to buffer. Also keeps ``anchors``: (byte_end, t_utc) of every timed
@@ -95,25 +162,16 @@ class GnssParser:
 
     def __init__(self, options: Options):
         self.options = options
-        self.date_order = options.date_order
+        self.dates = DateOrder(options.date_order, options.detect_date_order)
         self.clock = _nmea.UtcClock()
         self.no_fix = 0
         self.bad = 0  # sentences with a malformed number or unit (checksum-valid damage)
         self.anchors: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def _grid_dates(self, col: np.ndarray) -> np.ndarray:
-        if self.options.detect_date_order:
-            v = _nmea.to_int(col, -1, "int32")
-            v = v[v >= 0]
-            first, second = v // 10000, (v // 100) % 100
-            wrong = (first > 12) if self.date_order == "mmddyy" else (second > 12)
-            if wrong.any():
-                other = "ddmmyy" if self.date_order == "mmddyy" else "mmddyy"
-                log.warning("LLK/LLQ date %06d is impossible as %s; reading dates as %s "
-                            "(set date_order to silence this)", int(v[wrong][0]),
-                            self.date_order, other)
-                self.date_order = other
-        return _nmea.date_ordinals(col, self.date_order)
+    @property
+    def date_order(self) -> str:
+        """The LLK/LLQ date order in use (learned, see :class:`DateOrder`)."""
+        return self.dates.order
 
     def parse(self, fr: _nmea.Frames) -> tuple[Records, Records, np.ndarray]:
         """Returns (grid records, geodetic records, frames used)."""
@@ -129,7 +187,7 @@ class GnssParser:
         tod[grid | gga | rmc | zda] = _nmea.hms_to_s(f[grid | gga | rmc | zda, 0])
         tod[gll] = _nmea.hms_to_s(f[gll, 4])
         if grid.any():
-            day[grid] = self._grid_dates(f[grid, 1])
+            day[grid] = self.dates(f[grid, 1])
         if rmc.any():
             day[rmc] = _nmea.date_ordinals(f[rmc, 8], "ddmmyy")
         if zda.any():

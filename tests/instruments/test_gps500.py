@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from datetime import date
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from hypothesis import strategies as st
 
 from ns1002_core.testing import check_instrument, decode_all, read_emulated
 from ns1002_plugins.instruments import _nmea
-from ns1002_plugins.instruments.gps500 import GPS500, LLK, LLQ, Options
+from ns1002_plugins.instruments.gps500 import GPS500, LLK, LLQ, DateOrder, Options
 
 # protocols-research.md 4.2 (checksums verified there)
 LICON_LLK = b"$GPLLK,153254.00,111414,546628.909,M,5250781.888,M,1,09,1.8,366.582,M*15\r\n"
@@ -73,6 +74,86 @@ def test_date_order_detection_and_option(caplog):
     nxt = _nmea.sentence("GPLLK,000001.00,111514,1.000,M,2.000,M,3,09,1.8,3.000,M")
     recs, _ = decode_all(GPS500(), LICON_LLK + nxt)
     assert recs["grid"]["t_dev_s"].tolist()[1] == 86401.0
+
+
+def _llk(tod_s: int, date: str) -> bytes:
+    hms = f"{tod_s // 3600:02d}{tod_s // 60 % 60:02d}{tod_s % 60:02d}.00"
+    return _nmea.sentence(f"GPLLK,{hms},{date},1.000,M,2.000,M,3,09,1.8,3.000,M")
+
+
+def test_damaged_dates_do_not_flip_the_learned_order(caplog):
+    """June 1 2009 (060109) reads in both orders. A checksum-valid damaged date 160109
+    (impossible as mmddyy, 16 Jan as ddmmyy) used to switch the stream to ddmmyy, and every
+    later 060109 was then 6 Jan: each damaged record flipped the order and logged a warning.
+    Now the learned order stays, the damaged records take the last date, and one burst of
+    damage is logged once as it starts and once as it clears."""
+    dates = ["060109"] * 12
+    dates[3], dates[4], dates[8] = "160109", "999999", "130109"
+    data = b"".join(_llk(36000 + k, d) for k, d in enumerate(dates))
+    with caplog.at_level(logging.WARNING):
+        recs, dec = decode_all(GPS500(), data, [7] * (len(data) // 7 + 1))
+    assert dec.gnss.date_order == "mmddyy"
+    # every record on the first date, at its time of day (the damaged ones too)
+    assert recs["grid"]["t_dev_s"].tolist() == [36000.0 + k for k in range(12)]
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 4, warned  # two bursts (3-4 and 8): each started and cleared once
+    assert "'160109' is impossible as mmddyy" in warned[0]
+    assert "again after 2" in warned[1] and "again after 1" in warned[3]
+
+
+def test_dates_confirmed_in_a_row_switch_a_learned_order(caplog):
+    """A ddmmyy receiver on Jan 12 (120109, read as mmddyy Dec 1) passes midnight to 130109:
+    two such dates are not enough, the third switches, and the dates of its batch read as
+    13 Jan (the earlier batch's records are out already)."""
+    d = DateOrder("mmddyy", detect=True)
+    col = np.array([b"120109", b"130109", b"130109", b"130109"], "S6")
+    with caplog.at_level(logging.WARNING):
+        got = d(col[:2])
+        assert d.order == "mmddyy" and np.isnan(got[1])
+        got = d(col[2:])
+    assert d.order == "ddmmyy" and "reading dates as ddmmyy" in caplog.text
+    assert got.tolist() == [float(date(2009, 1, 13).toordinal())] * 2
+    # dates that disagree with each other (damage) do not add up to a switch
+    d = DateOrder("mmddyy", detect=True)
+    d(np.array([b"060109", b"160109", b"170209", b"180309", b"060109"], "S6"))
+    assert d.order == "mmddyy"
+    # without a learned order the first decisive date switches (a Trimble log's first LLQ)
+    d = DateOrder("mmddyy", detect=True)
+    assert d(np.array([b"", b"210712"], "S6"))[1] == date(2012, 7, 21).toordinal()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 12000), st.lists(st.tuples(st.booleans(), st.text("0123456789", min_size=6,
+                                                                   max_size=6)),
+                                      min_size=1, max_size=40),
+       st.lists(st.integers(1, 8), max_size=20))
+def test_isolated_damaged_dates_never_flip_the_order(day, items, cuts):
+    """A stream of true mmddyy dates with any damaged date between them, never two damaged
+    in a row: the order never changes, every true date reads as itself, and the warnings
+    come in pairs (a damage starts, then clears) at most."""
+    true = date.fromordinal(date(1990, 1, 1).toordinal() + day)
+    good = f"{true.month:02d}{true.day:02d}{true.year % 100:02d}".encode()
+    col, damaged = [], []
+    for bad, text in items:
+        col.append(good)
+        damaged.append(False)
+        if bad:
+            col.append(text.encode())
+            damaged.append(True)
+    col.append(good)
+    damaged.append(False)
+    col = np.array(col, "S6")
+    d = DateOrder("mmddyy", detect=True)
+    out, k = [], 0
+    for c in [*cuts, len(col)]:
+        out.extend(d(col[k:k + c]).tolist())
+        k += c
+        if k >= len(col):
+            break
+    assert d.order == "mmddyy"
+    ok = ~np.array(damaged)
+    assert np.array(out)[ok].tolist() == [float(true.toordinal())] * int(ok.sum())
+    assert d.unreadable == 0
 
 
 def test_midnight_without_dates_unwraps():
