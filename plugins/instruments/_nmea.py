@@ -260,6 +260,30 @@ def malformed(f: np.ndarray, numeric: Sequence[int] = (),
     return bad
 
 
+def implausible(f: np.ndarray, ranges: Sequence[tuple[int, float, float]] = (),
+                letters: Sequence[tuple[int, bytes]] = (),
+                positions: Sequence[tuple[int, float]] = ()) -> np.ndarray:
+    """Rows of fields ``f`` with a field that is sent but cannot be what the protocol
+    defines: a number outside ``[lo, hi]`` (``ranges``: field, lo, hi), a letter not among
+    ``letters`` (field, allowed bytes, e.g. ``b"AV"``), a ``(d)ddmm.mmmm`` with minutes of
+    60 or more or degrees above the limit (``positions``: field, 90 or 180). Like
+    :func:`malformed`: damage the checksum missed, never a record to keep."""
+    bad = np.zeros(len(f), bool)
+    for k, lo, hi in ranges:
+        v = to_float(f[:, k])
+        bad |= (f[:, k] != b"") & ~((v >= lo) & (v <= hi))
+    for k, allowed in letters:
+        bad |= (f[:, k] != b"") & ~np.isin(f[:, k], [allowed[i:i + 1] for i in
+                                                      range(len(allowed))])
+    for k, limit in positions:
+        v = to_float(f[:, k])
+        v = np.where(np.isfinite(v), v, -1.0)  # empty, malformed or 1e999: impossible
+        deg = np.floor(v / 100)
+        minutes = v - deg * 100
+        bad |= (f[:, k] != b"") & ~((v >= 0) & (minutes < 60) & (deg + minutes / 60 <= limit))
+    return bad
+
+
 def to_int(col: np.ndarray, fill: int = -1, dtype: str = "int16") -> np.ndarray:
     """Integer fields; empty, malformed or out-of-range ones -> ``fill``."""
     f = to_float(col)

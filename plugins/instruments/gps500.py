@@ -92,10 +92,10 @@ class DateOrder:
     possible in the other switches the order at once (with ``detect``). Once an order is
     learned, one damaged date must not flip it: only ``CONFIRM`` dates in a row that are
     impossible in it and possible in the other, each within a day of the one before (a real
-    stream's date), switch it; those dates are then read in the new order. A date impossible
-    in the learned order is otherwise damaged: NaN, so its record takes the last date (the
-    clock's rule for undated sentences). The problem is logged once when it starts and once
-    when the dates read well again, with the count; a switch is logged once."""
+    stream's date), switch it, and those of the batch are read in the new order (logged once
+    per switch). Any other date impossible in the learned order is *unreadable*: a damaged
+    sentence the checksum missed, for the caller to drop and count. ``CONFIRM`` unreadable
+    dates in a row are a problem, logged once as it starts and once when dates read again."""
 
     CONFIRM = 3
     OTHER: ClassVar[dict[str, str]] = {"mmddyy": "ddmmyy", "ddmmyy": "mmddyy"}
@@ -104,53 +104,60 @@ class DateOrder:
         self.order, self.detect = order, detect
         self.learned = False
         self.run: list[tuple[int, float]] = []  # (index in this batch or -1, other-order day)
-        self.unreadable = 0  # dates impossible in the learned order since the problem began
+        self.in_a_row = 0    # unreadable dates since the last readable one
+        self.warned = False  # the problem (CONFIRM in a row) is logged and not yet cleared
 
-    def __call__(self, col: np.ndarray) -> np.ndarray:
-        present = np.char.str_len(col) > 0
-        six = (np.char.str_len(col) == 6) & (_nmea.to_int(col, -1, "int32") >= 0)
+    def __call__(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Dates (``S`` fields) -> (day numbers, NaN when empty or unreadable; unreadable)."""
+        length = np.char.str_len(col)
+        six = (length == 6) & (_nmea.to_int(col, -1, "int32") >= 0)
         cur = np.where(six, _nmea.date_ordinals(col, self.order), np.nan)
         oth = np.where(six, _nmea.date_ordinals(col, self.OTHER[self.order]), np.nan)
-        out = cur.copy()
-        self.run = [(-1, d) for _, d in self.run]  # the previous batch's are already out
-        if self.learned and not self.run and not self.unreadable and \
+        out, unreadable = cur.copy(), np.zeros(len(col), bool)
+        present = length > 0
+        if self.learned and not self.run and not self.in_a_row and \
                 np.isfinite(cur[present]).all():
-            return out  # the common case: every date reads in the learned order
+            return out, unreadable  # the common case: every date reads in the learned order
+        self.run = [(-1, d) for _, d in self.run]  # the previous batch's are already out
         for i in np.flatnonzero(present):
             if np.isfinite(cur[i]):
-                self.learned = True
-                self.run = []
-                if self.unreadable:
-                    log.warning("LLK/LLQ dates read as %s again after %d impossible in it",
-                                self.order, self.unreadable)
-                    self.unreadable = 0
+                self.learned, self.run = True, []
+                if self.warned:
+                    log.warning("LLK/LLQ dates read as %s again, after %d impossible in it",
+                                self.order, self.in_a_row)
+                self.in_a_row, self.warned = 0, False
                 continue
             if self.detect and np.isfinite(oth[i]):
                 if self.run and abs(oth[i] - self.run[-1][1]) > 1:
                     self.run = []
                 self.run.append((int(i), float(oth[i])))
                 if not self.learned or len(self.run) >= self.CONFIRM:
-                    self._switch(col[i], out)
+                    self._switch(col[i], out, unreadable)
                     cur, oth = oth, cur
                     continue
-            if not self.unreadable:
-                log.warning("LLK/LLQ date %r is impossible as %s, the order this stream's "
-                            "dates read in: a damaged sentence, its record takes the last "
-                            "date (%d such dates in a row as %s would switch the order; set "
-                            "date_order if it is known)", col[i].decode("ascii", "replace"),
-                            self.order, self.CONFIRM, self.OTHER[self.order])
-            self.unreadable += 1
-        return out
+            unreadable[i] = self.learned
+            self.in_a_row += 1
+            if self.in_a_row == self.CONFIRM and not self.warned:
+                self.warned = True
+                log.warning("LLK/LLQ dates are impossible as %s, the order this stream's dates "
+                            "read in, %d in a row (the last %r): their sentences are dropped "
+                            "as damaged; set date_order if the receiver writes %s",
+                            self.order, self.in_a_row, col[i].decode("ascii", "replace"),
+                            self.OTHER[self.order])
+            else:
+                log.debug("LLK/LLQ date %r impossible as %s", col[i], self.order)
+        return out, unreadable
 
-    def _switch(self, last: bytes, out: np.ndarray) -> None:
+    def _switch(self, last: bytes, out: np.ndarray, unreadable: np.ndarray) -> None:
         other = self.OTHER[self.order]
         log.warning("LLK/LLQ date %r is impossible as %s (%d in a row); reading dates as %s "
                     "(set date_order to silence this)", last.decode("ascii", "replace"),
                     self.order, len(self.run), other)
         for j, d in self.run:
             if j >= 0:
-                out[j] = d
-        self.order, self.learned, self.run, self.unreadable = other, True, [], 0
+                out[j], unreadable[j] = d, False
+        self.order, self.learned, self.run = other, True, []
+        self.in_a_row, self.warned = 0, False
 
 
 class GnssParser:
@@ -186,8 +193,13 @@ class GnssParser:
         gga, rmc, gll, zda = (key == b"GGA"), (key == b"RMC"), (key == b"GLL"), (key == b"ZDA")
         tod[grid | gga | rmc | zda] = _nmea.hms_to_s(f[grid | gga | rmc | zda, 0])
         tod[gll] = _nmea.hms_to_s(f[gll, 4])
+        grid_bad = self._grid_bad(fr.n_commas[idx[grid]], f[grid])
         if grid.any():
-            day[grid] = self.dates(f[grid, 1])
+            # only well-formed sentences' dates teach the order; unreadable ones are damage
+            gday = np.full(len(grid_bad), np.nan)
+            gday[~grid_bad], unreadable = self.dates(f[grid][~grid_bad, 1])
+            grid_bad[np.flatnonzero(~grid_bad)[unreadable]] = True
+            day[grid] = gday
         if rmc.any():
             day[rmc] = _nmea.date_ordinals(f[rmc, 8], "ddmmyy")
         if zda.any():
@@ -196,7 +208,7 @@ class GnssParser:
         timed = np.isfinite(t_utc)
         self.anchors.append((fr.byte_end(idx[timed]), t_utc[timed]))
 
-        grid_recs = self._grid(fr, idx[grid], f[grid], key[grid], t_utc[grid])
+        grid_recs = self._grid(fr, idx[grid], f[grid], key[grid], t_utc[grid], grid_bad)
         geo_recs = self._geodetic(fr, idx, f, key, t_utc, gga, rmc, gll)
         used = np.concatenate([idx[zda & timed],
                                *(np.searchsorted(fr.end, r["byte_end"] - fr.offset)
@@ -207,15 +219,22 @@ class GnssParser:
         self.no_fix += int(np.count_nonzero(ok & ~fix))
         return ok & fix if self.options.no_fix == "drop" else ok
 
-    def _grid(self, fr, idx, f, key, t_utc) -> Records:
+    @staticmethod
+    def _grid_bad(n_commas: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """LLK/LLQ sentences that cannot be what the receiver sends: time,date,E,M,N,M,
+        quality,sats,dop,U,M (research 4.2), exactly 11 fields (a merged or cut sentence is
+        not one), quality 0-3, satellites, GDOP and CQ not negative."""
+        return (_nmea.malformed(f, (0, 1, 2, 4, 6, 7, 8, 9), ((3, b"M"), (5, b"M"),
+                                                             (10, b"M")))
+                | (n_commas != 11)
+                | _nmea.implausible(f, ((6, 0, 3), (7, 0, np.inf), (8, 0, np.inf))))
+
+    def _grid(self, fr, idx, f, key, t_utc, bad) -> Records:
         if not len(idx):
             return {}
         e, n, u = _nmea.to_float(f[:, 2]), _nmea.to_float(f[:, 4]), _nmea.to_float(f[:, 9])
         quality = _nmea.to_int(f[:, 6], 0, "int16")
         fix = np.isfinite(e) & np.isfinite(n)
-        # LLK/LLQ: time,date,E,M,N,M,quality,sats,dop,U,M (research 4)
-        bad = _nmea.malformed(f, (0, 1, 2, 4, 6, 7, 8, 9), ((3, b"M"), (5, b"M"), (10, b"M")))
-        bad |= fr.n_commas[idx] != 11  # exactly 11 fields: a merged or cut sentence is not one
         self.bad += int(bad.sum())
         keep = np.flatnonzero(self._keep(np.isfinite(t_utc) & (quality >= 0) & ~bad, fix))
         return {
@@ -259,6 +278,21 @@ class GnssParser:
                                      (rmc, (0, 2, 4, 6, 7, 8), ()), (gll, (0, 2, 4), ())):
             if mask.any():
                 bad[mask] = _nmea.malformed(f[mask], numeric, units)
+        # what NMEA 0183 defines: GGA quality 0-8 (NovAtel adds 9, WAAS); RMC/GLL status A
+        # or V; hemispheres N/S and E/W; latitude to 90 deg, longitude to 180, minutes below
+        # 60; RMC speed not negative, course 0-360, date ddmmyy; satellites, HDOP not negative
+        for mask, ranges, letters, (lat_f, lon_f) in (
+                (gga, ((5, 0, 9), (6, 0, np.inf), (7, 0, np.inf)), ((2, b"NS"), (4, b"EW")),
+                 (1, 3)),
+                (rmc, ((6, 0, np.inf), (7, 0, 360)), ((1, b"AV"), (3, b"NS"), (5, b"EW")),
+                 (2, 4)),
+                (gll, (), ((1, b"NS"), (3, b"EW"), (5, b"AV")), (0, 2))):
+            if mask.any():
+                bad[mask] |= _nmea.implausible(f[mask], ranges, letters,
+                                                ((lat_f, 90), (lon_f, 180)))
+        if rmc.any():
+            bad[rmc] |= (f[rmc, 8] != b"") & ~np.isfinite(_nmea.date_ordinals(f[rmc, 8],
+                                                                              "ddmmyy"))
         self.bad += int(np.count_nonzero(bad & sel))
         keep = np.flatnonzero(self._keep(sel & np.isfinite(t_utc) & (quality >= 0) & ~bad,
                                          fix))

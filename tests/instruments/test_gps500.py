@@ -85,20 +85,24 @@ def test_damaged_dates_do_not_flip_the_learned_order(caplog):
     """June 1 2009 (060109) reads in both orders. A checksum-valid damaged date 160109
     (impossible as mmddyy, 16 Jan as ddmmyy) used to switch the stream to ddmmyy, and every
     later 060109 was then 6 Jan: each damaged record flipped the order and logged a warning.
-    Now the learned order stays, the damaged records take the last date, and one burst of
-    damage is logged once as it starts and once as it clears."""
-    dates = ["060109"] * 12
+    Now the learned order stays and a sentence with an impossible date is dropped as damaged
+    (counted in bad_records); a single or short burst logs nothing, a run of CONFIRM or more
+    logs once as it starts and once as it clears."""
+    dates = ["060109"] * 20
     dates[3], dates[4], dates[8] = "160109", "999999", "130109"
+    damaged = {3, 4, 8, 12, 13, 14, 15}
+    dates[12:16] = ["320109", "999999", "000109", "999999"]  # impossible in either order
     data = b"".join(_llk(36000 + k, d) for k, d in enumerate(dates))
     with caplog.at_level(logging.WARNING):
         recs, dec = decode_all(GPS500(), data, [7] * (len(data) // 7 + 1))
     assert dec.gnss.date_order == "mmddyy"
-    # every record on the first date, at its time of day (the damaged ones too)
-    assert recs["grid"]["t_dev_s"].tolist() == [36000.0 + k for k in range(12)]
+    assert recs["grid"]["t_dev_s"].tolist() == [36000.0 + k for k in range(20)
+                                                if k not in damaged]
+    assert dec.counters.bad_records == len(damaged)
     warned = [r.getMessage() for r in caplog.records]
-    assert len(warned) == 4, warned  # two bursts (3-4 and 8): each started and cleared once
-    assert "'160109' is impossible as mmddyy" in warned[0]
-    assert "again after 2" in warned[1] and "again after 1" in warned[3]
+    assert len(warned) == 2, warned  # the burst 12-15: once as it starts, once cleared
+    assert "impossible as mmddyy" in warned[0] and "3 in a row" in warned[0]
+    assert "again, after 4" in warned[1]
 
 
 def test_dates_confirmed_in_a_row_switch_a_learned_order(caplog):
@@ -108,18 +112,19 @@ def test_dates_confirmed_in_a_row_switch_a_learned_order(caplog):
     d = DateOrder("mmddyy", detect=True)
     col = np.array([b"120109", b"130109", b"130109", b"130109"], "S6")
     with caplog.at_level(logging.WARNING):
-        got = d(col[:2])
+        got, _ = d(col[:2])
         assert d.order == "mmddyy" and np.isnan(got[1])
-        got = d(col[2:])
+        got, unreadable = d(col[2:])
     assert d.order == "ddmmyy" and "reading dates as ddmmyy" in caplog.text
     assert got.tolist() == [float(date(2009, 1, 13).toordinal())] * 2
+    assert not unreadable.any()
     # dates that disagree with each other (damage) do not add up to a switch
     d = DateOrder("mmddyy", detect=True)
-    d(np.array([b"060109", b"160109", b"170209", b"180309", b"060109"], "S6"))
-    assert d.order == "mmddyy"
+    _, unreadable = d(np.array([b"060109", b"160109", b"170209", b"180309", b"060109"], "S6"))
+    assert d.order == "mmddyy" and unreadable.tolist() == [False, True, True, True, False]
     # without a learned order the first decisive date switches (a Trimble log's first LLQ)
     d = DateOrder("mmddyy", detect=True)
-    assert d(np.array([b"", b"210712"], "S6"))[1] == date(2012, 7, 21).toordinal()
+    assert d(np.array([b"", b"210712"], "S6"))[0][1] == date(2012, 7, 21).toordinal()
 
 
 @settings(max_examples=60, deadline=None)
@@ -130,7 +135,7 @@ def test_dates_confirmed_in_a_row_switch_a_learned_order(caplog):
 def test_isolated_damaged_dates_never_flip_the_order(day, items, cuts):
     """A stream of true mmddyy dates with any damaged date between them, never two damaged
     in a row: the order never changes, every true date reads as itself, and the warnings
-    come in pairs (a damage starts, then clears) at most."""
+    never add up to a logged problem."""
     true = date.fromordinal(date(1990, 1, 1).toordinal() + day)
     good = f"{true.month:02d}{true.day:02d}{true.year % 100:02d}".encode()
     col, damaged = [], []
@@ -146,14 +151,14 @@ def test_isolated_damaged_dates_never_flip_the_order(day, items, cuts):
     d = DateOrder("mmddyy", detect=True)
     out, k = [], 0
     for c in [*cuts, len(col)]:
-        out.extend(d(col[k:k + c]).tolist())
+        out.extend(d(col[k:k + c])[0].tolist())
         k += c
         if k >= len(col):
             break
     assert d.order == "mmddyy"
     ok = ~np.array(damaged)
     assert np.array(out)[ok].tolist() == [float(true.toordinal())] * int(ok.sum())
-    assert d.unreadable == 0
+    assert d.in_a_row == 0 and not d.warned
 
 
 def test_midnight_without_dates_unwraps():
@@ -214,3 +219,38 @@ def _start_in(got: np.ndarray, want: np.ndarray) -> int:
         if np.array_equal(got, want[k:k + len(got)]):
             return k
     raise AssertionError(f"received {got[:3]}... is no run of the sent {want[:5]}...")
+
+
+GOOD_GGA = "GPGGA,120000.00,5530.00000,N,01218.00000,E,4,09,0.9,10.000,M,40.000,M,,"
+GOOD_RMC = "GPRMC,120001.00,A,5530.00000,N,01218.00000,E,1.00,82.8,010609,,,A"
+GOOD_GLL = "GPGLL,5530.00000,N,01218.00000,E,120002.00,A,A"
+
+
+def _damaged(body: str, field: int, value: str) -> str:
+    parts = body.split(",")
+    parts[field + 1] = value
+    return ",".join(parts)
+
+
+@pytest.mark.parametrize("body, field, value", [
+    (GOOD_GGA, 1, "5561.00000"),   # 61 minutes
+    (GOOD_GGA, 1, "9100.00000"),   # latitude 91 deg
+    (GOOD_GGA, 3, "18100.00000"),  # longitude 181 deg
+    (GOOD_GGA, 2, "X"), (GOOD_GGA, 4, "Q"),  # no hemisphere
+    (GOOD_GGA, 5, "-4"), (GOOD_GGA, 6, "-9"), (GOOD_GGA, 7, "-0.9"),
+    (GOOD_RMC, 1, "B"), (GOOD_RMC, 6, "-1.00"), (GOOD_RMC, 7, "382.8"),
+    (GOOD_RMC, 8, "320609"),       # day 32
+    (GOOD_GLL, 5, "Z"), (GOOD_GLL, 0, "5599.00000"),
+    ("GPLLK,153254.00,111414,546628.909,M,5250781.888,M,7,09,1.8,366.582,M", 6, "7"),
+    ("GPLLK,153254.00,111414,546628.909,M,5250781.888,M,1,09,1.8,366.582,M", 8, "-1.8"),
+])
+def test_fields_the_protocol_cannot_send_are_bad_records(body, field, value):
+    """A checksum-valid sentence (two flips can cancel in an 8-bit XOR) with a field NMEA 0183
+    or the Leica LLK/LLQ definition does not allow is dropped and counted; the same sentence
+    undamaged is kept (the check refuses only the damage)."""
+    stream = "grid" if "LLK" in body else "geodetic"
+    intact = body.replace(",7,09,", ",1,09,")
+    recs, dec = decode_all(GPS500(), _nmea.sentence(intact))
+    assert len(recs[stream]["byte_end"]) == 1 and dec.counters.bad_records == 0
+    recs, dec = decode_all(GPS500(), _nmea.sentence(_damaged(intact, field, value)))
+    assert stream not in recs and dec.counters.bad_records == 1
