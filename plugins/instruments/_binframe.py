@@ -11,7 +11,9 @@ packets in a byte buffer without per-byte Python work:
    right after the previous call's last packet): packets of a stream chain end to start;
 3. strong candidates are taken greedily forward (earliest first, no overlap);
 4. *weak* (isolated) passing candidates fill the gaps left, those on the grid of the
-   neighbouring packets first (and only those, where the gap's two ends share one grid).
+   neighbouring packets first (and only those, where the gap's two ends share one grid). The
+   grid of the previous call's last packet is kept across the chunk boundary, and a weak
+   candidate off it with no packet after it yet waits for more bytes (``BLIND_WAIT``).
 
 Why not plain greedy over all passing candidates: a header value inside a payload (0xFF is the
 high byte of every small negative int16) passes an 8-bit checksum once in 256; after a corrupted
@@ -130,10 +132,21 @@ def _on_grid(d: np.ndarray, wl: np.ndarray, lengths: tuple[int, ...]) -> np.ndar
     return (d >= 0) & (d <= limit) & reach[np.clip(d, 0, limit)]
 
 
+#: an off-grid weak candidate with no packet after it waits until this many longest packets
+#: of bytes follow its start: room for 4 damaged packets and two chained intact ones after
+BLIND_WAIT = 6
+#: no previous packet (a distance to it is never on a grid)
+_NONE = np.iinfo(np.int64).min // 4
+
+
 def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray,
-               linked_at_zero: bool, lengths: tuple[int, ...] | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Weak candidates ``ws`` (lengths ``wl``) that fit between the strong picks ``[ss, se)``.
+               linked_at_zero: bool, lengths: tuple[int, ...] | None = None,
+               prev_end: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weak candidates ``ws`` (lengths ``wl``) that fit between the strong picks ``[ss, se)``;
+    ``prev_end``: where the previous call's last packet ended (<= 0; None: no packet yet), so
+    the grid is not forgotten at a chunk boundary. Returns the chosen starts, lengths, and
+    which of them are *blind*: off the grid of the packet before them with none after them in
+    the buffer yet (the caller may wait for more bytes to decide those).
 
     Those on the grid of a neighbouring pick go first. In a gap whose two ends are on one grid
     (bytes were damaged, none inserted or lost) a real packet can only be on that grid, so
@@ -147,17 +160,20 @@ def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray,
     keep = ~_overlaps(ws, ws + wl, ss, se)
     ws, wl = ws[keep], wl[keep]
     if len(ws) == 0:
-        return ws, wl
+        return ws, wl, np.zeros(0, bool)
     gap = np.searchsorted(ss, ws)  # index of the next strong pick
-    se0 = np.concatenate([[0 if linked_at_zero else -1], se])  # previous pick's end (-1: none)
-    ss1 = np.concatenate([ss, [-1]])                             # next pick's start (-1: none)
-    prev_end, nxt = se0[gap], ss1[gap]
-    on_prev = (prev_end >= 0) & _on_grid(ws - prev_end, wl, lengths)
+    first = 0 if linked_at_zero else (_NONE if prev_end is None else prev_end)
+    se0 = np.concatenate([[first], se])  # previous pick's end (_NONE: none)
+    ss1 = np.concatenate([ss, [-1]])     # next pick's start (-1: none)
+    before, nxt = se0[gap], ss1[gap]
+    known = before > _NONE
+    on_prev = known & _on_grid(np.where(known, ws - before, -1), wl, lengths)
     on_next = (nxt >= 0) & _on_grid(nxt - ws - wl, wl, lengths)
-    one_grid = (len(lengths) == 1) & (prev_end >= 0) & (nxt >= 0) & ((nxt - prev_end) % wl == 0)
+    one_grid = (len(lengths) == 1) & known & (nxt >= 0) & ((nxt - before) % wl == 0)
     aligned = on_prev | on_next
     keep = aligned | ~one_grid
-    ws, wl, gap, aligned = ws[keep], wl[keep], gap[keep], aligned[keep]
+    blind = known & (nxt < 0) & ~on_prev
+    ws, wl, gap, aligned, blind = ws[keep], wl[keep], gap[keep], aligned[keep], blind[keep]
     order = np.lexsort((ws, ~aligned, gap))
     chosen: list[int] = []
     taken: list[tuple[int, int]] = []  # picks in the current gap (they cannot overlap others)
@@ -170,11 +186,12 @@ def _fill_weak(ws: np.ndarray, wl: np.ndarray, ss: np.ndarray, se: np.ndarray,
             taken.append((a, b))
             chosen.append(i)
     chosen.sort()
-    return ws[chosen], wl[chosen]
+    return ws[chosen], wl[chosen], blind[chosen]
 
 
 def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: bool,
-          linked_at_zero: bool, check_rows: CheckRows | None = None) -> Framing:
+          linked_at_zero: bool, check_rows: CheckRows | None = None,
+          prev_end: int | None = None) -> Framing:
     """Find the packets in ``arr`` (uint8).
 
     lengths : header byte -> packet length (bytes, including header and checksum)
@@ -183,6 +200,8 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
         the next bytes (those starting in the last ``2 * max length - 1`` bytes) are left for
         the next call
     linked_at_zero : the previous call's last packet ended at ``arr[0]``
+    prev_end : where the previous call's last packet ended relative to ``arr[0]`` (<= 0),
+        None when there was none: weak candidates keep its grid across the chunk boundary
     check_rows : for one packet length, the checksum test on an ``(m, length)`` array of
         packets laid end to end; with it a buffer that is such a clean run from its first byte
         (the usual case) is framed in one pass, with the same result as the general search
@@ -227,8 +246,13 @@ def frame(arr: np.ndarray, lengths: Mapping[int, int], check: Check, *, final: b
     ss, sl = p[strong], lp[strong]
     take = greedy(ss, ss + sl)
     ss, sl = ss[take], sl[take]
-    ws, wl = _fill_weak(p[~strong], lp[~strong], ss, ss + sl, linked_at_zero,
-                        tuple(sorted(set(lengths.values()))))
+    ws, wl, blind = _fill_weak(p[~strong], lp[~strong], ss, ss + sl, linked_at_zero,
+                               tuple(sorted(set(lengths.values()))), prev_end)
+    late = blind & (ws > n - BLIND_WAIT * lmax)
+    if not final and late.any():
+        # off the grid with nothing after it yet: a window into damaged packets, or a packet
+        # after lost bytes; the next bytes tell (two chained packets on the grid after it)
+        horizon = min(horizon, int(ws[late].min()))
     starts = np.concatenate([ss, ws])
     lens = np.concatenate([sl, wl])
     if len(ws):
@@ -300,11 +324,13 @@ class FramedDecoder(Decoder):
         self.lengths, self.check, self.check_rows = dict(lengths), check, check_rows
         self._linked = False    # the last call ended right after a packet
         self._in_skip = False   # the last call ended inside skipped bytes
+        self._last_end: int | None = None  # absolute end of the last packet committed
 
     def parse(self, buf: bytes, offset: int, final: bool) -> tuple[dict[str, Records], int]:
         arr = np.frombuffer(buf, dtype=np.uint8)
         fr = frame(arr, self.lengths, self.check, final=final, linked_at_zero=self._linked,
-                   check_rows=self.check_rows)
+                   check_rows=self.check_rows,
+                   prev_end=None if self._last_end is None else self._last_end - offset)
         c = self.counters
         c.bytes_skipped += fr.skipped
         c.bad_checksums += fr.bad
@@ -315,6 +341,7 @@ class FramedDecoder(Decoder):
             self._linked = bool(len(fr.starts)) and not fr.ends_in_skip
         if not len(fr.starts):
             return {}, fr.consumed
+        self._last_end = offset + int(fr.starts[-1] + fr.lengths[-1])
         return self.decode(arr, fr.starts, fr.lengths, offset), fr.consumed
 
     @abc.abstractmethod

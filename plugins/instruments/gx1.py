@@ -301,6 +301,27 @@ def _ticks_for(cols: Records, n: int, tick_s: float) -> np.ndarray:
     return np.zeros(n, dtype=np.int64)
 
 
+#: a unit quaternion's components are within +-1 = +-8192 counts; 1 % more for the firmware's
+#: normalisation and rounding
+QUAT_LIMIT = round(8192 * 1.01)
+
+
+def _plausible(words: np.ndarray, fields: tuple[str, ...]) -> np.ndarray:
+    """Replies whose words can be what the unit sends, (n,) bool: a Z-Y-X Euler pitch is
+    within +-90 deg = +-2^14 counts (360 deg / 2^16 per count); a quaternion component within
+    +-1 (:data:`QUAT_LIMIT`). Rates, accelerations and fields use their whole range."""
+    ok = np.ones(len(words), bool)
+    k = 0
+    for f in fields:
+        w = words[:, k:k + _SIZE[f]].astype(np.int32)
+        if f == "euler":
+            ok &= np.abs(w[:, 1]) <= 1 << 14
+        elif f == "quat":
+            ok &= np.all(np.abs(w) <= QUAT_LIMIT, axis=1)
+        k += _SIZE[f]
+    return ok
+
+
 class GX1Decoder(FramedDecoder):
     """Every data reply of the table, in any mix; one timer unwrapped across all of them."""
 
@@ -311,6 +332,17 @@ class GX1Decoder(FramedDecoder):
     def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
                offset: int) -> dict[str, Records]:
         inst: GX1 = self.instrument
+        keep = np.ones(len(starts), bool)
+        for cmd in np.unique(arr[starts]).tolist():
+            idx = np.flatnonzero(arr[starts] == cmd)
+            L = packet_length(cmd)
+            keep[idx] = _plausible(np.ascontiguousarray(
+                gather(arr, starts[idx], L)[:, 1:L - 4]).view(">i2"), PACKETS[cmd])
+        if not keep.all():  # damaged replies the 16-bit sum let through (docs: Corruption)
+            self.counters.bad_records += int((~keep).sum())
+            starts, lengths = starts[keep], lengths[keep]
+            if not len(starts):
+                return {}
         # the timer word is the last before the checksum
         ticks = (arr[starts + lengths - 4].astype(np.int64) << 8) | arr[starts + lengths - 3]
         total, _ = self.timer(ticks)

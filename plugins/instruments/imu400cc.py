@@ -314,10 +314,15 @@ class IMU400Decoder(FramedDecoder):
     def _plausible(self, raw: np.ndarray, sl: dict[str, slice]) -> np.ndarray:
         """Packets whose words can be what the unit sends, (n,) bool: the temperature word,
         and in voltage mode every sensor word, is a 12-bit ADC count (research 1.5:
-        volts = counts * 5 / 4096), so its top 4 bits are 0."""
+        volts = counts * 5 / 4096), so its top 4 bits are 0; in angle mode the pitch is a
+        Z-Y-X Euler pitch, within +-90 deg = +-2^14 counts (180 deg / 2^15 per count)."""
         adc = raw[:, sl["temp"]] if self.instrument.options.mode != "voltage" \
             else raw[:, :sl["timer"].start]
-        return np.all((adc.view(">u2") >> 12) == 0, axis=1)
+        ok = np.all((adc.view(">u2") >> 12) == 0, axis=1)
+        for key in ("angle2", "angle3"):
+            if key in sl:
+                ok &= np.abs(raw[:, sl[key].start + 1].astype(np.int32)) <= 1 << 14
+        return ok
 
     def decode(self, arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray,
                offset: int) -> dict[str, Records]:

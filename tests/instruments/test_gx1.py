@@ -74,8 +74,11 @@ def test_mag_and_quaternion_from_0x0c():
     assert set(recs) == {"quaternion", "magnetic", "inertial"}
 
 
+# 0x0C words: a quaternion (components within +-1 = +-8192 counts), then 9 full-range words
 words_st = st.integers(1, 40).flatmap(lambda n: st.lists(
-    st.lists(st.integers(-32768, 32767), min_size=13, max_size=13), min_size=n, max_size=n))
+    st.tuples(st.lists(st.integers(-8192, 8192), min_size=4, max_size=4),
+              st.lists(st.integers(-32768, 32767), min_size=9, max_size=9)).map(
+        lambda qv: qv[0] + qv[1]), min_size=n, max_size=n))
 
 
 @settings(max_examples=60, deadline=None, derandomize=True)
@@ -239,3 +242,19 @@ def _valid(data: bytes, end: int, cmd: int) -> bool:
     pkt = data[end - packet_length(cmd):end]
     w = struct.unpack(f">{(len(pkt) - 1) // 2}H", pkt[1:])
     return (cmd + sum(w[:-1])) & 0xFFFF == w[-1]
+
+
+@pytest.mark.parametrize("cmd, words, bad", [
+    (0x0E, [100, 16384, -5000], False), (0x0E, [100, -16384, 5000], False),
+    (0x0E, [100, 16385, -5000], True),   # pitch beyond 90 deg
+    (0x31, [0, -20000, 0, 1, 2, 3, 4, 5, 6], True),
+    (0x05, [8192, 0, 0, 0], False), (0x05, [0, 0, -8192, 0], False),
+    (0x05, [5793, 5793, 0, 30000], True),  # a component beyond 1
+])
+def test_impossible_attitude_words_are_bad_records(cmd, words, bad):
+    """A reply whose sum passed by an accident of damaged bytes and whose pitch is beyond
+    +-90 deg (Z-Y-X Euler) or quaternion component beyond +-1 is counted, not decoded; the
+    limits themselves are readings."""
+    recs, dec = decode_all(GX1(Options(mode=cmd)), reply(cmd, [*words, 7]))
+    assert dec.counters.bad_records == int(bad)
+    assert (not recs) == bad

@@ -389,3 +389,45 @@ def test_a_temperature_word_beyond_its_12_bit_adc_is_a_bad_record():
     recs, dec = decode_all(IMU400CC(), _packets(counts, ticks))
     assert np.array_equal(recs["inertial"]["timer_ticks"], np.delete(ticks, 3))
     assert dec.counters.bad_records == 1
+
+
+def test_an_off_grid_window_is_refused_at_every_chunk_boundary():
+    """Two damaged AHRS400 angle packets (30 bytes) around a window that passes the 8-bit sum
+    by accident (a 0xFF inside the first, its checksum byte inside the second): decoded in one
+    buffer the window is refused, as it is off the grid of the packets on both sides. Cut
+    anywhere, the framing used to forget the previous packet's grid at the boundary, or to
+    decide the window before the packets after it had come, and took it (bench_corruption's
+    one off-grid wrong packet). Now every cut gives the one-buffer result."""
+    inst = IMU400CC(Options(family="ahrs400", mode="angle"))
+    L = inst.packet_length
+    data = bytearray(inst.encode("attitude", inst.example(np.random.default_rng(1), 8)
+                                 ["attitude"]).data)
+    w = 2 * L + 15  # inside packet 2; its last byte inside packet 3
+    data[w] = 0xFF
+    data[w + L - 1] = sum(data[w + 1:w + L - 1]) % 256
+    for k in (2, 3):  # both real packets fail their sum now
+        assert sum(data[k * L + 1:(k + 1) * L - 1]) % 256 != data[(k + 1) * L - 1]
+    want = [L * k for k in (1, 2, 5, 6, 7, 8)]
+    recs, _ = decode_all(inst, bytes(data))
+    assert recs["attitude"]["byte_end"].tolist() == want
+    for cut in range(1, len(data)):
+        recs, _ = decode_all(inst, bytes(data), [cut, len(data)])
+        assert recs["attitude"]["byte_end"].tolist() == want, cut
+
+
+def test_an_angle_mode_pitch_beyond_90_deg_is_a_bad_record():
+    """Z-Y-X Euler pitch is within +-90 deg = +-2^14 counts: a packet with more passed its
+    sum by an accident of two damaged bytes, and is counted, not decoded."""
+    inst = IMU400CC(Options(family="vg400", mode="angle"))
+    att = {"roll_rad": np.radians([10.0, 10.0, 10.0]),
+           "pitch_rad": np.radians([90.0, 5.0, -90.0]),
+           "timer_ticks": np.array([3000, 2000, 1000], np.uint16)}
+    data = bytearray(inst.encode("attitude", att).data)
+    L = inst.packet_length
+    delta = 0x50 - data[L + 3]
+    data[L + 3] = 0x50  # pitch high byte of packet 1: 5 deg -> 112.7 deg
+    data[L + 2] = (data[L + 2] - delta) % 256  # the roll's low byte cancels it in the sum
+    assert sum(data[L + 1:2 * L - 1]) % 256 == data[2 * L - 1]
+    recs, dec = decode_all(inst, bytes(data))
+    np.testing.assert_allclose(np.degrees(recs["attitude"]["pitch_rad"]), [90.0, -90.0])
+    assert dec.counters.bad_records == 1
