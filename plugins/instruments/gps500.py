@@ -7,10 +7,11 @@ LLK and LLQ share one layout (protocols-research.md 4.2)::
 time, date, grid easting and northing (m), quality (0 no fix, 1 navigation fix, 2 RTK float,
 3 RTK fixed), satellites used, GDOP (LLK) or coordinate quality CQ in m (LLQ), height (m).
 Leica writes the date **mmddyy**, Trimble ``ddmmyy`` [?]: ``date_order`` chooses, and with
-``detect_date_order`` a date impossible in that order but possible in the other switches it
-(logged once). Any talker ID (GN when several GNSS are used). Empty fields mean "no fix":
-such records are kept with NaN coordinates, or dropped (``no_fix = "drop"``); the decoder
-counts them in ``no_fix``.
+``detect_date_order`` the first date, when impossible in that order but possible in the other,
+switches it; once dates have read in an order, only 3 such dates in a row switch it (one
+damaged date does not; :class:`DateOrder`), each switch logged once. Any talker ID (GN when
+several GNSS are used). Empty fields mean "no fix": such records are kept with NaN
+coordinates, or dropped (``no_fix = "drop"``); the decoder counts them in ``no_fix``.
 
 Streams: ``grid`` (kind grid_position) from LLK/LLQ, ``geodetic`` (kind geodetic_position)
 from GGA/RMC/GLL. ``t_dev_s`` is the receiver's UTC as seconds since midnight of the first
@@ -71,8 +72,9 @@ GEODETIC_COLUMNS = (
 class Options:
     date_order: Literal["mmddyy", "ddmmyy"] = option(
         "mmddyy", doc="LLK/LLQ date order: Leica documents mmddyy, Trimble ddmmyy [?]")
-    detect_date_order: bool = option(True, doc="switch the date order when a date is "
-                                     "impossible in the configured one but not in the other")
+    detect_date_order: bool = option(True, doc="switch the date order when the first date, "
+                                     "or 3 in a row once an order is learned, are impossible "
+                                     "in it but not in the other")
     no_fix: Literal["keep", "drop"] = option(
         "keep", doc="sentences with empty coordinates: keep as NaN records, or drop")
     talker: str = option("GP", doc="talker ID the encoder and emulator write",

@@ -113,8 +113,8 @@ class Options:
         "sentences always pass); empty: all")
     date_order: Literal["mmddyy", "ddmmyy"] = option(
         "mmddyy", doc="LLK/LLQ date order (see gps500)")
-    detect_date_order: bool = option(True, doc="switch the LLK/LLQ date order when a date is "
-                                     "impossible in the configured one")
+    detect_date_order: bool = option(True, doc="switch the LLK/LLQ date order as gps500 does "
+                                     "(the first date, or 3 in a row once learned)")
     no_fix: Literal["keep", "drop"] = option("keep", doc="position sentences with empty "
                                              "coordinates: keep as NaN records, or drop")
     vlw_field: Literal["auto", "water_total", "water_trip", "ground_total", "ground_trip"] = \
