@@ -7,10 +7,11 @@ LLK and LLQ share one layout (protocols-research.md 4.2)::
 time, date, grid easting and northing (m), quality (0 no fix, 1 navigation fix, 2 RTK float,
 3 RTK fixed), satellites used, GDOP (LLK) or coordinate quality CQ in m (LLQ), height (m).
 Leica writes the date **mmddyy**, Trimble ``ddmmyy`` [?]: ``date_order`` chooses, and with
-``detect_date_order`` a date impossible in that order but possible in the other switches it
-(logged once). Any talker ID (GN when several GNSS are used). Empty fields mean "no fix":
-such records are kept with NaN coordinates, or dropped (``no_fix = "drop"``); the decoder
-counts them in ``no_fix``.
+``detect_date_order`` the first date, when impossible in that order but possible in the other,
+switches it; once dates have read in an order, only 3 such dates in a row switch it (one
+damaged date does not; :class:`DateOrder`), each switch logged once. Any talker ID (GN when
+several GNSS are used). Empty fields mean "no fix": such records are kept with NaN
+coordinates, or dropped (``no_fix = "drop"``); the decoder counts them in ``no_fix``.
 
 Streams: ``grid`` (kind grid_position) from LLK/LLQ, ``geodetic`` (kind geodetic_position)
 from GGA/RMC/GLL. ``t_dev_s`` is the receiver's UTC as seconds since midnight of the first
@@ -71,8 +72,9 @@ GEODETIC_COLUMNS = (
 class Options:
     date_order: Literal["mmddyy", "ddmmyy"] = option(
         "mmddyy", doc="LLK/LLQ date order: Leica documents mmddyy, Trimble ddmmyy [?]")
-    detect_date_order: bool = option(True, doc="switch the date order when a date is "
-                                     "impossible in the configured one but not in the other")
+    detect_date_order: bool = option(True, doc="switch the date order when the first date, "
+                                     "or 3 in a row once an order is learned, are impossible "
+                                     "in it but not in the other")
     no_fix: Literal["keep", "drop"] = option(
         "keep", doc="sentences with empty coordinates: keep as NaN records, or drop")
     talker: str = option("GP", doc="talker ID the encoder and emulator write",
@@ -86,6 +88,80 @@ class Options:
                              "0 for no limit")
 
 
+class DateOrder:
+    """LLK/LLQ dates -> day numbers, in the order (``mmddyy`` / ``ddmmyy``) the stream's dates
+    have read in. Until one date has read in the configured order, a date impossible in it but
+    possible in the other switches the order at once (with ``detect``). Once an order is
+    learned, one damaged date must not flip it: only ``CONFIRM`` dates in a row that are
+    impossible in it and possible in the other, each within a day of the one before (a real
+    stream's date), switch it, and those of the batch are read in the new order (logged once
+    per switch). Any other date impossible in the learned order is *unreadable*: a damaged
+    sentence the checksum missed, for the caller to drop and count. ``CONFIRM`` unreadable
+    dates in a row are a problem, logged once as it starts and once when dates read again."""
+
+    CONFIRM = 3
+    OTHER: ClassVar[dict[str, str]] = {"mmddyy": "ddmmyy", "ddmmyy": "mmddyy"}
+
+    def __init__(self, order: str, detect: bool):
+        self.order, self.detect = order, detect
+        self.learned = False
+        self.run: list[tuple[int, float]] = []  # (index in this batch or -1, other-order day)
+        self.in_a_row = 0    # unreadable dates since the last readable one
+        self.warned = False  # the problem (CONFIRM in a row) is logged and not yet cleared
+
+    def __call__(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Dates (``S`` fields) -> (day numbers, NaN when empty or unreadable; unreadable)."""
+        length = np.char.str_len(col)
+        six = (length == 6) & (_nmea.to_int(col, -1, "int32") >= 0)
+        cur = np.where(six, _nmea.date_ordinals(col, self.order), np.nan)
+        oth = np.where(six, _nmea.date_ordinals(col, self.OTHER[self.order]), np.nan)
+        out, unreadable = cur.copy(), np.zeros(len(col), bool)
+        present = length > 0
+        if self.learned and not self.run and not self.in_a_row and \
+                np.isfinite(cur[present]).all():
+            return out, unreadable  # the common case: every date reads in the learned order
+        self.run = [(-1, d) for _, d in self.run]  # the previous batch's are already out
+        for i in np.flatnonzero(present):
+            if np.isfinite(cur[i]):
+                self.learned, self.run = True, []
+                if self.warned:
+                    log.warning("LLK/LLQ dates read as %s again, after %d impossible in it",
+                                self.order, self.in_a_row)
+                self.in_a_row, self.warned = 0, False
+                continue
+            if self.detect and np.isfinite(oth[i]):
+                if self.run and abs(oth[i] - self.run[-1][1]) > 1:
+                    self.run = []
+                self.run.append((int(i), float(oth[i])))
+                if not self.learned or len(self.run) >= self.CONFIRM:
+                    self._switch(col[i], out, unreadable)
+                    cur, oth = oth, cur
+                    continue
+            unreadable[i] = self.learned
+            self.in_a_row += 1
+            if self.in_a_row == self.CONFIRM and not self.warned:
+                self.warned = True
+                log.warning("LLK/LLQ dates are impossible as %s, the order this stream's dates "
+                            "read in, %d in a row (the last %r): their sentences are dropped "
+                            "as damaged; set date_order if the receiver writes %s",
+                            self.order, self.in_a_row, col[i].decode("ascii", "replace"),
+                            self.OTHER[self.order])
+            else:
+                log.debug("LLK/LLQ date %r impossible as %s", col[i], self.order)
+        return out, unreadable
+
+    def _switch(self, last: bytes, out: np.ndarray, unreadable: np.ndarray) -> None:
+        other = self.OTHER[self.order]
+        log.warning("LLK/LLQ date %r is impossible as %s (%d in a row); reading dates as %s "
+                    "(set date_order to silence this)", last.decode("ascii", "replace"),
+                    self.order, len(self.run), other)
+        for j, d in self.run:
+            if j >= 0:
+                out[j], unreadable[j] = d, False
+        self.order, self.learned, self.run = other, True, []
+        self.in_a_row, self.warned = 0, False
+
+
 class GnssParser:
     """LLK/LLQ/GGA/RMC/GLL/ZDA frames -> grid and geodetic records, with the UTC clock state
     carried from buffer to buffer. Also keeps ``anchors``: (byte_end, t_utc) of every timed
@@ -95,25 +171,16 @@ class GnssParser:
 
     def __init__(self, options: Options):
         self.options = options
-        self.date_order = options.date_order
+        self.dates = DateOrder(options.date_order, options.detect_date_order)
         self.clock = _nmea.UtcClock()
         self.no_fix = 0
         self.bad = 0  # sentences with a malformed number or unit (checksum-valid damage)
         self.anchors: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def _grid_dates(self, col: np.ndarray) -> np.ndarray:
-        if self.options.detect_date_order:
-            v = _nmea.to_int(col, -1, "int32")
-            v = v[v >= 0]
-            first, second = v // 10000, (v // 100) % 100
-            wrong = (first > 12) if self.date_order == "mmddyy" else (second > 12)
-            if wrong.any():
-                other = "ddmmyy" if self.date_order == "mmddyy" else "mmddyy"
-                log.warning("LLK/LLQ date %06d is impossible as %s; reading dates as %s "
-                            "(set date_order to silence this)", int(v[wrong][0]),
-                            self.date_order, other)
-                self.date_order = other
-        return _nmea.date_ordinals(col, self.date_order)
+    @property
+    def date_order(self) -> str:
+        """The LLK/LLQ date order in use (learned, see :class:`DateOrder`)."""
+        return self.dates.order
 
     def parse(self, fr: _nmea.Frames) -> tuple[Records, Records, np.ndarray]:
         """Returns (grid records, geodetic records, frames used)."""
@@ -128,8 +195,13 @@ class GnssParser:
         gga, rmc, gll, zda = (key == b"GGA"), (key == b"RMC"), (key == b"GLL"), (key == b"ZDA")
         tod[grid | gga | rmc | zda] = _nmea.hms_to_s(f[grid | gga | rmc | zda, 0])
         tod[gll] = _nmea.hms_to_s(f[gll, 4])
+        grid_bad = self._grid_bad(fr.n_commas[idx[grid]], f[grid])
         if grid.any():
-            day[grid] = self._grid_dates(f[grid, 1])
+            # only well-formed sentences' dates teach the order; unreadable ones are damage
+            gday = np.full(len(grid_bad), np.nan)
+            gday[~grid_bad], unreadable = self.dates(f[grid][~grid_bad, 1])
+            grid_bad[np.flatnonzero(~grid_bad)[unreadable]] = True
+            day[grid] = gday
         if rmc.any():
             day[rmc] = _nmea.date_ordinals(f[rmc, 8], "ddmmyy")
         if zda.any():
@@ -138,7 +210,7 @@ class GnssParser:
         timed = np.isfinite(t_utc)
         self.anchors.append((fr.byte_end(idx[timed]), t_utc[timed]))
 
-        grid_recs = self._grid(fr, idx[grid], f[grid], key[grid], t_utc[grid])
+        grid_recs = self._grid(fr, idx[grid], f[grid], key[grid], t_utc[grid], grid_bad)
         geo_recs = self._geodetic(fr, idx, f, key, t_utc, gga, rmc, gll)
         used = np.concatenate([idx[zda & timed],
                                *(np.searchsorted(fr.end, r["byte_end"] - fr.offset)
@@ -149,15 +221,22 @@ class GnssParser:
         self.no_fix += int(np.count_nonzero(ok & ~fix))
         return ok & fix if self.options.no_fix == "drop" else ok
 
-    def _grid(self, fr, idx, f, key, t_utc) -> Records:
+    @staticmethod
+    def _grid_bad(n_commas: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """LLK/LLQ sentences that cannot be what the receiver sends: time,date,E,M,N,M,
+        quality,sats,dop,U,M (research 4.2), exactly 11 fields (a merged or cut sentence is
+        not one), quality 0-3, satellites, GDOP and CQ not negative."""
+        return (_nmea.malformed(f, (0, 1, 2, 4, 6, 7, 8, 9), ((3, b"M"), (5, b"M"),
+                                                             (10, b"M")))
+                | (n_commas != 11)
+                | _nmea.implausible(f, ((6, 0, 3), (7, 0, np.inf), (8, 0, np.inf))))
+
+    def _grid(self, fr, idx, f, key, t_utc, bad) -> Records:
         if not len(idx):
             return {}
         e, n, u = _nmea.to_float(f[:, 2]), _nmea.to_float(f[:, 4]), _nmea.to_float(f[:, 9])
         quality = _nmea.to_int(f[:, 6], 0, "int16")
         fix = np.isfinite(e) & np.isfinite(n)
-        # LLK/LLQ: time,date,E,M,N,M,quality,sats,dop,U,M (research 4)
-        bad = _nmea.malformed(f, (0, 1, 2, 4, 6, 7, 8, 9), ((3, b"M"), (5, b"M"), (10, b"M")))
-        bad |= fr.n_commas[idx] != 11  # exactly 11 fields: a merged or cut sentence is not one
         self.bad += int(bad.sum())
         keep = np.flatnonzero(self._keep(np.isfinite(t_utc) & (quality >= 0) & ~bad, fix))
         return {
@@ -201,6 +280,21 @@ class GnssParser:
                                      (rmc, (0, 2, 4, 6, 7, 8), ()), (gll, (0, 2, 4), ())):
             if mask.any():
                 bad[mask] = _nmea.malformed(f[mask], numeric, units)
+        # what NMEA 0183 defines: GGA quality 0-8 (NovAtel adds 9, WAAS); RMC/GLL status A
+        # or V; hemispheres N/S and E/W; latitude to 90 deg, longitude to 180, minutes below
+        # 60; RMC speed not negative, course 0-360, date ddmmyy; satellites, HDOP not negative
+        for mask, ranges, letters, (lat_f, lon_f) in (
+                (gga, ((5, 0, 9), (6, 0, np.inf), (7, 0, np.inf)), ((2, b"NS"), (4, b"EW")),
+                 (1, 3)),
+                (rmc, ((6, 0, np.inf), (7, 0, 360)), ((1, b"AV"), (3, b"NS"), (5, b"EW")),
+                 (2, 4)),
+                (gll, (), ((1, b"NS"), (3, b"EW"), (5, b"AV")), (0, 2))):
+            if mask.any():
+                bad[mask] |= _nmea.implausible(f[mask], ranges, letters,
+                                                ((lat_f, 90), (lon_f, 180)))
+        if rmc.any():
+            bad[rmc] |= (f[rmc, 8] != b"") & ~np.isfinite(_nmea.date_ordinals(f[rmc, 8],
+                                                                              "ddmmyy"))
         self.bad += int(np.count_nonzero(bad & sel))
         keep = np.flatnonzero(self._keep(sel & np.isfinite(t_utc) & (quality >= 0) & ~bad,
                                          fix))
