@@ -14,6 +14,9 @@ from ns1002_core.pipeline import run
 from ns1002_core.sim.record import simulate
 from ns1002_core.sim.scenario import parse_scenario
 from ns1002_plugins.filters import _ins_models as mdl
+from tests.filters.test_ins import SPEC
+
+INPUTS = '["imu.inertial", "compass.heading", "odometer.distance"]'
 
 RNG = np.random.default_rng(5)
 
@@ -96,26 +99,9 @@ errors = {{scale_sigma = 0.0, slip_sigma_m = 0.0, stretch = 0.0}}
 options = {{format = "line", counts_per_m = 100.0}}
 """
 
-SPEC = """version = 1
-[session]
-name = "creep"
-[instruments.imu]
-plugin = "imu400cc"
-[instruments.compass]
-plugin = "azimuth1000"
-[instruments.odometer]
-plugin = "odometer"
-options = {{ format = "line", counts_per_m = 100.0 }}
-[calibration.imu_bias]
-plugin = "imu_static"
-inputs = ["imu.inertial"]
-[filters.ins]
-plugin = "ins"
-inputs = ["imu.inertial", "compass.heading", "odometer.distance"]
-calibration = ["imu_bias"]
-options = {{ declination_rad = {decl!r}, convergence_rad = {conv!r}, \
-odometer_scale_sigma = 1e-4, smooth = false }}
-"""
+# the odometer's scale known to 1e-4: the count is the only distance error left
+OPTIONS = "declination_rad = {decl!r}, convergence_rad = {conv!r}, " \
+    "odometer_scale_sigma = 1e-4, smooth = false"
 
 
 def test_a_creeping_run_with_a_perfect_counter_stays_on_its_count(tmp_path):
@@ -129,7 +115,7 @@ def test_a_creeping_run_with_a_perfect_counter_stays_on_its_count(tmp_path):
         t, enu, vel = tr["t_s"][()], tr["enu_m"][()], tr["vel_enu_mps"][()]
         decl, conv = float(tr.attrs["declination_rad"]), float(tr.attrs["convergence_rad"])
     spec = tmp_path / "creep.toml"
-    spec.write_text(SPEC.format(decl=decl, conv=conv))
+    spec.write_text(SPEC.format(inputs=INPUTS, options=OPTIONS.format(decl=decl, conv=conv)))
     track = run(spec, path, out_dir=tmp_path / "out", progress=False).fused["ins"].filtered
     north = np.interp(track.t_s, t, enu[:, 1])
     still = np.interp(track.t_s, t, np.hypot(vel[:, 0], vel[:, 1])) < 1e-9
