@@ -62,18 +62,25 @@ def test_corrections_are_applied_to_the_raw_samples(samples):
 
 # --- found by mutation testing (tools/mutation.py, docs/testing.md) -----------------------
 
-def test_a_fast_constant_rotation_is_the_closed_form_quaternion():
-    # 20 rad/s about a fixed axis (0.15 rad per 134 Hz step): for a constant rate the mean-
-    # rate rotation vector is exact, so after 1 s q = exp(w t / 2), to rounding. The small-
-    # angle series of sin(|a|/2)/|a| would err by |a|^4/3840 per step: 1e-5 rad over 134 steps
-    t = np.arange(0.0, 1.0 + 1e-9, 1 / 134)
-    rate = np.array([12.0, 0.0, 16.0])  # |w| = 20 rad/s
+def _turn_at_constant_rate(rate: np.ndarray, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled mechanisation at rest in gravity, turning at ``rate`` (rad/s) from the
+    identity attitude for ``duration_s`` at 134 Hz: (sample times, final nav state)."""
+    t = np.arange(0.0, duration_s + 1e-9, 1 / 134)
     w = np.tile(rate, (len(t), 1))
     f = np.tile([0.0, 0.0, -G], (len(t), 1))
     nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
     nav[10:13] = rate
     z = np.zeros(3)
     compiled()(t, w, f, 1, len(t), nav, z, z, z, G, np.inf, np.zeros(11))
+    return t, nav
+
+
+def test_a_fast_constant_rotation_is_the_closed_form_quaternion():
+    # 20 rad/s about a fixed axis (0.15 rad per 134 Hz step): for a constant rate the mean-
+    # rate rotation vector is exact, so after 1 s q = exp(w t / 2), to rounding. The small-
+    # angle series of sin(|a|/2)/|a| would err by |a|^4/3840 per step: 1e-5 rad over 134 steps
+    rate = np.array([12.0, 0.0, 16.0])  # |w| = 20 rad/s
+    t, nav = _turn_at_constant_rate(rate, 1.0)
     want = quat_from_rotvec(rate * (t[-1] - t[0]))
     np.testing.assert_allclose(nav[0:4] * np.sign(nav[0] * want[0]), want, atol=1e-11)
 
@@ -99,14 +106,8 @@ def test_scale_factors_are_applied_per_axis():
 def test_a_slow_rotation_takes_the_series_and_is_the_closed_form_quaternion():
     # 1e-5 rad/s (7.5e-8 rad per 134 Hz step, below the series branch's 1e-6): the series
     # 1/2 - |a|^2/48 errs by |a|^4/3840, nothing at this size, so q = exp(w t / 2) to rounding
-    t = np.arange(0.0, 2.0 + 1e-9, 1 / 134)
     rate = np.array([6e-6, 0.0, -8e-6])
-    w = np.tile(rate, (len(t), 1))
-    f = np.tile([0.0, 0.0, -G], (len(t), 1))
-    nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
-    nav[10:13] = rate
-    z = np.zeros(3)
-    compiled()(t, w, f, 1, len(t), nav, z, z, z, G, np.inf, np.zeros(11))
+    t, nav = _turn_at_constant_rate(rate, 2.0)
     want = quat_from_rotvec(rate * (t[-1] - t[0]))
     np.testing.assert_allclose(nav[0:4], want, atol=1e-15)
 
