@@ -1,4 +1,5 @@
-"""``ns1002 demo``: a simulated run through the original pipeline and the improved one.
+"""``ns1002 demo``: a simulated run through the original pipeline, the improved one and the
+error-state INS.
 
 No hardware, no network: the built-in scenario is simulated down to the bytes each device
 would send (through the drivers' own encoders), then decoded and processed exactly as a real
@@ -19,6 +20,8 @@ log = logging.getLogger(__name__)
 PIPELINES = {
     "original": "the 2009 chain: first-order DR-IMU, DR-AK from GPS distances, Kalman method 3",
     "improved": "odometer DR-AK, exact DR-IMU, inclinometer levelling, Kalman + RTS smoother",
+    "seed_sensors": "the error-state INS + RTS on the original's instruments (IMU, compass, "
+                    "GPS-derived distance; no GPS position enters)",
 }
 
 

@@ -1,4 +1,4 @@
-"""`ns1002 demo`, the README's main job: no hardware, one command, both pipelines."""
+"""`ns1002 demo`, the README's main job: no hardware, one command, three pipelines."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ def test_demo_writes_plots_and_a_summary_and_the_improved_chain_is_better(tmp_pa
     assert main(["demo", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "original:" in printed and "improved:" in printed and "kalman/smoothed" in printed
+    assert "seed_sensors:" in printed and "ins/smoothed" in printed
     assert (out / "demo.md").read_text().startswith("# ns1002 demo: KloakStik22, seed 1")
     for name in ("original", "improved"):
         assert (out / name / "plots" / "route.png").stat().st_size > 10_000
@@ -43,3 +44,11 @@ def test_demo_writes_plots_and_a_summary_and_the_improved_chain_is_better(tmp_pa
     nees_f, nees_s = stated("README.md", r"mean NEES (\d+) filtered and (\d+) smoothed")
     assert_states("README.md", nees_f, best_f.mean_nees, "the filtered mean NEES")
     assert_states("README.md", nees_s, smooth.mean_nees, "the smoothed mean NEES")
+    # and the INS on the original's instruments: stated in the README, asserted from it
+    ins = {m.name: m for m in evaluate_session(out / "seed_sensors" / "KloakStik22.results.h5")}
+    ins_s = next(m for n, m in ins.items() if n.startswith("ins") and "smoothed" in n)
+    i_max, = stated("README.md", r"it keeps KloakStik22 within (\d+\.\d+) m \(smoothed\)")
+    assert_states("README.md", i_max, ins_s.max_error_m, "the INS's smoothed max error")
+    i_nees, = stated("README.md", r"3-sigma ellipse on 100 % of epochs, mean NEES (\d+\.\d+)")
+    assert_states("README.md", i_nees, ins_s.mean_nees, "the INS's smoothed mean NEES")
+    assert ins_s.max_error_m < smooth.max_error_m and ins_s.inside_3sigma_fraction >= 0.99
