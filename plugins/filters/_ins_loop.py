@@ -58,7 +58,8 @@ DONE, FULL, KNOWN = 0, 1, 2
  C_GATE1, C_GATE2, C_GATE3, C_PRIOR_USE, C_PRIOR_HEADING, C_PRIOR_SIGMA, C_T_MOTION,
  C_HAVE_HEADING, C_HAVE_DIST, C_HAVE_FIXES, C_HAVE_LEV, C_HAVE_LEVER, C_LEV_MOUNT0,
  C_LEV_MOUNT1, C_KP_DIST, C_DISTURB_SIGMA, C_DISTURB_LENGTH, C_GAP_S, C_GAP_ACCEL, C_GAP_TILT,
- C_GAP_YAW, C_ODO_SLIP, C_ODO_WALK, C_ODO_TIME, C_SIZE) = range(50)
+ C_GAP_YAW, C_ODO_SLIP, C_ODO_WALK, C_ODO_TIME, C_START_DISTURB, C_START_LENGTH,
+ C_SIZE) = range(52)
 NIS_ROOM = 8  # the updates of one epoch besides its odometer records and fixes
 
 _mech = kernel(mechanise_block)
@@ -190,7 +191,9 @@ def compass_updates(head, sig_table, t_k, xs, ws, out, cfg):  # pragma: no cover
     st[S_PTR_H] = i1
     if t_k - st[S_LAST_TURN] < cfg[C_SETTLE]:
         return
-    if cfg[C_DISTURB_SIGMA] > 0 and st[S_PATH] - st[S_PATH_COMPASS] < cfg[C_DISTURB_LENGTH]:
+    start = st[S_PATH] < cfg[C_START_LENGTH]  # the start's place: one update there too
+    length = cfg[C_START_LENGTH] if start else cfg[C_DISTURB_LENGTH]
+    if cfg[C_DISTURB_SIGMA] > 0 and st[S_PATH] - st[S_PATH_COMPASS] < length:
         return  # one update per place: its iron's disturbance is counted once
     ms = mc = gs = gc = 0.0
     for i in range(i0, i1):
@@ -208,8 +211,10 @@ def compass_updates(head, sig_table, t_k, xs, ws, out, cfg):  # pragma: no cover
     if not math.isfinite(sigma):  # the calibration's sigma by direction, periodic
         sigma = np.interp(mag % (2 * math.pi), sig_table[0], sig_table[1])
     mdl.rpy_of(nav[0:4], rpy)
-    # white reading noise averages down; the place's disturbance does not (Gelb 3.8)
-    sigma = math.hypot(sigma / math.sqrt(n), cfg[C_DISTURB_SIGMA])
+    # white reading noise averages down; the place's disturbance does not (Gelb 3.8); the
+    # start's place (a manhole's frame right above) has its own
+    sigma = math.hypot(sigma / math.sqrt(n),
+                       cfg[C_START_DISTURB] if start else cfg[C_DISTURB_SIGMA])
     m = mdl.compass_heading(rpy, bearing, mag, cfg[C_MOUNT_YAW], sigma, dz, h, r)
     if apply(COMPASS, m, xs, ws, out, cfg):
         st[S_PATH_COMPASS] = st[S_PATH]

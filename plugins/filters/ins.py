@@ -208,6 +208,18 @@ class InsOptions:
         "in a sewer 0.5 deg, the level of reinforced-concrete pipe and manhole frames, "
         "docs/scenarios.md: median 0.37 deg, 0.5-1.1 deg at the manholes); added to every "
         "compass update's R")
+    compass_start_disturbance_sigma_rad: float | None = option(
+        None, unit="rad", validator=_opt_gt0, doc="Sigma of the disturbance where the run "
+        "starts, whose compass readings align the heading before any other measures it (in "
+        "a sewer the start manhole's cast-iron frame and cover right above the camera, 1.7 "
+        "deg, and a joint, 1 deg: docs/scenarios.md; default: "
+        "compass_disturbance_sigma_rad)")
+    compass_start_disturbance_length_m: float | None = option(
+        None, unit="m", validator=attrs.validators.optional(_ge0), doc="The start's place: "
+        "compass readings within this much driven ground of the start share its "
+        "disturbance, one update for all of them (a manhole frame's field at 2x its depth "
+        "below is 9 % of the field right below it: 5 m for a 2.5 m deep pipe; default: "
+        "compass_disturbance_length_m)")
     compass_disturbance_length_m: float = option(
         1.0, unit="m", validator=_ge0, doc="With a disturbance sigma: the distance over "
         "which it changes (the joint spacing of a pipe); one compass update per this much "
@@ -966,6 +978,10 @@ class InsForward:
             loop.C_KP_DIST: min((kp.distance_m for kp in self._known
                                  if kp.distance_m is not None), default=math.inf),
             loop.C_DISTURB_SIGMA: o.compass_disturbance_sigma_rad,
+            loop.C_START_DISTURB: o.compass_disturbance_sigma_rad
+            if o.compass_start_disturbance_sigma_rad is None
+            else o.compass_start_disturbance_sigma_rad,
+            loop.C_START_LENGTH: self._start_length(),
             loop.C_DISTURB_LENGTH: o.compass_disturbance_length_m,
             loop.C_GAP_S: o.imu_gap_s, loop.C_GAP_ACCEL: o.gap_accel_sigma_mps2,
             loop.C_GAP_TILT: o.gap_tilt_rate_sigma_radps,
@@ -1129,8 +1145,9 @@ class InsForward:
         self._ptr["heading"] = i1
         if t_k - self._last_turn_t < self.o.compass_settle_s:
             return
-        if self.o.compass_disturbance_sigma_rad > 0 and \
-                self._path - self._path_compass < self.o.compass_disturbance_length_m:
+        start = self._path < self._start_length()  # the start's place: one update there too
+        length = self._start_length() if start else self.o.compass_disturbance_length_m
+        if self.o.compass_disturbance_sigma_rad > 0 and self._path - self._path_compass < length:
             return
         raw = h["heading_rad"][i0:i1]
         mag = math.atan2(np.mean(np.sin(raw)), np.mean(np.cos(raw)))
@@ -1139,11 +1156,18 @@ class InsForward:
         # the readings' noise is white (lag-1 autocorrelation 0.04 at rest,
         # docs/estimator.md): the mean of n has sigma / sqrt(n); the iron's disturbance is the
         # same for all of them (a random constant per place: Gelb 3.8, added variance)
-        sigma = math.hypot(self._compass_sigma(mag) / math.sqrt(len(raw)),
-                           self.o.compass_disturbance_sigma_rad)
+        place = self.o.compass_disturbance_sigma_rad
+        if start and self.o.compass_start_disturbance_sigma_rad is not None:
+            place = self.o.compass_start_disturbance_sigma_rad
+        sigma = math.hypot(self._compass_sigma(mag) / math.sqrt(len(raw)), place)
         if self._apply(*es.compass_heading(self._rpy(), bearing, mag, self._mount_yaw, sigma),
                        "compass"):
             self._path_compass = self._path
+
+    def _start_length(self) -> float:
+        o = self.o
+        return o.compass_disturbance_length_m if o.compass_start_disturbance_length_m is None \
+            else o.compass_start_disturbance_length_m
 
     def _heading_prior(self) -> None:
         self._prior_done = True

@@ -373,3 +373,22 @@ def test_the_numpy_paths_compass_sigma_interpolates_around_the_circle():
     for deg, want in ((45.0, 1.5), (315.0, 2.5), (405.0, 1.5), (180.0, 3.0)):
         got = InsForward._compass_sigma(fwd, math.radians(deg))
         assert got == pytest.approx(want * 1e-3, rel=1e-12), deg
+
+
+def test_the_start_place_disturbance_sets_the_aligned_heading_sigma(tmp_path):
+    """At the start the compass alone aligns the heading; its readings there share the
+    start's iron (a manhole frame right above): with compass_start_disturbance_sigma_rad =
+    2 deg the heading's sigma at the start of motion is sqrt(2^2 + (calibration sigma /
+    sqrt n)^2) >= 2 deg, and stays so over the first 5 m (one update for them all); with
+    only the route's 0.5 deg it is about 0.5 deg."""
+    session, _, corr = _session(tmp_path, "start")
+    extra = ', compass_disturbance_sigma_rad = "0.5 deg"'
+    start = (', compass_start_disturbance_sigma_rad = "2 deg", '
+             'compass_start_disturbance_length_m = 5.0')
+    sig = {}
+    for name, more in (("route", ""), ("start", start)):
+        track = _run(tmp_path, session, name, corr, extra=extra + more).fused["ins"].filtered
+        k = int(np.argmax(np.hypot(*track.vel_enu_mps[:, :2].T) > 0.05))  # moving off
+        sig[name] = np.degrees(np.sqrt(track.cov_att_rad2[k, 2, 2]))
+    assert 0.45 < sig["route"] < 0.9, sig
+    assert 2.0 <= sig["start"] < 2.3, sig

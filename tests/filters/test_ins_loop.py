@@ -201,7 +201,10 @@ inputs = ["imu.inertial"]
 plugin = "ins"
 inputs = ["imu.inertial", "compass.heading", "odometer.distance"]
 calibration = ["imu_bias"]
-options = { compass_disturbance_sigma_rad = "0.5 deg" }
+[filters.inspection.options]
+compass_disturbance_sigma_rad = "0.5 deg"
+compass_start_disturbance_sigma_rad = "2 deg"
+compass_start_disturbance_length_m = 5.0
 [filters.gnss]
 plugin = "ins"
 inputs = ["imu.inertial", "gps.grid", "inclinometer.levelling"]
