@@ -28,25 +28,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     logging.disable(logging.WARNING)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' route
-    from ns1002_core.pipeline import step_context
     from ns1002_plugins.filters.ins import Ins
-    from tests.filters.test_ins import _errors, _run, _session
+    from tests.filters.test_ins import _errors
+    from tests.filters.test_ins_gap import imu_gap_context
 
-    folder = Path(tempfile.mkdtemp(prefix="ins_gap_"))
-    session, truth, corr = _session(folder, "route")
-    result = _run(folder, session, "base", corr)
-    entry = result.spec.filters["ins"]
-    ctx = step_context(result.spec, entry, result)
-    imu = ctx.inputs["imu"][0]
-    t = imu.records["t_s"]
     a, b = args.cut
-    keep = (t < a) | (t > b)
-    cut = attrs.evolve(imu, records={k: v[keep] for k, v in imu.records.items()})
-    options = attrs.evolve(entry.options, **{k: float(v) for k, v in
-                                             (s.split("=") for s in args.set)})
-    fused = Ins(options).fuse(attrs.evolve(ctx, inputs={**ctx.inputs, "imu": [cut]}),
-                              compiled=not args.numpy)
-    t_after = float(t[keep][np.searchsorted(t[keep], b)])
+    options, cut_ctx, truth, t_after = imu_gap_context(
+        Path(tempfile.mkdtemp(prefix="ins_gap_")), (a, b))
+    options = attrs.evolve(options, **{k: float(v) for k, v in
+                                       (s.split("=") for s in args.set)})
+    fused = Ins(options).fuse(cut_ctx, compiled=not args.numpy)
     print(f"IMU records cut from {a} to {b} s; first sample after the gap {t_after:.3f} s")
     for name, track in (("filtered", fused.filtered), ("smoothed", fused.smoothed)):
         err, d2 = _errors(track, truth)

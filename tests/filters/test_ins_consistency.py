@@ -15,6 +15,8 @@ import pytest
 from ns1002_core.pipeline import run
 from ns1002_core.sim.record import simulate
 from ns1002_core.sim.scenario import parse_scenario
+from tests.filters.test_ins import SPEC
+from tests.filters.test_ins_distance import INPUTS
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,26 +46,9 @@ plugin = "odometer"
 options = {format = "line", counts_per_m = 100.0}
 """
 
-SPEC = """version = 1
-[session]
-name = "ins-consistency"
-[instruments.imu]
-plugin = "imu400cc"
-[instruments.compass]
-plugin = "azimuth1000"
-[instruments.odometer]
-plugin = "odometer"
-options = {{ format = "line", counts_per_m = 100.0 }}
-[calibration.imu_bias]
-plugin = "imu_static"
-inputs = ["imu.inertial"]
-[filters.ins]
-plugin = "ins"
-inputs = ["imu.inertial", "compass.heading", "odometer.distance"]
-calibration = ["imu_bias"]
-options = {{ declination_rad = {decl!r}, convergence_rad = {conv!r}, \
-zupt_sigma_mps = {zupt!r}, nhc_sigma_mps = {nhc!r} }}
-"""
+# the seed example's ZUPT and NHC sigmas are what is varied
+OPTIONS = "declination_rad = {decl!r}, convergence_rad = {conv!r}, zupt_sigma_mps = {zupt!r}, " \
+    "nhc_sigma_mps = {nhc!r}"
 
 
 def _example_sigmas() -> tuple[float, float]:
@@ -87,7 +72,8 @@ def session(tmp_path_factory):
 def _run(session, zupt: float, nhc: float):
     folder, path, (decl, conv) = session
     spec = folder / f"z{zupt}-n{nhc}.toml"
-    spec.write_text(SPEC.format(decl=decl, conv=conv, zupt=zupt, nhc=nhc))
+    spec.write_text(SPEC.format(inputs=INPUTS, options=OPTIONS.format(decl=decl, conv=conv,
+                                                                      zupt=zupt, nhc=nhc)))
     return run(spec, path, out_dir=folder / f"out-{zupt}-{nhc}", progress=False).fused["ins"]
 
 

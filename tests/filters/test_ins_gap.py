@@ -23,21 +23,26 @@ G = 9.81
 CUT_S = (24.0, 27.0)  # on the first 15 m leg, driven at 1 m/s from t = 20 s
 
 
-@pytest.fixture(scope="module")
-def gap_run(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("ins_gap")
+def imu_gap_context(folder, cut_s=CUT_S):
+    """The test route run once, then the INS's context with the IMU records of ``cut_s``
+    removed (a cable pulled): ``(ins options, that context, truth, first IMU time after the
+    gap)``. benchmarks/study_ins_gap.py uses it too."""
     session, truth, corr = _session(folder, "route")
     result = _run(folder, session, "base", corr)
     entry = result.spec.filters["ins"]
     ctx = step_context(result.spec, entry, result)
     imu = ctx.inputs["imu"][0]
     t = imu.records["t_s"]
-    keep = (t < CUT_S[0]) | (t > CUT_S[1])
+    keep = (t < cut_s[0]) | (t > cut_s[1])
     cut = attrs.evolve(imu, records={k: v[keep] for k, v in imu.records.items()})
     cut_ctx = attrs.evolve(ctx, inputs={**ctx.inputs, "imu": [cut]})
-    fused = Ins(entry.options).fuse(cut_ctx)
-    return fused, truth, float(t[keep][np.searchsorted(t[keep], CUT_S[1])]), \
-        (entry.options, cut_ctx)
+    return entry.options, cut_ctx, truth, float(t[keep][np.searchsorted(t[keep], cut_s[1])])
+
+
+@pytest.fixture(scope="module")
+def gap_run(tmp_path_factory):
+    options, cut_ctx, truth, t_after = imu_gap_context(tmp_path_factory.mktemp("ins_gap"))
+    return Ins(options).fuse(cut_ctx), truth, t_after, (options, cut_ctx)
 
 
 def test_the_error_after_an_imu_gap_is_inside_the_grown_covariance(gap_run):
