@@ -205,9 +205,9 @@ class InsOptions:
     compass_disturbance_sigma_rad: float = option(
         0.0, unit="rad", validator=_ge0, doc="Sigma of the magnetic disturbance of the "
         "site's iron, fixed in space, so readings at one place share it (0: an open site; "
-        "in a sewer 0.5 deg, the level of reinforced-concrete pipe and manhole frames, "
-        "docs/scenarios.md: median 0.37 deg, 0.5-1.1 deg at the manholes); added to every "
-        "compass update's R")
+        "in a sewer 0.5 deg, the level of reinforced-concrete pipe, docs/scenarios.md: "
+        "median 0.37 deg along the route; the start manhole has its own, "
+        "compass_start_disturbance_sigma_rad); added to every compass update's R")
     compass_start_disturbance_sigma_rad: float | None = option(
         None, unit="rad", validator=_opt_gt0, doc="Sigma of the disturbance where the run "
         "starts, whose compass readings align the heading before any other measures it (in "
@@ -978,10 +978,8 @@ class InsForward:
             loop.C_KP_DIST: min((kp.distance_m for kp in self._known
                                  if kp.distance_m is not None), default=math.inf),
             loop.C_DISTURB_SIGMA: o.compass_disturbance_sigma_rad,
-            loop.C_START_DISTURB: o.compass_disturbance_sigma_rad
-            if o.compass_start_disturbance_sigma_rad is None
-            else o.compass_start_disturbance_sigma_rad,
-            loop.C_START_LENGTH: self._start_length(),
+            loop.C_START_LENGTH: self._start_place()[0],
+            loop.C_START_DISTURB: self._start_place()[1],
             loop.C_DISTURB_LENGTH: o.compass_disturbance_length_m,
             loop.C_GAP_S: o.imu_gap_s, loop.C_GAP_ACCEL: o.gap_accel_sigma_mps2,
             loop.C_GAP_TILT: o.gap_tilt_rate_sigma_radps,
@@ -1145,8 +1143,9 @@ class InsForward:
         self._ptr["heading"] = i1
         if t_k - self._last_turn_t < self.o.compass_settle_s:
             return
-        start = self._path < self._start_length()  # the start's place: one update there too
-        length = self._start_length() if start else self.o.compass_disturbance_length_m
+        start_length, start_sigma = self._start_place()
+        start = self._path < start_length  # the start's place: one update there too
+        length = start_length if start else self.o.compass_disturbance_length_m
         if self.o.compass_disturbance_sigma_rad > 0 and self._path - self._path_compass < length:
             return
         raw = h["heading_rad"][i0:i1]
@@ -1156,18 +1155,19 @@ class InsForward:
         # the readings' noise is white (lag-1 autocorrelation 0.04 at rest,
         # docs/estimator.md): the mean of n has sigma / sqrt(n); the iron's disturbance is the
         # same for all of them (a random constant per place: Gelb 3.8, added variance)
-        place = self.o.compass_disturbance_sigma_rad
-        if start and self.o.compass_start_disturbance_sigma_rad is not None:
-            place = self.o.compass_start_disturbance_sigma_rad
+        place = start_sigma if start else self.o.compass_disturbance_sigma_rad
         sigma = math.hypot(self._compass_sigma(mag) / math.sqrt(len(raw)), place)
         if self._apply(*es.compass_heading(self._rpy(), bearing, mag, self._mount_yaw, sigma),
                        "compass"):
             self._path_compass = self._path
 
-    def _start_length(self) -> float:
+    def _start_place(self) -> tuple[float, float]:
+        """(driven length, disturbance sigma) of the start's place: its own options where
+        given, else the route's."""
         o = self.o
-        return o.compass_disturbance_length_m if o.compass_start_disturbance_length_m is None \
-            else o.compass_start_disturbance_length_m
+        length, sigma = o.compass_start_disturbance_length_m, o.compass_start_disturbance_sigma_rad
+        return (o.compass_disturbance_length_m if length is None else length,
+                o.compass_disturbance_sigma_rad if sigma is None else sigma)
 
     def _heading_prior(self) -> None:
         self._prior_done = True
