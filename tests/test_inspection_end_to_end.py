@@ -52,7 +52,7 @@ def test_every_file_is_written(processed):
 
 def test_the_forward_filter_alone_places_each_observation_inside_3_sigma(processed):
     # the causal pass (what `ns1002 live` shows) is looser than the smoothed one but honest:
-    # seed 1 errors 0.01-1.00 m at Mahalanobis 0.6-2.0
+    # seed 1 errors 0.01-1.02 m at Mahalanobis 0.6-1.7 (bench_inspection.py 1 ins.filtered)
     r = _evaluate(processed, "ins.filtered")
     placed = np.isfinite(r["mahalanobis"])
     assert placed.sum() >= len(placed) - 1
@@ -61,7 +61,7 @@ def test_the_forward_filter_alone_places_each_observation_inside_3_sigma(process
 
 def test_the_goal_each_observation_inside_3_sigma_and_the_length_within_0_1_percent(processed):
     # the INS with the start manhole and M2 (the far manhole, a known point at its stop):
-    # seeds 1-3 give Mahalanobis <= 1.8 and length errors <= 0.016 %
+    # seeds 1-3 give Mahalanobis <= 1.5 and length errors <= 0.019 %
     # (python benchmarks/bench_inspection.py SEED)
     r = _evaluate(processed)
     placed = np.isfinite(r["mahalanobis"])
