@@ -506,6 +506,10 @@ class Context:
     session_path : the (raw) session file, for presenters that read more of it (read-only)
     results_path : the run's results file (decoded streams, tracks; links the session)
     spec_path : the spec file, so files its options name are found beside it
+    spill : for filters under ``ns1002 run``, ``spill(key, array, unit)`` stores one of the
+        result's extras in the results file now and returns it as a column read from there, to
+        put in ``extras`` instead, so a long run's per-epoch arrays need not stay in memory
+        together (docs/batch.md#memory); None (tests, the Python API): keep the arrays
     """
 
     inputs: Mapping[str, Sequence[Any]] = attrs.field(factory=dict)
@@ -519,6 +523,7 @@ class Context:
     name: str = ""
     spec_path: Path | None = None
     results_path: Path | None = None
+    spill: Any = None
 
     def one(self, slot: str) -> Any:
         """The single input given for ``slot`` (or None when the optional slot is empty)."""

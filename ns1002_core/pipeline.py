@@ -8,6 +8,7 @@ Nothing here reads ``/truth``.
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
 import logging
 import sys
@@ -216,7 +217,9 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
             if not keep_streams:
                 _release(spec, result, i - 1)
             entry = spec.sources.get(name) or spec.filters[name]
-            ctx = step_context(spec, entry, result)
+            spill = entry.section == "filters" and not keep_streams
+            ctx = step_context(spec, entry, result, spill=functools.partial(
+                session.spill_extra, name) if spill else None)
             with plugin_step(entry.section, name):
                 if entry.section == "sources":
                     track = entry.create().compute(ctx)

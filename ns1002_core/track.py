@@ -126,7 +126,8 @@ class FusedResult:
         if self.smoothed is not None:
             self.smoothed.to_h5(group.create_group("smoothed"))
         for name, (value, unit) in self.extras.items():
-            group.create_dataset(f"extras/{name}", data=value).attrs["unit"] = unit
+            if f"extras/{name}" not in group:  # else spilled there during the run
+                group.create_dataset(f"extras/{name}", data=value).attrs["unit"] = unit
 
     @classmethod
     def from_h5(cls, group) -> FusedResult:

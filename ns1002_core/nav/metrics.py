@@ -30,9 +30,21 @@ def horizontal_error_m(t_s: np.ndarray, en_m: np.ndarray, ref_t_s: np.ndarray,
     if len(ref_t_s) == 0:
         raise ValueError("ref_t_s: the reference is empty")
     inside = (t_s >= ref_t_s[0]) & (t_s <= ref_t_s[-1])
-    t = t_s[inside]
-    ref = np.stack([np.interp(t, ref_t_s, ref_en_m[:, i]) for i in range(2)], axis=1)
-    return inside, np.asarray(en_m)[inside, :2] - ref
+    rows = as_rows(inside)
+    t, en_m = t_s[rows], np.asarray(en_m)[rows]
+    e_m = np.empty((len(t), 2))
+    for i in range(2):  # a column at a time: a day's track is a million epochs
+        e_m[:, i] = en_m[:, i] - np.interp(t, ref_t_s, ref_en_m[:, i])
+    return inside, e_m
+
+
+def as_rows(mask: np.ndarray) -> slice | np.ndarray:
+    """``mask`` as a slice when its True rows are one run (the epochs of a sorted track
+    inside a reference's span), so indexing with it takes views, not copies; else ``mask``."""
+    idx = np.flatnonzero(mask)
+    if len(idx) and idx[-1] - idx[0] + 1 == len(idx):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return mask
 
 
 def nees_2d(e_m: np.ndarray, cov_m2: np.ndarray, min_det_m4: float = 0.0) -> np.ndarray:
@@ -45,10 +57,12 @@ def nees_2d(e_m: np.ndarray, cov_m2: np.ndarray, min_det_m4: float = 0.0) -> np.
     p = np.asarray(cov_m2)[:, :2, :2]
     det = p[:, 0, 0] * p[:, 1, 1] - p[:, 0, 1] * p[:, 1, 0]
     ok = np.isfinite(det) & (det > min_det_m4) & (p[:, 0, 0] > 0)
-    d2 = np.full(len(e_m), np.nan)
-    # the 2x2 inverse written out
-    d2[ok] = (p[ok, 1, 1] * e_m[ok, 0] ** 2 - (p[ok, 0, 1] + p[ok, 1, 0]) * e_m[ok, 0] * e_m[ok, 1]
-              + p[ok, 0, 0] * e_m[ok, 1] ** 2) / det[ok]
+    # the 2x2 inverse written out, over every epoch (no copies of the covariances), NaN
+    # then where P is singular
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d2 = (p[:, 1, 1] * e_m[:, 0] ** 2 - (p[:, 0, 1] + p[:, 1, 0]) * e_m[:, 0] * e_m[:, 1]
+              + p[:, 0, 0] * e_m[:, 1] ** 2) / det
+    d2[~ok] = np.nan
     return d2
 
 

@@ -349,22 +349,32 @@ class Kalman(Filter):
                     self._reset(prop, chunk[j], tracks[j], hi, x, p, origin)
         del chunk, z, r  # the last window's observations (0.1 kB an epoch): not smoothed
         fwd, present = buf.result(n_done)
+        del buf  # the views hold the arrays, each freed once stored (ctx.spill) and used
         for arr in (fwd.x_pred, fwd.x_filt):
             arr[:, :2] += origin
         log.info("%s: method %d, %d epochs, %d restarts", name, o.method, len(fwd.t_s), n_resets)
         filtered = self._track(fwd.t_s, fwd.x_filt, fwd.cov_filt, ctx, name)
-        extras = {
-            "x_pred": (fwd.x_pred, STATE_UNIT), "cov_pred": (fwd.cov_pred, COV_UNIT),
-            "x_filt": (fwd.x_filt, STATE_UNIT), "cov_filt": (fwd.cov_filt, COV_UNIT),
-            "observed": (present, "bool, columns: " + ", ".join(names)),
-            "anchor_epoch": (present[:, anchor].any(axis=1), "bool"),
-        }
+        extras: dict[str, tuple[np.ndarray, str]] = {}
+
+        def keep(key: str, value: np.ndarray, unit: str) -> None:
+            extras[key] = (ctx.spill(key, value, unit) if ctx.spill else value, unit)
+
+        keep("observed", present, "bool, columns: " + ", ".join(names))
+        keep("anchor_epoch", present[:, anchor].any(axis=1), "bool")
+        for key, unit in (("x_pred", STATE_UNIT), ("cov_pred", COV_UNIT),
+                          ("x_filt", STATE_UNIT), ("cov_filt", COV_UNIT)):
+            keep(key, getattr(fwd, key), unit)
         smoothed = None
         if o.smooth:
+            # a stored (spilled) pass may be overwritten: a day's run then holds the pass,
+            # the tracks and nothing more (docs/batch.md#memory)
             x_s, cov_s = rts_backward(fwd.t_s, fwd.x_pred, fwd.cov_pred, fwd.x_filt,
-                                      fwd.cov_filt)
+                                      fwd.cov_filt, out=(fwd.x_filt, fwd.cov_filt)
+                                      if ctx.spill else None)
+            del fwd  # the predicted pass, 0.2 GB a day, before the smoothed track
             smoothed = smoothed_track(filtered, x_s, cov_s, name, self.name)
-            extras.update(x_smooth=(x_s, STATE_UNIT), cov_smooth=(cov_s, COV_UNIT))
+            keep("x_smooth", x_s, STATE_UNIT)
+            keep("cov_smooth", cov_s, COV_UNIT)
         return FusedResult(filtered, smoothed, extras)
 
     def live(self, ctx: Context) -> KalmanLive:

@@ -96,12 +96,17 @@ def _rts_loop(t_s, x_pred, cov_pred, x_filt, cov_filt, x_s, cov_s, info):  # pra
 
 
 def rts_backward(t_s: np.ndarray, x_pred: np.ndarray, cov_pred: np.ndarray, x_filt: np.ndarray,
-                 cov_filt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 cov_filt: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Smoothed states and covariances from a stored forward pass (spec 6).
 
     t_s : ndarray, shape (n,), epoch times (s)
     x_pred, x_filt : ndarray, shape (n, 4), predicted and filtered [E, N, vE, vN]
     cov_pred, cov_filt : ndarray, shape (n, 4, 4)
+    out : C-contiguous float64 ``(x (n, 4), cov (n, 4, 4))`` to write into; they may be
+        ``x_filt`` and ``cov_filt`` themselves, which are then overwritten (the loop reads
+        an epoch's filtered values before it writes that epoch's smoothed ones), saving a
+        day's 0.2 GB
 
     Returns ``(x_smooth (n, 4), cov_smooth (n, 4, 4))``. Raises ProcessingError naming the
     epoch whose predicted covariance is not positive definite.
@@ -115,7 +120,11 @@ def rts_backward(t_s: np.ndarray, x_pred: np.ndarray, cov_pred: np.ndarray, x_fi
         if a.shape != (n, *tail):
             raise ValueError(f"{name} must have shape {(n, *tail)}, got {a.shape}")
         arrays[name] = a
-    x_s, cov_s = np.empty((n, 4)), np.empty((n, 4, 4))
+    x_s, cov_s = (np.empty((n, 4)), np.empty((n, 4, 4))) if out is None else out
+    for name, a, tail in (("out[0]", x_s, (4,)), ("out[1]", cov_s, (4, 4))):
+        if a.shape != (n, *tail) or a.dtype != np.float64 or not a.flags.c_contiguous:
+            raise ValueError(f"{name} must be a C-contiguous float64 array of shape "
+                             f"{(n, *tail)}, got {a.dtype} {a.shape}")
     if n == 0:
         return x_s, cov_s
     info = np.zeros(1, dtype=np.int64)

@@ -76,7 +76,8 @@ def _every(dataset, step: int, block: int = 2**20) -> np.ndarray:
     """Rows 0, step, 2 step, ... and the last row of an HDF5 dataset, read a block at a time
     (h5py's own strided read of a day's truth held 2 GB at once)."""
     n = len(dataset)
-    parts = [dataset[a:min(a + block, n)][(-a) % step::step] for a in range(0, n, block)]
+    # copies: a view would keep its whole block, so the day's truth, until the concatenation
+    parts = [dataset[a:min(a + block, n)][(-a) % step::step].copy() for a in range(0, n, block)]
     if (n - 1) % step:
         parts.append(dataset[n - 1:n])  # the route's end
     return np.concatenate(parts)
@@ -162,12 +163,16 @@ def horizontal_error_m(track: Track, ref: Track) -> tuple[np.ndarray, np.ndarray
     return track.t_s[inside], np.hypot(e_m[:, 0], e_m[:, 1])
 
 
-def path_length_m(track: Track) -> float:
-    """Horizontal length of the polyline through the track's positions (m)."""
-    if len(track) < 2:
-        return 0.0
-    d = np.diff(track.enu_m[:, :2], axis=0)
-    return float(np.hypot(d[:, 0], d[:, 1]).sum())
+def path_length_m(track: Track, start: int = 0, stop: int | None = None,
+                  block: int = 2**20) -> float:
+    """Horizontal length of the polyline through the track's positions ``start`` to
+    ``stop - 1`` (m), ``block`` segments at a time (a day's truth has 17 M epochs)."""
+    stop = len(track) if stop is None else stop
+    total = 0.0
+    for a in range(start, stop - 1, block):
+        d = np.diff(track.enu_m[a:min(a + block + 1, stop), :2], axis=0)
+        total += float(np.hypot(d[:, 0], d[:, 1]).sum())
+    return total
 
 
 def ellipse_axes(cov_en_m2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

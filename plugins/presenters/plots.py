@@ -103,8 +103,9 @@ def _thin(n: int, max_points: int) -> np.ndarray:
 def _bounds(tracks: list[Track], pad_frac: float = 0.1, min_half_m: float = 1.0):
     """A square (xmin, xmax, ymin, ymax) around the tracks' horizontal positions, padded
     (square, so equal axes fill a square axes box)."""
-    en = np.concatenate([t.enu_m[:, :2] for t in tracks if len(t)])
-    lo, hi = en.min(axis=0), en.max(axis=0)
+    # per track, not over a concatenation: a day's tracks are millions of epochs each
+    lo = np.min([t.enu_m[:, :2].min(axis=0) for t in tracks if len(t)], axis=0)
+    hi = np.max([t.enu_m[:, :2].max(axis=0) for t in tracks if len(t)], axis=0)
     mid, half = 0.5 * (lo + hi), max(0.5 * float(np.max(hi - lo)) * (1 + pad_frac), min_half_m)
     return mid[0] - half, mid[0] + half, mid[1] - half, mid[1] + half
 
@@ -218,24 +219,24 @@ def sigma_figure(tracks: Mapping[str, Track], max_points: int = 5000):
     ax_e, ax_n = fig.subplots(2, 1, sharex=True)
     colors = _colors(tracks)
     any_line = False
+    floor = math.inf  # the smallest positive sigma after each track's first epoch
     for name, track in tracks.items():
-        sigma = track.sigma_enu_m
-        if not np.any(sigma[:, :2] > 0):
+        var = np.diagonal(track.cov_enu_m2, axis1=1, axis2=2)[:, :2]  # a view, no copy
+        if not np.any(var > 0):
             continue  # an exact track (truth) has nothing to show
+        floor = min(floor, float(np.min(var[1:], where=var[1:] > 0, initial=math.inf)))
         k = _thin(len(track), max_points)
         for ax, axis in ((ax_e, 0), (ax_n, 1)):
-            ax.plot(track.t_s[k], sigma[k, axis], color=colors[name], lw=1.2,
+            ax.plot(track.t_s[k], np.sqrt(var[k, axis]), color=colors[name], lw=1.2,
                     label=_label(name, track))
         any_line = True
-    positive = [t.sigma_enu_m[1:, :2] for t in tracks.values()]
-    positive = np.concatenate([p[p > 0] for p in positive]) if positive else np.zeros(0)
     for ax, comp in ((ax_e, "east"), (ax_n, "north")):
         if any_line:
             ax.set_yscale("log")
-            if positive.size:
+            if math.isfinite(floor):
                 # a track starts from an exactly known point (sigma 0): the floor is the
                 # smallest sigma reported after that, not decades of empty axis
-                ax.set_ylim(bottom=0.5 * float(positive.min()))
+                ax.set_ylim(bottom=0.5 * math.sqrt(floor))
         ax.grid(True, which="both", alpha=0.3)
         ax.set_ylabel(f"σ {comp} [m]")
     ax_n.set_xlabel("session time [s]")

@@ -60,13 +60,13 @@ def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5,
     # one pass against the reference (a 6 h truth has 4.3 M epochs): the error vectors serve
     # the distances and the consistency below
     inside, e_m = metrics.horizontal_error_m(track.t_s, track.enu_m, ref.t_s, ref.enu_m)
-    t_s, err_m = track.t_s[inside], np.hypot(e_m[:, 0], e_m[:, 1])
+    rows = metrics.as_rows(inside)  # views of a day's track, not copies
+    t_s, err_m = track.t_s[rows], np.hypot(e_m[:, 0], e_m[:, 1])
     if len(t_s) == 0:
         return out
-    # the reference's positions over the span, as a view: a 6 h truth has 4.3 M epochs
+    # the reference's path over the span (a 6 h truth has 4.3 M epochs)
     i0, i1 = np.searchsorted(ref.t_s, t_s[0]), np.searchsorted(ref.t_s, t_s[-1], side="right")
-    d = np.diff(ref.enu_m[i0:i1, :2], axis=0)
-    distance = float(np.hypot(d[:, 0], d[:, 1]).sum())
+    distance = path_length_m(ref, int(i0), int(i1))
     over = np.flatnonzero(err_m > threshold_m)
     out.update(distance_m=distance, end_error_m=float(err_m[-1]), max_error_m=float(err_m.max()),
                rms_error_m=float(np.sqrt(np.mean(err_m ** 2))),
@@ -75,7 +75,7 @@ def track_metrics(track: Track, ref: Track | None, threshold_m: float = 0.5,
                end_error_pct=100.0 * float(err_m[-1]) / distance if distance > 0 else nan)
     # consistency: d^2 = e^T P^-1 e with the horizontal 2x2 block, where P is invertible;
     # det <= (1e-6 m)^4 is an exact (zero-covariance) track
-    d2 = metrics.nees_2d(e_m, track.cov_enu_m2[inside], min_det_m4=1e-24)
+    d2 = metrics.nees_2d(e_m, track.cov_enu_m2[rows], min_det_m4=1e-24)
     fraction, nees = metrics.inside_3sigma_fraction(d2), metrics.mean_nees(d2)
     if fraction is not None:
         out.update(inside_3sigma=fraction, nees=nees)

@@ -83,3 +83,24 @@ def test_windowed_dr_imu_and_filter_match_the_whole_session(runs):
     for name in ("filtered", "smoothed"):
         fa, fb = getattr(whole.fused["kalman"], name), getattr(windowed.fused["kalman"], name)
         assert np.max(np.abs(fa.enu_m - fb.enu_m)) <= 1e-9, name
+
+
+def test_the_filter_spills_its_pass_and_stores_the_same_extras(runs):
+    """Under `run` the Kalman filter stores its forward pass as it goes and smooths over it
+    in place (Context.spill): the results file must hold what the in-memory path holds, the
+    filtered pass not overwritten by the smoothed one."""
+    whole, windowed = runs
+    with h5py.File(windowed.results_path) as w, h5py.File(whole.results_path) as f:
+        assert w["fused/kalman"].attrs.get("spilled")
+        assert not f["fused/kalman"].attrs.get("spilled")
+        fe, we = f["fused/kalman/extras"], w["fused/kalman/extras"]
+        assert sorted(fe) == sorted(we) == sorted(["anchor_epoch", "cov_filt", "cov_pred",
+                                                   "cov_smooth", "observed", "x_filt",
+                                                   "x_pred", "x_smooth"])
+        for key in fe:
+            assert fe[key].attrs["unit"] == we[key].attrs["unit"], key
+            assert np.max(np.abs(fe[key][()].astype(float) - we[key][()])) <= 1e-9, key
+        # the filtered and the smoothed pass differ (else an in-place bug could hide)
+        assert np.max(np.abs(we["x_filt"][()] - we["x_smooth"][()])) > 1e-3
+        for name in ("filtered", "smoothed"):
+            assert sorted(w[f"fused/kalman/{name}"]) == sorted(f[f"fused/kalman/{name}"])

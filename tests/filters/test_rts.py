@@ -88,6 +88,27 @@ def test_loop_equals_the_matrix_form(compiled):
     np.testing.assert_allclose(p_s, want_p, rtol=1e-9, atol=1e-12)
 
 
+def test_in_place_over_the_filtered_pass_equals_the_separate_output():
+    t, _, fp = forward(np.random.default_rng(3), 80)
+    want_x, want_p = rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt)
+    x, p = fp.x_filt.copy(), fp.cov_filt.copy()
+    got_x, got_p = rts_backward(t, fp.x_pred, fp.cov_pred, x, p, out=(x, p))
+    assert got_x is x and got_p is p
+    np.testing.assert_array_equal(got_x, want_x)
+    np.testing.assert_array_equal(got_p, want_p)
+    assert np.max(np.abs(want_x - fp.x_filt)) > 1e-3  # smoothing moved the states
+
+
+def test_out_of_the_wrong_shape_or_layout_is_refused():
+    t, _, fp = forward(np.random.default_rng(4), 10)
+    with pytest.raises(ValueError, match=r"out\[1\] must be a C-contiguous float64"):
+        rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt,
+                     out=(np.empty((10, 4)), np.empty((10, 4, 4)).transpose(0, 2, 1)))
+    with pytest.raises(ValueError, match=r"out\[0\] .* shape \(10, 4\), got float64 \(9, 4\)"):
+        rts_backward(t, fp.x_pred, fp.cov_pred, fp.x_filt, fp.cov_filt,
+                     out=(np.empty((9, 4)), np.empty((10, 4, 4))))
+
+
 def test_indefinite_prediction_names_the_epoch():
     t, _, fp = forward(np.random.default_rng(3), 30)
     cov_pred = fp.cov_pred.copy()
