@@ -94,6 +94,7 @@ def ns1002_fused(name, result):
     """Called when a filter has produced its result.
 
     name : the filter's name in the spec; result : :class:`~ns1002_core.track.FusedResult`
+    (under ``ns1002 run`` extras the filter spilled are columns read from the results file)
     Returns nothing.
     """
 

@@ -8,7 +8,6 @@ Nothing here reads ``/truth``.
 from __future__ import annotations
 
 import contextlib
-import functools
 import gc
 import logging
 import sys
@@ -23,7 +22,7 @@ import numpy as np
 from ns1002_core.errors import NS1002Error, ProcessingError, SessionError
 from ns1002_core.interfaces import CalibrationResult, Context, Instrument, Site, StreamInput
 from ns1002_core.nav import timebase
-from ns1002_core.nav.decoding import DiskColumn, Spill, decode_bytes
+from ns1002_core.nav.decoding import DiskColumn, FusedSpill, Spill, decode_bytes
 from ns1002_core.registry import Registry, default_registry
 from ns1002_core.spec import Spec, StepEntry, assign_inputs, load_spec
 from ns1002_core.streams import Records, select
@@ -216,28 +215,11 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
         for i, name in enumerate(spec.order):
             if not keep_streams:
                 _release(spec, result, i - 1)
-            entry = spec.sources.get(name) or spec.filters[name]
-            spill = entry.section == "filters" and not keep_streams
-            ctx = step_context(spec, entry, result, spill=functools.partial(
-                session.spill_extra, name) if spill else None)
-            with plugin_step(entry.section, name):
-                if entry.section == "sources":
-                    track = entry.create().compute(ctx)
-            if entry.section == "sources":
-                result.tracks[name] = _named(track, name, entry)
-                session.write_track(name, result.tracks[name])
-                registry.hooks.track_computed(name, result.tracks[name])
-            else:
-                with plugin_step(entry.section, name):
-                    fused = entry.create().fuse(ctx)
-                session.write_fused(name, fused)
-                # presenters read tracks; a filter's per-epoch states (1 kB each) stay on disk
-                result.fused[name] = fused if keep_streams else attrs.evolve(fused, extras={})
-                registry.hooks.fused(name, fused)
-                del fused  # its extras held to the end of the run were 0.6 GB on a day
+            _step(spec, name, result, session, registry, keep_streams)
             bar.update()
         if not keep_streams:
             _release(spec, result, len(spec.order) - 1)
+            result.fused = {k: attrs.evolve(f, extras={}) for k, f in result.fused.items()}
             for ref, s in result.streams.items():  # a presenter's input, read before closing
                 result.streams[ref] = attrs.evolve(s, records={k: np.asarray(v) for k, v
                                                                in s.records.items()})
@@ -253,6 +235,27 @@ def run(spec: Spec | str | Path, session_path: str | Path | None = None, *,
         gc.collect()
     registry.hooks.run_finished(result)
     return result
+
+
+def _step(spec: Spec, name: str, result: RunResult, session, registry: Registry,
+          keep_streams: bool) -> None:
+    """Compute one source or filter of ``spec.order`` and store what it gives."""
+    entry = spec.sources.get(name) or spec.filters[name]
+    if entry.section == "sources":
+        with plugin_step(entry.section, name):
+            track = entry.create().compute(step_context(spec, entry, result))
+        result.tracks[name] = _named(track, name, entry)
+        session.write_track(name, result.tracks[name])
+        registry.hooks.track_computed(name, result.tracks[name])
+        return
+    sink = None if keep_streams else FusedSpill(session.h5, name)
+    with plugin_step(entry.section, name):
+        fused = entry.create().fuse(step_context(spec, entry, result, spill=sink))
+    session.write_fused(name, fused)
+    # a filter's per-epoch states (1 kB each) stay on disk: the later filters (rts) read
+    # them from there, the presenters read tracks
+    result.fused[name] = fused if sink is None else attrs.evolve(fused, extras=sink.stored())
+    registry.hooks.fused(name, fused)
 
 
 def add_recording(session, name: str, inst: Instrument, path: Path, *,

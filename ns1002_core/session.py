@@ -481,16 +481,6 @@ class Session:
         result.to_h5(self.h5[g] if g in self.h5 and "spilled" in self.h5[g].attrs
                      else self._fresh(g))
 
-    def spill_extra(self, name: str, key: str, value: np.ndarray, unit: str = ""):
-        """Store ``fused/<name>/extras/<key>`` now (a filter's :attr:`Context.spill`)."""
-        from ns1002_core.nav.decoding import DiskColumn
-
-        g = self.h5.require_group(f"fused/{name}")
-        g.attrs["spilled"] = True
-        ds = g.create_dataset(f"extras/{key}", data=value)
-        ds.attrs["unit"] = unit
-        return DiskColumn(ds)
-
     def read_fused(self, name: str):
         from ns1002_core.track import FusedResult
 

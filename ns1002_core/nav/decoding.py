@@ -100,6 +100,27 @@ class DiskColumn(np.lib.mixins.NDArrayOperatorsMixin):
         return getattr(np.asarray(self), name)
 
 
+class FusedSpill:
+    """A filter's extras stored in ``fused/<name>/extras`` of the results file while the
+    filter runs (:attr:`ns1002_core.interfaces.Context.spill`: a day's forward pass need
+    not stay in memory beside its smoothed one), and read back from there when used."""
+
+    def __init__(self, h5, name: str):  # h5: the results file (h5py.File)
+        self.h5, self.path = h5, f"fused/{name}"
+
+    def __call__(self, key: str, value: np.ndarray, unit: str = "") -> DiskColumn:
+        g = self.h5.require_group(self.path)
+        g.attrs["spilled"] = True  # Session.write_fused then keeps the group
+        ds = g.create_dataset(f"extras/{key}", data=value)
+        ds.attrs["unit"] = unit
+        return DiskColumn(ds)
+
+    def stored(self) -> dict[str, tuple[DiskColumn, str]]:
+        """Every stored extra of the filter (spilled or written with its result)."""
+        g = self.h5[self.path].get("extras", {})
+        return {k: (DiskColumn(v), str(v.attrs.get("unit", ""))) for k, v in g.items()}
+
+
 class Spill:
     """Writes a long stream's decoded columns to the results file window by window and keeps
     only what the clock fit needs (``TIMING``) in memory: the runner's peak then depends on

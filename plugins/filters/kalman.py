@@ -349,7 +349,9 @@ class Kalman(Filter):
                     self._reset(prop, chunk[j], tracks[j], hi, x, p, origin)
         del chunk, z, r  # the last window's observations (0.1 kB an epoch): not smoothed
         fwd, present = buf.result(n_done)
-        del buf  # the views hold the arrays, each freed once stored (ctx.spill) and used
+        # from here on only fwd's views hold the pass: each array is freed once it is stored
+        # (ctx.spill) and used
+        del buf, fp, x, p
         for arr in (fwd.x_pred, fwd.x_filt):
             arr[:, :2] += origin
         log.info("%s: method %d, %d epochs, %d restarts", name, o.method, len(fwd.t_s), n_resets)

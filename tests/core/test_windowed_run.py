@@ -29,6 +29,8 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("windowed")
     text = (EXAMPLES / "improved.toml").read_text().split("[presenters.")[0]
+    # a smoother that reads the filter's stored pass (from the results file under `run`)
+    text += '[filters.rts]\nplugin = "rts"\ninputs = ["kalman"]\n\n'
     # TVInspection has no GPS fixes in the sewer: no RTK reference source
     text = re.sub(r'\[sources\.rtk\]\nplugin = "gps_reference"\ninputs = \["gps.grid"\]\n\n',
                   "", text)
@@ -104,3 +106,13 @@ def test_the_filter_spills_its_pass_and_stores_the_same_extras(runs):
         assert np.max(np.abs(we["x_filt"][()] - we["x_smooth"][()])) > 1e-3
         for name in ("filtered", "smoothed"):
             assert sorted(w[f"fused/kalman/{name}"]) == sorted(f[f"fused/kalman/{name}"])
+
+
+def test_a_smoother_reads_the_stored_pass_of_a_windowed_run(runs):
+    """`rts` after `kalman` under `run`: the pass comes from the results file, and smoothing
+    it again gives what the filter's own smoother gave (the same equations, spec 6)."""
+    whole, windowed = runs
+    for r in (whole, windowed):
+        assert np.max(np.abs(r.fused["rts"].smoothed.enu_m
+                             - r.fused["kalman"].smoothed.enu_m)) <= 1e-9
+    assert windowed.fused["kalman"].extras == {}  # presenters get tracks, not the pass
