@@ -52,6 +52,9 @@ def spec_without_presenters(folder: Path) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, nargs="+", default=[1.0, 6.0])
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each session; the fastest filter step counts (another job "
+                    "on the machine only ever adds time)")
     args = ap.parse_args()
     filter_cpu: list[float] = []
     original_fuse = Kalman.fuse
@@ -77,12 +80,16 @@ def main() -> None:
             session = folder / f"s{hours:g}.h5"
             simulate(parse_scenario(scenario_text(hours), f"{hours}.toml"), session, seed=1)
             filter_cpu.clear()
-            c0 = time.process_time()
-            run(spec, session, out_dir=folder / f"out{hours:g}")
-            rows.append((hours, filter_cpu[-1], time.process_time() - c0))
+            totals = []
+            for _ in range(args.repeat):
+                c0 = time.process_time()
+                run(spec, session, out_dir=folder / f"out{hours:g}")
+                totals.append(time.process_time() - c0)
+            rows.append((hours, min(filter_cpu), min(totals)))
             session.unlink()
     h0, f0, _ = rows[0]
-    print("Kalman method 3 (examples/original.toml), CPU seconds on one core")
+    print(f"Kalman method 3 (examples/original.toml), CPU seconds on one core, fastest of "
+          f"{args.repeat}")
     print(f"{'hours':>6} {'filter s':>9} {'filter s/h':>11} {'run s':>7} {'ratio':>7} "
           f"{'length ratio':>13}")
     for hours, f, total in rows:
