@@ -2,6 +2,7 @@
 
     python benchmarks/bench_live.py [--pipeline original seed_sensors] [--runs 10]
                                     [--duration 30] [--realtime]
+    python benchmarks/bench_live.py --replay [--pipeline seed_sensors] [--runs 3] [--profile]
 
 For each example pipeline that runs live (``examples/original.toml``: DR-IMU first order on
 every third packet, DR-AK from GPS distances, Kalman; ``examples/seed_sensors.toml``: the
@@ -28,6 +29,13 @@ ptys or threads, one record per call: back to back (the processing alone, hot ca
 paced at their reception times (the thread sleeping between records as the recorder's
 does): the second is what the processing costs on this machine with nothing of the
 recorder around it.
+
+``--replay``: no emulators and no recorder, the processing alone, cheaply (about a minute a
+run, under load too): the simulated run session itself (its records stamped with the
+reception times a recorder would have given them) replayed through the live navigator one
+record per call as above, ``--runs`` times back to back and paced, in one process, with
+the slowest updates' times and epochs; ``--profile`` adds a cProfile of one back-to-back
+replay (the functions by their own time).
 
 The figures of docs/live.md (Latency): ``nice -n -10 python benchmarks/bench_live.py``
 (10 runs of each pipeline, about 13 minutes) and the same with ``--realtime``.
@@ -209,11 +217,32 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
     return spec, nav, cal, cpu, recorder
 
 
-def replay(spec, rec: Path, cal, paced: bool = False) -> dict:
+def replay(spec, rec: Path, cal, paced: bool = False, slowest: list | None = None) -> dict:
     """The processing alone: the recorded records replayed without ptys, one at a time,
     back to back or (``paced``) each at its reception time, the thread sleeping between
     them as the recorder's does (its caches then go cold, as they do while recording on a
-    loaded machine)."""
+    loaded machine). ``slowest``: filled with (cost s, reception time s, epochs) of the
+    five slowest updates."""
+    items = records(spec, rec)
+    nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
+    cost, where = [], []
+    t0 = time.monotonic() - items[0][0] if items else 0.0
+    for t, name, sname, recs in items:
+        if paced and (wait := t0 + t - time.monotonic()) > 0:
+            time.sleep(wait)
+        a = time.perf_counter()
+        out = nav.feed(name, {sname: recs}, t)
+        if out is not None:
+            cost.append(time.perf_counter() - a)
+            where.append((t, len(out)))
+    if slowest is not None:
+        slowest[:] = [(cost[k], *where[k]) for k in np.argsort(cost)[::-1][:5]]
+    return percentiles(np.array(cost))
+
+
+def records(spec, rec: Path) -> list[tuple[float, str, str, dict]]:
+    """A session's records one by one, (reception time, instrument, stream, columns), in
+    the order of reception."""
     items = []
     with Session.open(rec) as s:
         for name in s.raw_instruments():
@@ -226,17 +255,7 @@ def replay(spec, rec: Path, cal, paced: bool = False) -> dict:
                     items.append((float(r["t_rx_s"][k]), name, sname,
                                   {c: v[k:k + 1] for c, v in r.items()}))
     items.sort(key=lambda x: x[0])
-    nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
-    cost = []
-    t0 = time.monotonic() - items[0][0] if items else 0.0
-    for t, name, sname, recs in items:
-        if paced and (wait := t0 + t - time.monotonic()) > 0:
-            time.sleep(wait)
-        a = time.perf_counter()
-        out = nav.feed(name, {sname: recs}, t)
-        if out is not None:
-            cost.append(time.perf_counter() - a)
-    return percentiles(np.array(cost))
+    return items
 
 
 def stages(recorder: Recorder) -> str:
@@ -308,16 +327,53 @@ def bench(pipeline: str, runs: int, duration_s: float, folder: Path) -> None:
           f"times {ms(replay(spec, folder / 'rec.h5', cal, paced=True))}")
 
 
+def bench_replay(pipeline: str, runs: int, folder: Path, profile: bool) -> None:
+    """``--replay``: the simulated run session itself through the live navigator, ``runs``
+    times back to back and paced, no emulators and no recorder."""
+    sim, cal_session = folder / f"run-{pipeline}.h5", folder / f"calibration-{pipeline}.h5"
+    simulate(parse_scenario(SCENARIO.replace("{static}", "12.0")), sim, seed=3)
+    simulate(parse_scenario(SCENARIO.replace("{static}", "60.0")), cal_session, seed=4)
+    path = folder / f"{pipeline}.toml"
+    path.write_text(spec_text(pipeline, {name: f"/dev/null-{name}" for name in INSTRUMENTS}))
+    spec = load_spec(path)
+    windowed = [n for n, e in spec.calibration.items() if e.window_s is not None]
+    cal = ({n: c for n, c in calibrations(spec, cal_session).items() if n in windowed}
+           if windowed else None)
+    print(f"{pipeline}: the simulated run session replayed {runs} times, one record per call "
+          f"(load {os.getloadavg()[0]:.1f})")
+    replay(spec, sim, cal)  # numba's caches and the imports loaded
+    for kind, paced in (("back to back", False), ("paced", True)):
+        for k in range(runs):
+            slow: list = []
+            d = replay(spec, sim, cal, paced=paced, slowest=slow)
+            print(f"  {kind:12s} {k + 1}: {ms(d)}; slowest " + ", ".join(
+                f"{c * 1e3:.2f} ms (t_rx {t:.2f} s, {n} epochs)" for c, t, n in slow[:3]))
+    if profile:
+        import cProfile
+        import pstats
+
+        prof = cProfile.Profile()
+        prof.runcall(replay, spec, sim, cal)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(25)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pipeline", nargs="+", default=["original", "seed_sensors"],
-                    choices=["original", "seed_sensors", "bench"])
-    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--pipeline", nargs="+", default=None,
+                    choices=["original", "seed_sensors", "bench"],
+                    help="default: original and seed_sensors (--replay: seed_sensors)")
+    ap.add_argument("--runs", type=int, default=None, help="default 10 (--replay: 3)")
     ap.add_argument("--duration", type=float, default=30.0, help="seconds to record per run")
     ap.add_argument("--realtime", action="store_true",
                     help="run the recorder (and the emulators) at SCHED_FIFO priority 10, as "
                     "`chrt -f 10` would: stands for a recording machine not shared with other "
                     "jobs (needs root or CAP_SYS_NICE)")
+    ap.add_argument("--replay", action="store_true",
+                    help="no emulators, no recorder: the simulated run session replayed "
+                    "through the live navigator, back to back and paced (the processing "
+                    "alone; default pipeline seed_sensors, 3 runs)")
+    ap.add_argument("--profile", action="store_true",
+                    help="with --replay: a cProfile of one back-to-back replay")
     args = ap.parse_args()
     if args.realtime:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
@@ -330,8 +386,12 @@ def main() -> None:
                 [E0 + 10, N0 - 30]]
         (folder / "parcel.geojson").write_text(json.dumps({"type": "Feature", "geometry": {
             "type": "Polygon", "coordinates": [ring]}, "properties": {"name": "parcel"}}))
-        for pipeline in args.pipeline:
-            bench(pipeline, args.runs, args.duration, folder)
+        for pipeline in args.pipeline or (["seed_sensors"] if args.replay else
+                                          ["original", "seed_sensors"]):
+            if args.replay:
+                bench_replay(pipeline, args.runs or 3, folder, args.profile)
+            else:
+                bench(pipeline, args.runs or 10, args.duration, folder)
 
 
 if __name__ == "__main__":
