@@ -31,10 +31,13 @@ from ns1002_plugins.filters._jit import jit
 # NIS values buffered in one call of the loop, the ground driven either way and its value at
 # the last compass update, whether the previous epoch was at rest, and the signed forward
 # distance as mechanised (S_S_NOM: without the distance state's corrections, which S_S_FWD
-# takes; the fix distances' mean speed is of the mechanised velocity, as before the state).
+# takes; the fix distances' mean speed is of the mechanised velocity, as before the state);
+# S_T_DUE: the time the next epoch's sample must reach, as the last call of the loop found
+# it before stopping to wait for that sample (-inf: not known; new odometer records or fixes
+# may move it), so the calls on the IMU records before it return at once.
 (S_TICK_PREV, S_S_FWD, S_LAST_TURN, S_PRIOR_DONE, S_LAST_ZARU_K, S_END_STATIC, S_PTR_H,
  S_PTR_D, S_PTR_F, S_PTR_L, S_SAT_D, _, _, _, S_SAT_F, _, _, _, S_KODO, S_N, S_NIS,
- S_PATH, S_PATH_COMPASS, S_WAS_STATIC, S_S_NOM, S_SIZE) = range(26)
+ S_PATH, S_PATH_COMPASS, S_WAS_STATIC, S_S_NOM, S_T_DUE, S_SIZE) = range(27)
 
 
 def mechanise_block(t_s, w_raw, f_raw, a, b, nav, bg, ba, sg, gravity, gap_s,

@@ -39,6 +39,7 @@ from ns1002_plugins.filters._ins_kernel import (
     S_S_NOM,
     S_SAT_D,
     S_SAT_F,
+    S_T_DUE,
     S_TICK_PREV,
     S_WAS_STATIC,
     mechanise_block,
@@ -96,6 +97,37 @@ def apply(kind, m, xs, ws, out, cfg):  # pragma: no cover - compiled
     for i in range(N):
         dx_epoch[i] += dx[i]
     return True
+
+
+@kernel
+def imu_static(f, w, bg0, k0, k1, h, accel_limit, gyro_limit, out):  # pragma: no cover
+    """The IMU's standstill test of samples k0..k1-1 into out[:k1 - k0] (the first part of
+    ins.InsForward._static, the same operations in the same order, so the same flags):
+    the accelerometer variance and the gyro mean square over the samples j - h .. j + h
+    against their limits, the window sums as differences of running sums from k0 - h."""
+    lo, hi = max(k0 - h, 0), min(k1 + h, f.shape[0])
+    m = hi - lo
+    c1, c2, cg = np.zeros((m + 1, 3)), np.zeros((m + 1, 3)), np.zeros(m + 1)
+    for i in range(m):
+        for ax in range(3):
+            x = f[lo + i, ax]
+            c1[i + 1, ax] = c1[i, ax] + x
+            c2[i + 1, ax] = c2[i, ax] + x * x
+        g0, g1, g2 = w[lo + i, 0] - bg0[0], w[lo + i, 1] - bg0[1], w[lo + i, 2] - bg0[2]
+        g = g0 * g0 + g1 * g1
+        cg[i + 1] = cg[i] + (g + g2 * g2)
+    for j in range(k1 - k0):
+        idx = k0 + j - lo
+        a, z = max(idx - h, 0), min(idx + h + 1, m)
+        cnt = z - a
+        var = 0.0
+        for ax in range(3):
+            s1 = c1[z, ax] - c1[a, ax]
+            d = (c2[z, ax] - c2[a, ax]) - s1 * s1 / cnt
+            var = d if ax == 0 else var + d
+        var = var / max(cnt - 1, 1) / 3
+        ms = (cg[z] - cg[a]) / cnt / 3
+        out[j] = var < accel_limit and ms < gyro_limit
 
 
 @kernel
@@ -426,12 +458,14 @@ def run_epochs(k, k_last, final, flags, k_flags, imu, inputs, kp_t, xs, out, sto
           np.zeros(N), np.empty((N, 3)), np.empty((N, N)), np.zeros(11),
           np.empty(N * N, np.int64), np.empty(N * N, np.int64), np.empty(N * N))
     cap, nis_cap = store[0].shape[0], out[1].shape[0]
+    st[S_T_DUE] = -math.inf
     while k < k_last:
         t_next = min(st[S_TICK_PREV] + cfg[C_TICK], next_measurement_time(dist, fixes, kp_t, xs,
                                                                           cfg))
         k1 = max(int(np.searchsorted(t, t_next, "left")), k)
         if k1 >= k_last:
             if not final:
+                st[S_T_DUE] = t_next
                 break  # the epoch's sample has not arrived yet
             k1 = k_last - 1
         t1 = t[k1]

@@ -392,6 +392,7 @@ class InsForward:
         o: InsOptions = plugin.options
         self._st = np.zeros(kern.S_SIZE)
         self._st[kern.S_END_STATIC] = math.nan
+        self._st[kern.S_T_DUE] = -math.inf
         self.compiled = compiled
         self.o, self.name, self.site = o, ctx.name or plugin.name, ctx.site
         imu = ctx.one("imu")
@@ -445,6 +446,11 @@ class InsForward:
             None if gps is None else math.hypot(float(gps["sigma_e_m"]),
                                                 float(gps["sigma_n_m"])) / math.sqrt(2))
         self.buf: dict[str, dict[str, np.ndarray]] = {}
+        # key -> (its buffer as last set by add, the arrays it views, with room to grow,
+        # its generation); the columns derived from them (_derived)
+        self._room: dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]] = {}
+        self._columns: dict[tuple, tuple[int, int, np.ndarray]] = {}
+        self._config: tuple | None = None  # _loop_config's, of what it depends on
         self.stats = {k: Aiding() for k in AIDING}
         self._kern = kern.compiled()
         self._aligned = False
@@ -562,11 +568,13 @@ class InsForward:
         old = self.buf.get(key)
         if old is not None and len(old["t_s"]):
             keep = new["t_s"] > old["t_s"][-1]  # time order per input
-            new = {c: np.concatenate([old[c], v[keep]]) for c, v in new.items()}
+            new = {c: v[keep] for c, v in new.items()}
         elif len(new["t_s"]) > 1:
             keep = np.concatenate([[True], np.diff(new["t_s"]) > 0])
             new = {c: v[keep] for c, v in new.items()}
-        self.buf[key] = new
+        self.buf[key] = _appended(self._room, key, old, new)
+        if key in ("distance", "fixes"):  # the epochs' times depend on them
+            self._st[kern.S_T_DUE] = -math.inf
 
     # -- the standstill detector ---------------------------------------------------------------
     def _static(self, k0: int, k1: int) -> np.ndarray:
@@ -579,24 +587,18 @@ class InsForward:
         b = self.buf["imu"]
         t = b["t_s"]
         h = max(round(0.5 * self.o.zupt_window_s * self._rate), 1)
-        lo, hi = max(k0 - h, 0), min(k1 + h, len(t))
-        f, w = b["f"][lo:hi], b["w"][lo:hi] - self._bg0
         if k1 <= k0:
             return np.zeros(0, bool)
-        idx = np.arange(k0, k1) - lo
-        a, z = np.maximum(idx - h, 0), np.minimum(idx + h + 1, hi - lo)
-        cnt = z - a
-
-        def window_sum(x):  # sums over [j - h, j + h] (fewer samples at the ends)
-            c = np.concatenate([np.zeros((1, *x.shape[1:])), np.cumsum(x, axis=0)])
-            return c[z] - c[a]
-
-        s1, s2 = window_sum(f), window_sum(f * f)
-        var_a = np.sum(s2 - s1 * s1 / cnt[:, None], axis=1) / np.maximum(cnt - 1, 1) / 3
-        ms_g = window_sum(np.sum(w * w, axis=1)) / cnt / 3
         sa2 = self.noise.vrw ** 2 * self._rate
         sg2 = self.noise.arw ** 2 * self._rate
-        ok = (var_a < self.o.zupt_accel_ratio * sa2) & (ms_g < self.o.zupt_gyro_ratio * sg2)
+        if self.compiled:  # the same, compiled (_ins_loop.imu_static)
+            from ns1002_plugins.filters import _ins_loop as loop
+
+            ok = np.empty(k1 - k0, bool)
+            loop.imu_static(b["f"], b["w"], self._bg0, k0, k1, h,
+                            self.o.zupt_accel_ratio * sa2, self.o.zupt_gyro_ratio * sg2, ok)
+        else:
+            ok = self._imu_static(k0, k1, h, sa2, sg2)
         if "distance" in self.buf and len(self.buf["distance"]["t_s"]):
             d = self.buf["distance"]
             tt = t[k0:k1]
@@ -608,6 +610,25 @@ class InsForward:
         if "velocity" in self.buf and len(self.buf["velocity"]["t_s"]):
             ok &= ~self._wheels_turning(t[k0:k1])
         return ok
+
+    def _imu_static(self, k0: int, k1: int, h: int, sa2: float, sg2: float) -> np.ndarray:
+        """The IMU's part of :meth:`_static` (numpy; the compiled loop's is
+        :func:`._ins_loop.imu_static`)."""
+        b = self.buf["imu"]
+        lo, hi = max(k0 - h, 0), min(k1 + h, len(b["t_s"]))
+        f, w = b["f"][lo:hi], b["w"][lo:hi] - self._bg0
+        idx = np.arange(k0, k1) - lo
+        a, z = np.maximum(idx - h, 0), np.minimum(idx + h + 1, hi - lo)
+        cnt = z - a
+
+        def window_sum(x):  # sums over [j - h, j + h] (fewer samples at the ends)
+            c = np.concatenate([np.zeros((1, *x.shape[1:])), np.cumsum(x, axis=0)])
+            return c[z] - c[a]
+
+        s1, s2 = window_sum(f), window_sum(f * f)
+        var_a = np.sum(s2 - s1 * s1 / cnt[:, None], axis=1) / np.maximum(cnt - 1, 1) / 3
+        ms_g = window_sum(np.sum(w * w, axis=1)) / cnt / 3
+        return (var_a < self.o.zupt_accel_ratio * sa2) & (ms_g < self.o.zupt_gyro_ratio * sg2)
 
     def _wheels_turning(self, tt: np.ndarray) -> np.ndarray:
         """True where the body velocity input (a wheel twist) reads more than 3 sigma within
@@ -821,22 +842,24 @@ class InsForward:
         Samples after the last epoch wait for the next call unless ``final``."""
         if not self._aligned and not self._align(t_end):
             return 0
-        if self.compiled:
-            return self._advance_compiled(t_end, final)
-        b = self.buf["imu"]
-        t, n0 = b["t_s"], self._n
+        t = self.buf["imu"]["t_s"]
         k_last = int(np.searchsorted(t, t_end, side="right"))
-        if k_last <= self._k:
-            return 0
+        if k_last <= self._k or (not final and t[k_last - 1] < self._st[kern.S_T_DUE]):
+            return 0  # no new sample, or none yet at the next epoch's time (S_T_DUE)
+        if self.compiled:
+            return self._advance_compiled(k_last, final)
+        n0 = self._n
         flags = self._static(self._k, k_last)
         tick = self.o.update_interval_s
         k = self._k
+        self._st[kern.S_T_DUE] = -math.inf
         while k < k_last:
             # the next epoch: the first sample at or after the next tick or measurement
             t_next = min(self._t_prev_tick + tick, self._next_measurement_time())
             k1 = max(int(np.searchsorted(t, t_next, side="left")), k)
             if k1 >= k_last:
                 if not final:
+                    self._st[kern.S_T_DUE] = t_next
                     break  # the epoch's sample has not arrived yet
                 k1 = k_last - 1
             self._mechanise(k, k1 + 1)
@@ -849,24 +872,22 @@ class InsForward:
         return self._n - n0
 
     # -- the compiled loop --------------------------------------------------------------------
-    def _advance_compiled(self, t_end: float, final: bool) -> int:
-        """:meth:`advance` through :func:`._ins_loop.run_epochs`: it returns when done, when
-        the store needs room, or at an epoch with a known point due (applied here)."""
+    def _advance_compiled(self, k_last: int, final: bool) -> int:
+        """:meth:`advance` through :func:`._ins_loop.run_epochs` (the samples before
+        ``k_last``): it returns when done, when the store needs room, or at an epoch with a
+        known point due (applied here)."""
         from ns1002_plugins.filters import _ins_loop as loop
 
         b = self.buf["imu"]
         t, n0 = b["t_s"], self._n
-        k_last = int(np.searchsorted(t, t_end, side="right"))
-        if k_last <= self._k:
-            return 0
         flags = self._static(self._k, k_last)
-        imu, inputs = (t, b["w"], b["f"]), self._loop_inputs()
+        imu, inputs = (t, b["w"], b["f"]), self._loop_inputs(self._loop_config(loop)[2])
         k = self._k
         # the epochs to come: a tick each, one per odometer record or fix at most
         self._reserve(self._n + int((t[k_last - 1] - t[k]) / self.o.update_interval_s) +
                       len(inputs[2][0]) + len(inputs[3][0]) + 64)
         while True:
-            cfg, kp_t = self._loop_config(loop)
+            cfg, kp_t, _ = self._loop_config(loop)
             xs = (self.nav, self.bg, self.ba, self.sg, self._coeffs, self.cov, self._dx_epoch,
                   self._st)
             room = len(self._store["t"]) - self._n
@@ -890,6 +911,8 @@ class InsForward:
 
     def _count(self, counts: np.ndarray, nis_val: np.ndarray, nis_kind: np.ndarray) -> None:
         n = int(self._st[kern.S_NIS])
+        if not n:  # no update (each counts a NIS value or a rejection's time)
+            return
         for i, kind in enumerate(AIDING):
             accepted, rejected, dof = (int(x) for x in counts[i])
             if accepted or rejected:
@@ -900,31 +923,63 @@ class InsForward:
                 st.nis.extend(nis_val[:n][nis_kind[:n] == i].tolist())
                 st.t_rejected_s.extend(nis_val[:n][nis_kind[:n] == -(i + 1)].tolist())
 
-    def _loop_inputs(self) -> tuple:
-        """The aiding columns as the loop takes them (empty when an input is absent)."""
+    def _loop_inputs(self, table: tuple[np.ndarray, np.ndarray] | None) -> tuple:
+        """The aiding columns as the loop takes them (empty when an input is absent);
+        ``table``: :meth:`_sigma_table`'s."""
         z, buf = np.zeros(0), self.buf
         h = buf.get("heading") if "heading" in self.refs else None
         head = (z, z) if h is None else (h["t_s"], h["heading_rad"])
         d = buf.get("distance") if "distance" in self.refs else None
         dist = (z, z, z) if d is None else (
             d["t_s"], d["distance_m"],
-            d["resolution_m"] if "resolution_m" in d else np.full(len(d["t_s"]), 0.01))
+            d["resolution_m"] if "resolution_m" in d else
+            self._derived("distance", "resolution_m", lambda i0, i1: np.full(i1 - i0, 0.01)))
         fx = buf.get("fixes") if "fixes" in self.refs else None
         if fx is None:
             fixes = (z, np.zeros((0, 3)), z)
         else:
             start = np.asarray(self.site.start_enu_m, float)
-            enu = np.stack([fx["e_m"], fx["n_m"], fx["u_m"]], axis=1) - start
-            fixes = (fx["t_s"], np.ascontiguousarray(enu @ NED_FROM_ENU.T),
-                     np.array([self._fix_sigma_of(i) for i in range(len(fx["t_s"]))]))
+
+            def ned(i0: int, i1: int) -> np.ndarray:  # exact: NED_FROM_ENU permutes, signs
+                enu = np.stack([fx["e_m"][i0:i1], fx["n_m"][i0:i1], fx["u_m"][i0:i1]],
+                               axis=1) - start
+                return enu @ NED_FROM_ENU.T
+
+            fixes = (fx["t_s"], self._derived("fixes", ("ned", *start.tolist()), ned),
+                     self._derived("fixes", "sigma", lambda i0, i1: np.array(
+                         [self._fix_sigma_of(i) for i in range(i0, i1)], float)))
         lv = buf.get("levelling") if "levelling" in self.refs else None
         lev = (z, z, z) if lv is None else (lv["t_s"], lv["bank_rad"], lv["elevation_rad"])
-        table = (np.zeros(2), np.zeros(2))
-        if self._sigma_table() is not None:
-            table = self._sigma_table()
+        table = (np.zeros(2), np.zeros(2)) if table is None else table
         fix_lever = getattr(self, "_fix_lever", np.zeros(3))
         imu_lever = np.zeros(3) if self._lever is None else self._lever
         return head, table, dist, fixes, lev, fix_lever, imu_lever
+
+    def _derived(self, key: str, name, rows) -> np.ndarray:
+        """A column derived row by row from the buffer of ``key``, ``rows(i0, i1)`` giving
+        rows i0..i1-1: kept and extended as the buffer grows (an input's rows do not change
+        once added), so each call computes only the new rows; all of them again when the
+        buffer was set from outside :meth:`add`."""
+        b = self.buf[key]
+        n = len(b["t_s"])
+        room = self._room.get(key)
+        gen = room[2] if room is not None and room[0] is b else None
+        if gen is None:
+            return np.ascontiguousarray(rows(0, n))
+        have = self._columns.get((key, name))
+        if have is None or have[0] != gen:
+            have = (gen, 0, None)
+        _, n0, col = have
+        if n > n0:
+            new = np.asarray(rows(n0, n), float)
+            if col is None or n > len(col):
+                grown = np.empty((max(2 * n, 64), *new.shape[1:]))
+                if col is not None:
+                    grown[:n0] = col[:n0]
+                col = grown
+            col[n0:n] = new
+        self._columns[(key, name)] = (gen, n, col)
+        return col[:n]
 
     def _sigma_table(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The compass calibration's sigma by direction as np.interp(period=2 pi) extends it
@@ -939,11 +994,18 @@ class InsForward:
         return (np.concatenate([c[-1:] - 2 * math.pi, c, c[:1] + 2 * math.pi]),
                 np.concatenate([s[-1:], s, s[:1]]))
 
-    def _loop_config(self, loop) -> tuple[np.ndarray, np.ndarray]:
-        """The options and constants as the loop's ``cfg`` array, and the pending known
-        points' times."""
+    def _loop_config(self, loop) -> tuple[np.ndarray, np.ndarray, tuple | None]:
+        """The options and constants as the loop's ``cfg`` array, the pending known points'
+        times and :meth:`_sigma_table` (made again only when what they depend on changed)."""
+        # what changes while the filter runs (the alignment, the heading prior, the known
+        # points applied); the rest is set up with the filter
+        key = (self._t_motion, self._prior_done, self._facts.get("initial_heading_source"),
+               [id(kp) for kp in self._known])
+        if self._config is not None and self._config[0] == key and self._config[1] is self.site:
+            return self._config[2]
         o, nz, cfg = self.o, self.noise, np.zeros(loop.C_SIZE)
         head = "heading" in self.refs
+        table = self._sigma_table()
         prior = not (self.site.start_heading_rad is None or
                      self._facts.get("initial_heading_source") == "typed-in")
         values = {
@@ -962,7 +1024,7 @@ class InsForward:
             loop.C_TAU: nz.tau_s, loop.C_GRAVITY: self.gravity,
             loop.C_MOUNT_YAW: self._mount_yaw,
             loop.C_DECL: self._decl if head else 0.0, loop.C_CONV: self._conv if head else 0.0,
-            loop.C_COMPASS_SIGMA: (math.nan if self._sigma_table() is not None else
+            loop.C_COMPASS_SIGMA: (math.nan if table is not None else
                                    self._compass_sigma(0.0) if head else 0.0),
             loop.C_GATE1: self._gates[1], loop.C_GATE2: self._gates[2],
             loop.C_GATE3: self._gates[3], loop.C_PRIOR_USE: prior and not self._prior_done,
@@ -988,7 +1050,8 @@ class InsForward:
         for i, v in values.items():
             cfg[i] = v
         kp_t = np.array([kp.t_s for kp in self._known if kp.t_s is not None], float)
-        return cfg, kp_t
+        self._config = (key, self.site, (cfg, kp_t, table))
+        return cfg, kp_t, table
 
     def _next_measurement_time(self) -> float:
         nxt = math.inf
@@ -1383,6 +1446,38 @@ class InsForward:
         return out
 
 
+def _appended(rooms: dict, key: str, old: dict[str, np.ndarray] | None,
+              new: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``old`` (the buffer of ``key``) with ``new`` appended, as views of arrays with room to
+    spare (doubled when full: amortised O(1) per record, where concatenating the whole buffer
+    on every record cost O(history)). ``rooms``: key -> (the buffer as last returned, the
+    arrays it views, a generation counted up when the buffer starts anew: its rows are
+    those of before while it stays the same, :meth:`InsForward._derived`)."""
+    room = rooms.get(key)
+    if old is None or room is None or room[0] is not old or room[1].keys() != new.keys():
+        # the first records, a buffer set from outside, or other columns: as new arrays
+        # (an input's columns are those of its first records)
+        if old is not None and len(old["t_s"]):
+            new = {c: np.concatenate([old[c], v]) for c, v in new.items()}
+        cap = {c: v.copy() for c, v in new.items()}
+        n0, gen = 0, (room[2] + 1 if room is not None else 0)
+    else:
+        cap, n0, gen = room[1], len(old["t_s"]), room[2]
+        m = n0 + len(new["t_s"])
+        if m > len(cap["t_s"]):
+            grown = {}
+            for c, v in cap.items():
+                grown[c] = np.empty((max(2 * len(v), m, 64), *v.shape[1:]))
+                grown[c][:n0] = v[:n0]
+            cap = grown
+        for c, v in new.items():
+            cap[c][n0:m] = v
+    n = n0 + len(new["t_s"])
+    view = {c: v[:n] for c, v in cap.items()}
+    rooms[key] = (view, cap, gen)
+    return view
+
+
 _COLUMNS = {
     "imu": ("t_s", "gyro_radps", "accel_mps2"),
     "heading": ("t_s", "heading_rad"),
@@ -1574,8 +1669,8 @@ class InsLive:
         n = self.fwd._n
         if n <= self._emitted:
             return None
-        a = self.fwd.arrays(self._emitted)
+        a = self.fwd.arrays(self._emitted, copy=False)  # make_track copies what it keeps
         self._emitted = n
         self.t_s = float(a["t"][-1])
-        return make_track(a["t"], a["q"], a["v"], a["p"], a["pp"], self.fwd.site, self.fwd.name,
-                          self._options)
+        return make_track(a["t"].copy(), a["q"], a["v"], a["p"], a["pp"], self.fwd.site,
+                          self.fwd.name, self._options)

@@ -263,7 +263,7 @@ def test_without_compass_or_typed_heading_the_start_takes_the_first_ahrs_yaw():
 
     from ns1002_plugins.filters.ins import InsForward, InsOptions
 
-    fwd = SimpleNamespace(o=InsOptions(), buf={}, name="ins", _att_c_bs=np.eye(3),
+    fwd = SimpleNamespace(o=InsOptions(), buf={}, _room={}, name="ins", _att_c_bs=np.eye(3),
                           site=SimpleNamespace(start_heading_rad=None))
     n = 5
     InsForward.add(fwd, "attitude", {

@@ -393,3 +393,75 @@ def test_the_small_inverse_is_the_adjugate_over_the_determinant():
         assert mdl.inverse(big, m, out)
         np.testing.assert_allclose(out[:m, :m], want, rtol=1e-14, atol=1e-16)
     assert not mdl.inverse(np.zeros((4, 4)), 2, np.zeros((3, 3)))
+
+
+def test_the_compiled_standstill_test_equals_the_numpy_one(runs):
+    """_ins_loop.imu_static against InsForward._imu_static: the same flags, bit for bit, over
+    the whole session at once and in the small chunks the live form asks for (the window
+    sums then start elsewhere), both at rest and moving."""
+    entry = runs.spec.filters["inspection"]
+    ctx = step_context(runs.spec, entry, runs)
+    fwd = InsForward(Ins(entry.options), ctx)
+    fwd.add("imu", ctx.one("imu").records)
+    t = fwd.buf["imu"]["t_s"]
+    fwd._rate = 1.0 / float(np.median(np.diff(t[:50])))
+    n = len(t)
+    chunks = [(0, n), (0, 1), (n - 1, n), (5, 5)] + [(k, k + 13) for k in range(0, n - 13, 997)]
+    for k0, k1 in chunks:
+        fwd.compiled = True
+        fast = fwd._static(k0, k1)
+        fwd.compiled = False
+        ref = fwd._static(k0, k1)
+        assert fast.dtype == ref.dtype == bool and len(fast) == max(k1 - k0, 0)
+        np.testing.assert_array_equal(fast, ref, err_msg=f"{k0}:{k1}")
+    whole = fwd._static(0, n)
+    assert 0.1 < whole.mean() < 0.9  # both outcomes tested
+
+
+def _records_one_by_one(ctx, t_max_s):
+    """Every input's records up to t_max_s one per call, in time order (aiding first at a
+    tie), as the recorder delivers them."""
+    items = []
+    for key in ("imu", "heading", "distance", "fixes", "levelling"):
+        item = ctx.one(key)
+        if item is not None:
+            rec = item.records
+            for i in np.flatnonzero(rec["t_s"] <= t_max_s):
+                items.append((float(rec["t_s"][i]), key == "imu", item.ref,
+                              {k: v[i:i + 1] for k, v in rec.items()}))
+    items.sort(key=lambda x: x[:2])
+    return items
+
+
+@pytest.mark.parametrize("name", ["inspection", "seed"])
+def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
+    """InsLive fed one record per call (the odometer's and the fixes' records move the next
+    epoch's time, the known points stop the loop) stores the same forward pass as batch,
+    bit for bit, and its tracks are batch's filtered track."""
+    from ns1002_core.live.livenav import concat_tracks
+    from ns1002_plugins.filters.ins import make_track
+
+    entry = runs.spec.filters[name]
+    ctx = step_context(runs.spec, entry, runs)
+    plugin = Ins(entry.options)
+    batch, arr, _ = _pass(plugin, ctx, True, T_MAX_S)
+    live = plugin.live(ctx)
+    parts = []
+    for _, _, ref, rec in _records_one_by_one(ctx, T_MAX_S):
+        out = live.update(ref, rec)
+        if out is not None:
+            parts.append(out)
+    parts.append(live.finish())
+    got = live.fwd.arrays()
+    assert len(got["t"]) == len(arr["t"]) > 500
+    for key, value in arr.items():
+        np.testing.assert_array_equal(got[key], value, err_msg=key)
+    for kind, st in batch.stats.items():
+        assert (live.fwd.stats[kind].accepted, live.fwd.stats[kind].rejected) == \
+            (st.accepted, st.rejected), kind
+    track = concat_tracks([p for p in parts if p is not None])
+    want = make_track(arr["t"], arr["q"], arr["v"], arr["p"], arr["pp"], batch.site, "x", {})
+    np.testing.assert_array_equal(track.t_s, want.t_s)
+    if name == "seed":  # no known point updates an epoch after it was shown
+        np.testing.assert_array_equal(track.enu_m, want.enu_m)
+        np.testing.assert_array_equal(track.cov_enu_m2, want.cov_enu_m2)

@@ -65,8 +65,8 @@ def _forward_stub(**options):
 
     from ns1002_plugins.filters.ins import InsOptions
 
-    return SimpleNamespace(o=InsOptions(**options), buf={}, name="ins", _att_c_bs=np.eye(3),
-                           _vel_c_bs=np.eye(3), _c_bs=np.eye(3))
+    return SimpleNamespace(o=InsOptions(**options), buf={}, _room={}, name="ins",
+                           _att_c_bs=np.eye(3), _vel_c_bs=np.eye(3), _c_bs=np.eye(3))
 
 
 def _attitude_records(n: int, cov_deg: float = 2.0) -> dict[str, np.ndarray]:
