@@ -556,19 +556,23 @@ class InsForward:
             new = {"t_s": new["t_s"], "rpy": rpy, "var": var}
         ok = np.isfinite(new["t_s"])
         for c, v in new.items():
+            if c in ("t_s", "quality"):
+                continue
             good = ~np.isnan(v) if c == "var" else np.isfinite(v)  # an inf sigma: unused
-            ok &= np.all(good.reshape(len(v), -1), axis=1) if c != "quality" else ok
+            ok &= good if v.ndim == 1 else np.all(good.reshape(len(v), -1), axis=1)
         if key == "fixes" and self.o.fix_outage_s is not None:
             ok &= ~((new["t_s"] >= self.o.fix_outage_s[0]) &
                     (new["t_s"] <= self.o.fix_outage_s[1]))
         if key == "fixes" and self.o.fix_qualities and "quality" in new:
             good = np.isin(new["quality"], self.o.fix_qualities)
             ok &= good if self.o.other_fix_sigma_m is None else (good | (new["quality"] > 0))
-        new = {c: v[ok] for c, v in new.items()}
+        if not ok.all():
+            new = {c: v[ok] for c, v in new.items()}
         old = self.buf.get(key)
         if old is not None and len(old["t_s"]):
             keep = new["t_s"] > old["t_s"][-1]  # time order per input
-            new = {c: v[keep] for c, v in new.items()}
+            if not keep.all():
+                new = {c: v[keep] for c, v in new.items()}
         elif len(new["t_s"]) > 1:
             keep = np.concatenate([[True], np.diff(new["t_s"]) > 0])
             new = {c: v[keep] for c, v in new.items()}
@@ -883,21 +887,24 @@ class InsForward:
         flags = self._static(self._k, k_last)
         imu, inputs = (t, b["w"], b["f"]), self._loop_inputs(self._loop_config(loop)[2])
         k = self._k
-        # the epochs to come: a tick each, one per odometer record or fix at most
-        self._reserve(self._n + int((t[k_last - 1] - t[k]) / self.o.update_interval_s) +
-                      len(inputs[2][0]) + len(inputs[3][0]) + 64)
+        # the epochs to come: a tick each, one per odometer record or fix not yet used at
+        # most (the records before the read pointers are done: a live call's room does not
+        # grow with the history)
+        pending = (len(inputs[2][0]) - int(self._st[kern.S_PTR_D]) +
+                   len(inputs[3][0]) - int(self._st[kern.S_PTR_F]))
+        due = int((t[k_last - 1] - t[k]) / self.o.update_interval_s) + pending + 64
+        self._reserve(self._n + due)
         while True:
             cfg, kp_t, _ = self._loop_config(loop)
             xs = (self.nav, self.bg, self.ba, self.sg, self._coeffs, self.cov, self._dx_epoch,
                   self._st)
-            room = len(self._store["t"]) - self._n
-            nis_cap = loop.NIS_ROOM * room + len(inputs[2][0]) + len(inputs[3][0]) + 16
+            room = min(len(self._store["t"]) - self._n, due)
+            nis_cap = loop.NIS_ROOM * room + pending + 16
             out = (np.zeros((len(AIDING), 3), np.int64), np.empty(nis_cap),
                    np.empty(nis_cap, np.int64))
             self._st[kern.S_NIS] = 0
-            s = self._store
             k, status = loop.run_epochs(k, k_last, final, flags, self._k, imu, inputs, kp_t,
-                                        xs, out, tuple(s[c] for c in STORE), cfg)
+                                        xs, out, tuple(self._store.values()), cfg)
             self._count(*out)
             if status == loop.FULL:
                 self._grow_store()
@@ -913,10 +920,10 @@ class InsForward:
         n = int(self._st[kern.S_NIS])
         if not n:  # no update (each counts a NIS value or a rejection's time)
             return
-        for i, kind in enumerate(AIDING):
-            accepted, rejected, dof = (int(x) for x in counts[i])
+        for i in np.flatnonzero(counts[:, 0] + counts[:, 1]).tolist():  # the kinds updated
+            accepted, rejected, dof = counts[i].tolist()
             if accepted or rejected:
-                st = self.stats[kind]
+                st = self.stats[AIDING[i]]
                 st.accepted += accepted
                 st.rejected += rejected
                 st.dof = dof
@@ -1512,9 +1519,11 @@ def euler_jacobians(rpy: np.ndarray) -> np.ndarray:
     (n, 3, 3)."""
     p, y = rpy[:, 1], rpy[:, 2]
     cp, sp, cy, sy = np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    z, one = np.zeros_like(p), np.ones_like(p)
-    return np.stack([np.stack([cy / cp, sy / cp, z], -1), np.stack([-sy, cy, z], -1),
-                     np.stack([cy * sp / cp, sy * sp / cp, one], -1)], axis=1)
+    jac = np.zeros((len(rpy), 3, 3))  # filled in place: a third of np.stack's time per epoch
+    jac[:, 0, 0], jac[:, 0, 1] = cy / cp, sy / cp
+    jac[:, 1, 0], jac[:, 1, 1] = -sy, cy
+    jac[:, 2, 0], jac[:, 2, 1], jac[:, 2, 2] = cy * sp / cp, sy * sp / cp, 1.0
+    return jac
 
 
 def smooth_compiled(arr: dict[str, np.ndarray], in_place: bool = False
