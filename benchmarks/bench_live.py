@@ -217,26 +217,31 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
     return spec, nav, cal, cpu, recorder
 
 
-def replay(spec, rec: Path, cal, paced: bool = False, slowest: list | None = None) -> dict:
+def replay(spec, rec: Path, cal, paced: bool = False, slowest: list | None = None,
+           cpu: list | None = None) -> dict:
     """The processing alone: the recorded records replayed without ptys, one at a time,
     back to back or (``paced``) each at its reception time, the thread sleeping between
     them as the recorder's does (its caches then go cold, as they do while recording on a
     loaded machine). ``slowest``: filled with (cost s, reception time s, epochs) of the
-    five slowest updates."""
+    five slowest updates; ``cpu``: with the percentiles of the updates' thread CPU time
+    (the wall time less the time the thread waited for a core behind other jobs)."""
     items = records(spec, rec)
     nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
-    cost, where = [], []
+    cost, where, used = [], [], []
     t0 = time.monotonic() - items[0][0] if items else 0.0
     for t, name, sname, recs in items:
         if paced and (wait := t0 + t - time.monotonic()) > 0:
             time.sleep(wait)
-        a = time.perf_counter()
+        a, c = time.perf_counter(), time.thread_time()
         out = nav.feed(name, {sname: recs}, t)
         if out is not None:
             cost.append(time.perf_counter() - a)
+            used.append(time.thread_time() - c)
             where.append((t, len(out)))
     if slowest is not None:
         slowest[:] = [(cost[k], *where[k]) for k in np.argsort(cost)[::-1][:5]]
+    if cpu is not None:
+        cpu[:] = [percentiles(np.array(used))]
     return percentiles(np.array(cost))
 
 
@@ -345,9 +350,11 @@ def bench_replay(pipeline: str, runs: int, folder: Path, profile: bool) -> None:
     for kind, paced in (("back to back", False), ("paced", True)):
         for k in range(runs):
             slow: list = []
-            d = replay(spec, sim, cal, paced=paced, slowest=slow)
-            print(f"  {kind:12s} {k + 1}: {ms(d)}; slowest " + ", ".join(
-                f"{c * 1e3:.2f} ms (t_rx {t:.2f} s, {n} epochs)" for c, t, n in slow[:3]))
+            cpu: list = []
+            d = replay(spec, sim, cal, paced=paced, slowest=slow, cpu=cpu)
+            print(f"  {kind:12s} {k + 1}: {ms(d)}; thread CPU p50 {cpu[0]['p50_s'] * 1e3:.3f}"
+                  f" / p99 {cpu[0]['p99_s'] * 1e3:.3f} ms; slowest " + ", ".join(
+                      f"{c * 1e3:.2f} ms (t_rx {t:.2f} s, {n} epochs)" for c, t, n in slow[:3]))
     if profile:
         import cProfile
         import pstats

@@ -147,7 +147,7 @@ class LiveNavigator:
         self.counts = dict.fromkeys(self.steps, 0)
         self.left_out: dict[str, str] = {}  # steps without a live form: why
         self._t_last: dict[str, float] = {}  # newest record time per input stream
-        self._real: Track | None = None  # the shown track's last epoch computed by it
+        self._real: Track | None = None  # the shown track's last epochs (its last is used)
         self._t_coast: float | None = None  # time of the last coasted epoch (None: not)
         self.coasted = 0  # epochs coasted over inertial dropouts
         if not self._waiting:
@@ -275,7 +275,7 @@ class LiveNavigator:
             if not len(recs["t_s"]):
                 continue
             ref = f"{instrument}.{stream}"
-            self._t_last[ref] = float(np.nanmax(recs["t_s"]))
+            self._t_last[ref] = _t_max(recs["t_s"])
             if not self.started:
                 self._buffer.setdefault(ref, []).append(recs)
                 t = float(np.nanmin(recs["t_s"]))
@@ -306,7 +306,7 @@ class LiveNavigator:
         stream is back the filter's epochs are shown from the last coasted one on (the view
         never steps back in time; the INS's, held 2 s behind, after up to 2 s)."""
         if track is not None and len(track):
-            self._real = track.select(slice(-1, None))
+            self._real = track  # only its last epoch is read (_coast)
             if self._t_coast is not None:
                 keep = track.t_s > self._t_coast
                 if not keep.any():
@@ -489,6 +489,12 @@ class LiveNavigator:
             gl.attrs["epochs"] = len(pos["t_s"])
             gl.attrs["distance_m"] = self.distance_m
             gl.attrs["coasted"] = self.coasted
+
+
+def _t_max(t: np.ndarray) -> float:
+    """np.nanmax of a non-empty t, in the time of np.max when there is no NaN (per chunk)."""
+    m = float(t.max())
+    return float(np.nanmax(t)) if math.isnan(m) else m
 
 
 def _coast(last: Track, t_s: float, accel_sigma_mps2: float) -> Track:

@@ -559,7 +559,8 @@ class InsForward:
             if c in ("t_s", "quality"):
                 continue
             good = ~np.isnan(v) if c == "var" else np.isfinite(v)  # an inf sigma: unused
-            ok &= good if v.ndim == 1 else np.all(good.reshape(len(v), -1), axis=1)
+            if not good.all():  # (the per-record reduction only where one is bad)
+                ok &= good if v.ndim == 1 else good.reshape(len(v), -1).all(axis=1)
         if key == "fixes" and self.o.fix_outage_s is not None:
             ok &= ~((new["t_s"] >= self.o.fix_outage_s[0]) &
                     (new["t_s"] <= self.o.fix_outage_s[1]))
@@ -977,7 +978,7 @@ class InsForward:
         if have is None or have[0] != gen:
             have = (gen, 0, None)
         _, n0, col = have
-        if n > n0:
+        if col is None or n > n0:
             new = np.asarray(rows(n0, n), float)
             if col is None or n > len(col):
                 grown = np.empty((max(2 * n, 64), *new.shape[1:]))

@@ -311,6 +311,71 @@ def test_without_a_compass_calibration_the_compass_sigma_is_1_6_deg(caplog):
         assert InsForward._compass_sigma(fwd, h) == pytest.approx(math.radians(1.6), rel=1e-12)
 
 
+def _buffers_stub():
+    """What InsForward.add and _derived read, without a session."""
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters import _ins_kernel as kern
+    from ns1002_plugins.filters.ins import InsOptions
+
+    return SimpleNamespace(o=InsOptions(fix_qualities=(3,), other_fix_sigma_m=None), buf={},
+                           _room={}, _columns={}, name="ins", _c_bs=np.eye(3),
+                           _st=np.zeros(kern.S_SIZE))
+
+
+def test_the_input_buffers_grown_in_place_hold_what_one_add_of_everything_holds():
+    """Records added in chunks of 1-40 (a NaN sample and fixes of another quality dropped on
+    the way, a record not after the last one dropped) give the buffers and the derived
+    columns of one add of all of them; a buffer set from outside is carried on; an input
+    with no record kept yet has empty derived columns."""
+    from ns1002_plugins.filters.ins import InsForward
+
+    rng = np.random.default_rng(3)
+    n = 700
+    t = np.arange(n) * 0.01
+    imu = {"t_s": t.copy(), "gyro_radps": rng.normal(size=(n, 3)),
+           "accel_mps2": rng.normal(size=(n, 3))}
+    imu["gyro_radps"][17, 1] = np.nan
+    fixes = {"t_s": t.copy(), "e_m": rng.normal(size=n), "n_m": rng.normal(size=n),
+             "u_m": rng.normal(size=n), "quality": rng.choice([2.0, 3.0], n),
+             "sigma_m": rng.uniform(0.01, 0.05, n)}
+    fixes["quality"][:5] = 2.0
+    whole, parts = _buffers_stub(), _buffers_stub()
+    for key, rec in (("imu", imu), ("fixes", fixes)):
+        InsForward.add(whole, key, rec)
+        i = 0
+        while i < n:
+            j = min(i + int(rng.integers(1, 41)), n)
+            InsForward.add(parts, key, {k: v[i:j] for k, v in rec.items()})
+            if key == "fixes" and j == 5:  # none of quality 3 yet
+                assert len(parts.buf["fixes"]["t_s"]) == 0
+                ones = InsForward._derived(parts, "fixes", "1", lambda a, b: np.ones(b - a))
+                assert ones.shape == (0,)
+            i = j
+    for fwd in (whole, parts):  # not after the last record: dropped
+        InsForward.add(fwd, "imu", {k: v[300:301] for k, v in imu.items()})
+    assert len(whole.buf["imu"]["t_s"]) == n - 1 and len(whole.buf["fixes"]["t_s"]) < n - 5
+    for key in ("imu", "fixes"):
+        assert whole.buf[key].keys() == parts.buf[key].keys()
+        for c, v in whole.buf[key].items():
+            np.testing.assert_array_equal(parts.buf[key][c], v, err_msg=f"{key}.{c}")
+
+    def sigma(fwd):
+        return lambda a, b: fwd.buf["fixes"]["sigma_m"][a:b] * 2
+
+    np.testing.assert_array_equal(InsForward._derived(parts, "fixes", "s", sigma(parts)),
+                                  whole.buf["fixes"]["sigma_m"] * 2)
+    # set from outside, then added to: the rows of both, derived again from the start
+    t2 = np.arange(10.0, 11.0, 0.1)
+    parts.buf["imu"] = {"t_s": t2[:4], "w": np.ones((4, 3)), "f": np.ones((4, 3))}
+    InsForward.add(parts, "imu", {"t_s": t2[4:], "gyro_radps": np.ones((6, 3)),
+                                  "accel_mps2": np.ones((6, 3))})
+    np.testing.assert_array_equal(parts.buf["imu"]["t_s"], t2)
+    parts.buf["fixes"] = {k: v[:3] for k, v in whole.buf["fixes"].items()}
+    np.testing.assert_array_equal(InsForward._derived(parts, "fixes", "s", sigma(parts)),
+                                  whole.buf["fixes"]["sigma_m"][:3] * 2)
+
+
 def test_a_wheel_twist_of_exactly_three_sigma_is_no_motion():
     # velocity sigma 0.25 m/s: 3 sigma = 0.75 m/s exactly (binary); a twist of 0.75 is not
     # "more than 3 sigma", 0.8 m/s at 4-5 s is; each epoch looks 0.5 s either side
