@@ -597,10 +597,8 @@ class InsForward:
         sa2 = self.noise.vrw ** 2 * self._rate
         sg2 = self.noise.arw ** 2 * self._rate
         if self.compiled:  # the same, compiled (_ins_loop.imu_static)
-            from ns1002_plugins.filters import _ins_loop as loop
-
             ok = np.empty(k1 - k0, bool)
-            loop.imu_static(b["f"], b["w"], self._bg0, k0, k1, h,
+            _loop().imu_static(b["f"], b["w"], self._bg0, k0, k1, h,
                             self.o.zupt_accel_ratio * sa2, self.o.zupt_gyro_ratio * sg2, ok)
         else:
             ok = self._imu_static(k0, k1, h, sa2, sg2)
@@ -881,8 +879,7 @@ class InsForward:
         """:meth:`advance` through :func:`._ins_loop.run_epochs` (the samples before
         ``k_last``): it returns when done, when the store needs room, or at an epoch with a
         known point due (applied here)."""
-        from ns1002_plugins.filters import _ins_loop as loop
-
+        loop = _loop()
         b = self.buf["imu"]
         t, n0 = b["t_s"], self._n
         flags = self._static(self._k, k_last)
@@ -1486,6 +1483,18 @@ def _appended(rooms: dict, key: str, old: dict[str, np.ndarray] | None,
     return view
 
 
+def _loop():
+    """:mod:`._ins_loop` (imported on first use: it imports numba; a ``from`` import per
+    live update went through importlib's Python ``_handle_fromlist``)."""
+    global _LOOP
+    if _LOOP is None:
+        from ns1002_plugins.filters import _ins_loop
+
+        _LOOP = _ins_loop
+    return _LOOP
+
+
+_LOOP = None
 _COLUMNS = {
     "imu": ("t_s", "gyro_radps", "accel_mps2"),
     "heading": ("t_s", "heading_rad"),
