@@ -498,7 +498,7 @@ def _t_max(t: np.ndarray) -> float:
 
 
 def _coast(last: Track, t_s: float, accel_sigma_mps2: float) -> Track:
-    """One epoch at ``t_s`` from the single epoch ``last``: p + v dt, with covariance
+    """One epoch at ``t_s`` from the last epoch of ``last``: p + v dt, with covariance
     P + P_v dt^2 + the unknown acceleration's (position and velocity uncorrelated with it:
     nav.growth.unknown_motion_m2; the cross-covariance P_pv is not in a Track and is left
     out). Without a velocity the position is held."""
