@@ -601,3 +601,47 @@ def test_each_pairs_deviation_is_the_bearing_less_reading_and_corrections():
     bare = CompassDeviation(CompassDeviationOptions(
         pairs_deg=pairs, convergence_source="option")).calibrate(Context(name="compass"))
     assert bare["convergence_rad"] == 0.0 and bare["declination_rad"] == 0.0
+
+
+# --- seed 24's survivors and sample 5's open ones (tools/mutation.py, docs/testing.md) ----
+
+def test_a_leg_with_exactly_three_fixes_gives_a_bearing():
+    # the swing drive with its fixes thinned to three per leg, 5, 6 and 7 s into each 12 s
+    # leg (inside the leg's window: 3 s settle after the turn, 0.5 s before the next): three
+    # fixes 0.5 m apart are a line, so every one of the 36 legs counts
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(2), decl, conv)
+    sel = np.isin(np.mod(np.asarray(grid.records["t_s"]), 13.0), [5.0, 6.0, 7.0])
+    grid = attrs.evolve(grid, records={k: np.asarray(v)[sel] for k, v in grid.records.items()})
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 36
+
+
+def test_the_joint_fits_group_sigmas_estimate_the_simulated_noise():
+    # 200 legs, compass leg means with 0.3 deg white noise, bearings with 0.1 deg, one drift
+    # knot interval: each group's variance component (its residual square sum over its share
+    # of the redundancy, about 200 - 6 and 200 - 2) is an unbiased estimate of its noise; a
+    # sigma from about 195 degrees of freedom has a relative sigma of 1 / sqrt(2 x 195) = 5 %,
+    # so 4 of those (20 %) bound it; a redundancy off by the parameters' count (n // trace
+    # instead of n - trace) would make it 2.3 times too large
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    rng = np.random.default_rng(5)
+    n = 200
+    t = np.arange(n) * 5.0
+    b = rng.uniform(0, 2 * np.pi, n)
+    corr = 0.02
+    m = b.copy()
+    a, b1, c, d, e = TRUE_COEFFS
+    for _ in range(60):  # the reading whose corrected value is the bearing
+        m = b - corr - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
+                        + e * np.cos(2 * m))
+    g = b - 0.7 - np.radians(0.5) * t / t[-1]
+    fit = fit_deviation_gyro(m + rng.normal(0, 0.3 * DEG, n), b + rng.normal(0, 0.1 * DEG, n),
+                             g, t, corr, drift_knot_s=1e6, reject_sigma=0.0)
+    assert fit["sigma_compass_rad"] == pytest.approx(0.3 * DEG, rel=0.2)
+    assert fit["sigma_bearing_rad"] == pytest.approx(0.1 * DEG, rel=0.2)
