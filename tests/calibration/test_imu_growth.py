@@ -208,3 +208,36 @@ def test_the_default_polynomials_are_of_degree_6():
         Context(inputs={"imu": [imu]}, site=SITE))
     assert res["degree"] == 6
     assert len(res["poly_e_m2"]) == 7 and res["poly_e_m2"][0] == 0.0
+
+
+# --- sample 5's open survivors (tools/mutation.py, docs/testing.md) -----------------------
+
+def test_without_a_minus_one_half_slope_the_nearest_slope_gives_the_random_walk():
+    # a hand-made curve with no point within 0.1 of slope -1/2: slope -0.99 up to 0.1 s
+    # (adev sqrt(tau) 0.98 .. 0.32), then two decades lower with slope -0.38 (0.12 from
+    # -1/2, adev sqrt(tau) = 10^(-2.38 + 0.12 log10 tau): 0.0033 at 0.13 s .. 0.0055 at
+    # 10 s = tau_max / 10); the nearest slope is -0.38's, so the coefficient is on that
+    # branch, not on the steep one (0.49 from -1/2)
+    tau = np.logspace(-2, 2, 41)
+    x = np.log10(tau)
+    la = np.where(x <= -1 + 1e-9, -0.99 * (x + 1), -2.0 - 0.38 * (x + 1))
+    n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
+    assert 0.0032 < n_coef[0] < 0.0056
+
+
+def test_the_growth_polynomial_is_the_least_squares_fit_weighted_by_each_variances_sigma():
+    # the variances' polynomial is fitted through 0 with each variance weighted by 1 / its
+    # standard deviation, var x sqrt(2 / (m - 1)) for a sample variance of m Gaussian ends:
+    # the weighted normal equations written here in t (not the plugin's t / T), for a
+    # degree-2 polynomial through five lengths with 119 .. 9 intervals
+    imu = white_imu(np.random.default_rng(27), 600.0, rate_hz=20.0)
+    lengths = (5.0, 10.0, 20.0, 30.0, 60.0)
+    res = ImuGrowth(Options(methods=("interval",), degree=2, interval_lengths_s=lengths)
+                    ).calibrate(Context(inputs={"imu": [imu]}, site=SITE))
+    t, m = np.asarray(res["interval_s"]), np.asarray(res["n_intervals"], float)
+    for axis in "en":
+        var = np.asarray(res[f"var_{axis}_m2"])
+        w = 1.0 / (var * np.sqrt(2.0 / (m - 1))) ** 2
+        x = np.stack([t, t**2], 1)
+        want = np.linalg.solve(x.T @ (w[:, None] * x), x.T @ (w * var))
+        np.testing.assert_allclose(res[f"poly_{axis}_m2"], [0.0, *want], rtol=1e-9)
