@@ -392,3 +392,121 @@ def test_the_start_place_disturbance_sets_the_aligned_heading_sigma(tmp_path):
         sig[name] = np.degrees(np.sqrt(track.cov_att_rad2[k, 2, 2]))
     assert 0.45 < sig["route"] < 0.9, sig
     assert 2.0 <= sig["start"] < 2.3, sig
+
+
+# --- seed 24's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def _bare_forward(**options):
+    """An InsForward on an IMU stream alone (level sensor frame, no calibration, a typed-in
+    start heading), at 57 deg N."""
+    from ns1002_core.interfaces import Mounting, Site, StreamInput
+    from ns1002_core.streams import Column, StreamSpec
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    spec = StreamSpec("inertial", "inertial", (
+        Column("gyro_radps", "float64", "rad/s", shape=(3,)),
+        Column("accel_mps2", "float64", "m/s^2", shape=(3,))))
+    imu = StreamInput("imu.inertial", spec, {"t_s": np.zeros(0), "gyro_radps": np.zeros((0, 3)),
+                                             "accel_mps2": np.zeros((0, 3))}, Mounting(), "imu")
+    ctx = Context(inputs={"imu": [imu]}, name="ins",
+                  site=Site(latitude_rad=math.radians(57.0), start_heading_rad=0.3,
+                            start_heading_sigma_rad=math.radians(5.0)))
+    return InsForward(Ins(InsOptions(**options)), ctx)
+
+
+def _still_then_shaking(fwd, still_s, end_s=20.0):
+    """100 Hz: exactly at rest (0 rate, -g) for still_s, then 0.5 m/s^2 of vibration."""
+    t = np.arange(0.0, end_s, 0.01)
+    acc = np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))
+    moving = t >= still_s - 1e-9
+    acc[moving] += np.random.default_rng(0).normal(0, 0.5, (int(moving.sum()), 3))
+    fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)), "accel_mps2": acc})
+
+
+@pytest.mark.parametrize(("still_s", "standstill_s", "sigma_f"), [
+    (10.0, 9.74, None),  # the detector's half window: the last still sample is 0.26 s earlier
+    (0.5, 0.24, 0.5)])   # a start within 1 s of standstill: the levelling's 0.5 m/s^2 floor
+def test_the_alignments_tilt_sigma_is_the_levelling_update_in_closed_form(
+        caplog, still_s, standstill_s, sigma_f):
+    """The levelling update per horizontal axis: the mean specific force measures
+    g psi + b_a to sigma_f = VRW / sqrt(standstill) (1e-4 m/s^2 / sqrt(s) here), or 0.5
+    m/s^2 when the session starts moving; with the priors psi 2 deg and b_a 0.03 m/s^2
+    the tilt's posterior variance is s_psi^2 (s_b^2 + s_f^2) / (g^2 s_psi^2 + s_b^2 + s_f^2).
+    The position prior is the start's sigma, twice that in height (docs/estimator.md)."""
+    fwd = _bare_forward()
+    _still_then_shaking(fwd, still_s)
+    assert fwd._align(20.0)
+    assert fwd._t_motion == pytest.approx(standstill_s, abs=1e-9)
+    s_f = sigma_f if sigma_f is not None else 0.1 / 60 / math.sqrt(standstill_s)
+    s_p, s_b, g = math.radians(2.0), 0.03, fwd.gravity
+    want = s_p**2 * (s_b**2 + s_f**2) / (g**2 * s_p**2 + s_b**2 + s_f**2)
+    np.testing.assert_allclose(np.diag(fwd.cov)[6:8], want, rtol=1e-9)
+    assert ("the session starts moving" in caplog.text) == (sigma_f is not None)
+    np.testing.assert_allclose(fwd.cov[:3, :3], np.diag([0.005**2, 0.005**2, 0.01**2]),
+                               rtol=1e-12)
+
+
+def test_an_odometer_count_within_the_window_either_side_is_no_standstill():
+    # an IMU exactly at rest, the odometer's one count at 5.0 s (readings at 10 Hz): with
+    # zupt_window_s = 0.5 an epoch is static unless a count lies within 0.5 s after it or
+    # has happened within 0.5 s before it, so 4.5-5.5 s is not
+    fwd = _bare_forward()
+    _still_then_shaking(fwd, 30.0, end_s=10.0)
+    fwd._rate = 100.0
+    td = np.arange(0.0, 10.0, 0.1)
+    fwd.add("distance", {"t_s": td, "distance_m": np.where(td >= 5.0 - 1e-9, 0.01, 0.0),
+                         "resolution_m": np.full(len(td), 0.01)})
+    static = fwd._static(0, 1000)
+    t = fwd.buf["imu"]["t_s"]
+    for when, want in ((2.0, True), (4.4, True), (4.6, False), (5.4, False), (5.6, True),
+                       (8.0, True)):
+        assert static[int(np.argmin(np.abs(t - when)))] == want, when
+
+
+def test_the_course_over_ground_start_heading_is_the_mean_velocity_of_the_first_second():
+    # fixes at 0.5 s (from 100 s) with NED velocity (1, 0.2 k): the first second holds the
+    # fixes at 100, 100.5 and 101 s, mean (1, 0.2), so the heading is atan2(0.2, 1)
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    fwd = SimpleNamespace(o=InsOptions(fix_velocity_sigma_mps=0.05), buf={}, name="ins",
+                          site=SimpleNamespace(start_heading_rad=None))
+    k = np.arange(6.0)
+    fwd.buf["fixes"] = {"t_s": 100.0 + 0.5 * k,
+                        "vel_ned_mps": np.c_[np.ones(6), 0.2 * k, np.zeros(6)]}
+    heading, source = InsForward._initial_heading(fwd, 100.0, 103.0)
+    assert source == "fix_velocity"
+    assert heading == pytest.approx(math.atan2(0.2, 1.0), abs=1e-12)
+
+
+def test_a_wheel_twist_reading_is_used_once():
+    # readings at 0.95 and 1.25 s, ticks every 0.1 s from 1.0 s: the first reading updates
+    # at the 1.0 s tick only, the second at 1.3 s; the ticks between have no new reading
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, InsOptions
+
+    used = []
+    fwd = SimpleNamespace(o=InsOptions(), k_odo=0.0, nav=np.zeros(17), _ptr={"velocity": 0},
+                          _c_nb=lambda: np.eye(3),
+                          _apply=lambda dz, h, r, kind: used.append(dz.copy()))
+    fwd.buf = {"velocity": {"t_s": np.array([0.95, 1.25]),
+                            "vel_body_mps": np.array([[0.3, 0.0, 0.0], [0.6, 0.0, 0.0]])}}
+    for t_k in (1.0, 1.1, 1.2, 1.3, 1.4):
+        InsForward._velocity_update(fwd, t_k)
+    # at rest (velocity 0), each innovation is minus its reading: the first, then the second
+    np.testing.assert_allclose(used, [[-0.3, 0.0, 0.0], [-0.6, 0.0, 0.0]], atol=1e-15)
+
+
+def test_the_live_forms_store_grows_with_its_epochs_not_faster():
+    # the live form advanced a second at a time over 65 s (10 epochs a second): the room
+    # reserved for the stored pass stays within twice what the epochs need (doubling, plus
+    # one call's 10 epochs and a margin of 64), not a multiple of the epochs done per call
+    fwd = _bare_forward()
+    _still_then_shaking(fwd, 5.0, end_s=65.0)
+    for t_end in np.arange(1.0, 66.0, 1.0):
+        fwd.advance(t_end)
+    n = fwd._n
+    assert fwd.compiled and n > 500
+    assert len(fwd._store["t"]) <= 2 * (n + 10 + 64)
