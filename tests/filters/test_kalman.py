@@ -697,3 +697,25 @@ def test_a_full_acceleration_covariance_is_taken_as_given():
     assert out.cov_pred[1][0, 3] == pytest.approx(dt**3 / 2 * 0.12, rel=1e-12)
     with pytest.raises(ValueError, match="shape"):
         process_noise(np.eye(3))
+
+
+# --- sample 5's open survivor (tools/mutation.py, docs/testing.md) ------------------------
+
+def test_a_restart_before_the_sources_first_epoch_keeps_that_epochs_height():
+    # DR-AK from 0 s, the restarted DR-IMU only from 1 s (10 Hz), its height rising 1 cm per
+    # epoch: the restart at DR-AK's 0 s epoch has no DR-IMU epoch up to it, so U, its
+    # variance and vU are those of DR-IMU's first epoch (at 1 s), not of its second
+    t_imu = np.round(np.arange(1.0, 10.0001, 0.1), 10)
+    imu = track(t_imu, np.column_stack([t_imu, 0 * t_imu]), 0.01, "imu", "dr_imu")
+    imu.enu_m[:, 2] += 0.01 * np.arange(len(t_imu))
+    imu.cov_enu_m2[:, 2, 2] = 0.04 + 0.001 * np.arange(len(t_imu))
+    imu.vel_enu_mps[:, 2] = 0.1 * np.arange(len(t_imu))
+    t_ak = np.arange(0.0, 11.0)
+    ak = track(t_ak, np.column_stack([t_ak, 0 * t_ak]), 0.02**2, "ak", "dr_ak")
+    props = {"imu": []}
+    ctx = Context(inputs={"tracks": [imu, ak]}, site=Site(crs="EPSG:25832", start_enu_m=START),
+                  sources={"imu": (FakeSource(imu, props["imu"]), Context())}, name="kf")
+    Kalman(KalmanOptions(method=2, reset_velocity=True)).fuse(ctx)
+    t_r, enu, cov, vel = props["imu"][0].resets[0]
+    assert t_r == 0.0
+    assert enu[2] == START[2] and cov[2, 2] == 0.04 and vel[2] == 0.0
