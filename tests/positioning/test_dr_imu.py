@@ -685,3 +685,23 @@ def test_compass_readings_all_at_one_time_count_as_one_rate():
     track = DrImu(Options(t_start_s=20.0, covariances="all")).compute(ctx)
     assert track.cov_att_rad2[0, 2, 2] == pytest.approx(math.radians(1.6) ** 2 * 1.2 / 2,
                                                         rel=1e-12)
+
+
+# --- sample 5's open survivor (tools/mutation.py, docs/testing.md) ------------------------
+
+def test_a_propagators_later_call_keeps_every_nth_record_from_its_first(monkeypatch):
+    # output_every = 3, chunks of 100 records: the first call keeps the start and every 3rd
+    # record after it; a later call keeps its first new record and every 3rd after that,
+    # across its chunk boundaries (the records' own times, counted here by hand)
+    import ns1002_plugins.positioning.dr_imu as mod
+
+    monkeypatch.setattr(mod, "CHUNK", 100)
+    t, gyro, accel, _, _ = circle(10.0)
+    prop = DrImu(Options(output_every=3)).propagator(context(imu_input(t, gyro, accel)))
+    k1 = int(np.searchsorted(t, 2.0, side="right"))  # records up to 2 s: 0 .. k1 - 1
+    first = prop.advance(2.0)
+    np.testing.assert_array_equal(first.t_s, t[0:k1:3])
+    k2 = int(np.searchsorted(t, 6.0, side="right"))
+    second = prop.advance(6.0)
+    np.testing.assert_array_equal(second.t_s, t[k1:k2:3])
+    assert np.all(np.isfinite(second.enu_m))
