@@ -197,6 +197,11 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "the start's restart covariance is all zeros, and it is only added where "
         "`self._cov0.any()` (a restart overwrites it with a (3, 3)): zeros of any shape "
         "are never read",
+    ("dr_imu", "tilt = self._tilt_at_ref if self._t_ref > self._t[0] else None",
+     "core/ReplaceComparisonOperator_Gt_GtE"):
+        "at _t_ref == t[0] (no restart, or one at or before the first record: dt = 0) "
+        "_tilt_at_ref is growth.tilt_rad (sqrt(x^2 + 0) = |x| in IEEE arithmetic), which is "
+        "what the growth model takes for None",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
