@@ -645,3 +645,46 @@ def test_the_joint_fits_group_sigmas_estimate_the_simulated_noise():
                              g, t, corr, drift_knot_s=1e6, reject_sigma=0.0)
     assert fit["sigma_compass_rad"] == pytest.approx(0.3 * DEG, rel=0.2)
     assert fit["sigma_bearing_rad"] == pytest.approx(0.1 * DEG, rel=0.2)
+
+
+def test_a_leg_whose_compass_readings_spread_is_left_out_of_the_joint_fit():
+    # the swing drive with one leg's readings alternately 8 deg either side (their circular
+    # mean unchanged, their spread sqrt(-2 ln cos 8 deg) = 8.0 deg > max_spread_rad = 3 deg):
+    # that leg is dropped, 35 of the 36 remain
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(3), decl, conv)
+    t = np.asarray(heading.records["t_s"])
+    leg = np.flatnonzero((t > 13.0 * 10) & (t < 13.0 * 10 + 12.0))  # the 11th leg
+    h = np.array(heading.records["heading_rad"], float)
+    h[leg] += np.where(np.arange(len(leg)) % 2 == 0, 8.0, -8.0) * DEG
+    heading = attrs.evolve(heading, records={**heading.records, "heading_rad": h})
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 35
+
+
+@pytest.mark.parametrize("with_quality", [False, True])
+def test_grid_positions_without_a_quality_filter_are_all_used(with_quality):
+    # the straight legs' fixes as a grid-position stream: without a quality column the
+    # default filter (RTK fixed) has nothing to read, and with qualities = () a column is
+    # not read: either way every fix is used, the same pairs as the fixes as a track
+    sig = [0.8, 0.4, 1.1, 1.6, 1.0, 0.7, 1.6, 0.7]
+    t_fix, e, n, t_c, h = straight_legs(np.random.default_rng(3), sig)
+    opts = CompassDeviationOptions(min_step_m=0.9, max_spread_rad=10 * DEG, min_per_sector=5)
+    head = stream(HEADING, t_s=t_c, heading_rad=h)
+    ref = Track(t_fix, np.stack([e, n, np.zeros_like(e)], 1), np.zeros((len(e), 3, 3)))
+    want = CompassDeviation(opts).calibrate(Context(inputs={"heading": [head],
+                                                            "reference": [ref]}))
+    cols = {"t_s": t_fix, "e_m": e, "n_m": n, "u_m": np.zeros_like(e)}
+    spec = StreamSpec("grid", "grid_position", tuple(
+        Column(c, "float64", "m") for c in ("e_m", "n_m", "u_m")))
+    if with_quality:
+        cols["quality"], spec, opts = (np.ones(len(e)), GRID,
+                                       attrs.evolve(opts, qualities=()))
+    got = CompassDeviation(opts).calibrate(Context(inputs={"heading": [head],
+                                                           "reference": [stream(spec, **cols)]}))
+    assert len(want["pair_deviation_rad"]) >= 8 * 20
+    np.testing.assert_array_equal(got["pair_deviation_rad"], want["pair_deviation_rad"])

@@ -241,3 +241,15 @@ def test_the_growth_polynomial_is_the_least_squares_fit_weighted_by_each_varianc
         x = np.stack([t, t**2], 1)
         want = np.linalg.solve(x.T @ (w[:, None] * x), x.T @ (w * var))
         np.testing.assert_allclose(res[f"poly_{axis}_m2"], [0.0, *want], rtol=1e-9)
+
+
+def test_the_floors_first_point_is_on_the_random_walks_side():
+    # slope -1 (quantisation noise) down to a flat floor of 1e-3 from 1 s on: the central
+    # difference at the floor's first point (tau = 1 s, the curve's minimum) is (-1 + 0) / 2
+    # = -1/2, the only point of slope -1/2 +- 0.1, so N = 1e-3 x sqrt(1 s) is read there
+    # (the minimum belongs to the side left of the floor), not at the -1 branch's start
+    tau = np.logspace(-2, 2, 41)
+    x = np.log10(tau)
+    la = np.where(x <= 1e-9, -x - 3.0, -3.0)
+    n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
+    assert n_coef[0] == pytest.approx(1e-3, rel=1e-9)

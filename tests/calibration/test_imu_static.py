@@ -278,3 +278,15 @@ def test_a_vibration_ends_a_quiet_standstill():
     accel = expected_specific_force(BANK, ELEV, G) + sigma * rng.normal(0, 1, (n, 3))
     k = detect_standstill(t, gyro, accel)
     assert 19.0 <= t[k] <= 20.0
+
+
+# --- seed 25's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+@pytest.mark.parametrize(("n", "want"), [(3, 0), (4, 4)])
+def test_a_record_shorter_than_a_window_is_standing_from_four_samples(n, want):
+    # at 134 Hz a 1 s window is 134 samples: a record shorter than one window stands still
+    # as a whole, once it has the four samples a window's spread needs at the least; three
+    # samples give no standstill
+    t = np.arange(n) / 134.0
+    gyro, accel = np.zeros((n, 3)), np.tile([0.0, 0.0, -9.81], (n, 1))
+    assert detect_standstill(t, gyro, accel) == want
