@@ -257,14 +257,17 @@ def _env(work: Path, target: Target) -> dict[str, str]:
 
 
 def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None,
-           seed: int, fresh_after: tuple[int, ...] = (), fresh_size: int | None = None) -> int:
+           seed: int, fresh_after: tuple[int, ...] = (), fresh_size: int | None = None,
+           fresh_drawn: tuple[int, ...] = ()) -> int:
     """Drop the mutants outside ``functions`` (if given) or inside annotations, then all but
     ``sample`` of the rest; returns how many were in scope before sampling. The draw is over
     the mutants sorted by place and operator (cosmic-ray's job ids are random), so a seed
     draws the same mutants from the same source; ``fresh_after`` first leaves out what those
     seeds drew (with ``fresh_size`` mutants each, default ``sample``), so a second sample
     shares no mutant with the first (random.sample's draws are prefix-consistent: a larger
-    ``fresh_size`` leaves out a superset of a smaller draw's mutants)."""
+    ``fresh_size`` leaves out a superset of a smaller draw's mutants). ``fresh_drawn``, one
+    number per earlier seed: only the first that many of each seed's draw (what it ran) are
+    left out, the rest of those draws stay in (a small module that supersets exhaust)."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
@@ -275,10 +278,14 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
                   and not any(a <= (r[1], r[2]) < b for a, b in spans))
     total = len(jobs)
     if sample is not None:
-        for earlier in fresh_after:
+        pool, ran = jobs, set()
+        for i, earlier in enumerate(fresh_after):
             size = fresh_size or sample
-            drawn = set(random.Random(earlier).sample(jobs, min(size, len(jobs))))
-            jobs = [j for j in jobs if j not in drawn]
+            draw = random.Random(earlier).sample(pool, min(size, len(pool)))
+            ran.update(draw[:fresh_drawn[i]] if fresh_drawn else draw)
+            drawn = set(draw)
+            pool = [j for j in pool if j not in drawn]
+        jobs = [j for j in jobs if j not in ran] if fresh_drawn else pool
         jobs = random.Random(seed).sample(jobs, min(sample, len(jobs)))
     keep = {j for _, j in jobs}
     drop = [(j,) for j, *_ in rows if j not in keep]
@@ -321,7 +328,7 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
 
 def run_module(name: str, target: Target, work: Path, sample: int | None, seed: int,
                retry: bool = False, fresh_after: tuple[int, ...] = (),
-               fresh_size: int | None = None) -> dict:
+               fresh_size: int | None = None, fresh_drawn: tuple[int, ...] = ()) -> dict:
     """Mutate one module in ``work``; ``retry`` re-runs only the survivors of its last session
     (after new tests were copied in)."""
     env = _env(work, target)
@@ -352,7 +359,8 @@ def run_module(name: str, target: Target, work: Path, sample: int | None, seed: 
         db.unlink(missing_ok=True)
         subprocess.run(["cosmic-ray", "init", str(config), str(db)], cwd=work, env=env,
                        check=True)
-        total = _prune(db, source, target.functions, sample, seed, fresh_after, fresh_size)
+        total = _prune(db, source, target.functions, sample, seed, fresh_after, fresh_size,
+                       fresh_drawn)
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
         con.execute("INSERT INTO meta VALUES ('in_scope', ?)", (str(total),))
@@ -396,6 +404,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --fresh-after: how many mutants those seeds drew per module "
                          "(default: --sample; give the earlier samples' size when this one "
                          "is smaller)")
+    ap.add_argument("--fresh-drawn", type=int, nargs="+", metavar="N",
+                    help="with --fresh-after: how many of each seed's draw it ran (one per "
+                         "seed); only those are left out")
     ap.add_argument("--keep", type=Path, help="scratch folder to keep (default: a temporary one)")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="with --keep: copy the checkout's tests and docs in again and re-run "
@@ -405,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="print modules and test commands")
     args = ap.parse_args(argv)
     names = args.modules or list(TARGETS)
+    if args.fresh_drawn and len(args.fresh_drawn) != len(args.fresh_after):
+        ap.error(f"--fresh-drawn: one number per --fresh-after seed "
+                 f"({len(args.fresh_after)}), not {len(args.fresh_drawn)}")
     if unknown := sorted(set(names) - set(TARGETS)):
         ap.error(f"unknown module {', '.join(unknown)}; choose from {', '.join(TARGETS)}")
     if args.list:
@@ -439,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
             r = summarise(n, TARGETS[n], work)
         else:
             r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
-                           tuple(args.fresh_after), args.fresh_size)
+                           tuple(args.fresh_after), args.fresh_size,
+                           tuple(args.fresh_drawn or ()))
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
         pooled[0] += r["killed"]
         pooled[1] += r["run"]
