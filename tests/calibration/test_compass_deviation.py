@@ -688,3 +688,34 @@ def test_grid_positions_without_a_quality_filter_are_all_used(with_quality):
                                                            "reference": [stream(spec, **cols)]}))
     assert len(want["pair_deviation_rad"]) >= 8 * 20
     np.testing.assert_array_equal(got["pair_deviation_rad"], want["pair_deviation_rad"])
+
+
+def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
+    # 21 noise-free legs, one drift interval, exact compass; bearing errors +-c on legs 3,
+    # 4, 16, 17 and +-2.3 c on legs 7, 8, 12, 13, signs (+, -, -, +): each set sums to 0 and
+    # to 0 against the leg times, so it is orthogonal to the offset and drift columns and
+    # the residuals are the errors exactly. 17 residuals are 0, so the robust sigma is 0 and
+    # the rejection bound is 3 x s_b / 3 = s_b, with s_b^2 = 4 c^2 (1 + 2.3^2) / r and the
+    # bearings' redundancy r between 19 and 20: s_b = 1.12 .. 1.15 c. One round keeps the
+    # c legs and drops the 2.3 c ones: the offset, and so the constant A, is the mean of
+    # 17 bearings, var(A) = s_b^2 / 17 (the exact compass pins A - p0 and the drift)
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    n = 21
+    t = np.arange(n) * 5.0
+    b = np.radians(17.0 * np.arange(n)) % (2 * np.pi)
+    corr = 0.02
+    m = b.copy()
+    a, b1, c1, d, e = TRUE_COEFFS
+    for _ in range(60):  # the reading whose corrected value is the bearing
+        m = b - corr - (a + b1 * np.sin(m) + c1 * np.cos(m) + d * np.sin(2 * m)
+                        + e * np.cos(2 * m))
+    g = b - 0.7 - np.radians(0.5) * t / t[-1]
+    c = 0.5 * DEG
+    err = np.zeros(n)
+    err[[3, 17]], err[[4, 16]], err[[7, 13]], err[[8, 12]] = c, -c, 2.3 * c, -2.3 * c
+    fit = fit_deviation_gyro(m, b + err, g, t, corr, drift_knot_s=1e6, rounds=1)
+    s_b = fit["sigma_bearing_rad"]
+    assert c * math.sqrt(4 * (1 + 2.3**2) / 20) <= s_b <= c * math.sqrt(4 * (1 + 2.3**2) / 19)
+    assert fit["cov_coeffs_rad2"][0, 0] == pytest.approx(s_b**2 / 17, rel=1e-6)
+    np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-12)
