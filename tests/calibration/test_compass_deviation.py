@@ -691,17 +691,19 @@ def test_grid_positions_without_a_quality_filter_are_all_used(with_quality):
 
 
 def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
-    # 21 noise-free legs, one drift interval, exact compass; bearing errors +-c on legs 3,
-    # 4, 16, 17 and +-2.3 c on legs 7, 8, 12, 13, signs (+, -, -, +): each set sums to 0 and
-    # to 0 against the leg times, so it is orthogonal to the offset and drift columns and
-    # the residuals are the errors exactly. 17 residuals are 0, so the robust sigma is 0 and
-    # the rejection bound is 3 x s_b / 3 = s_b, with s_b^2 = 4 c^2 (1 + 2.3^2) / r and the
-    # bearings' redundancy r between 19 and 20: s_b = 1.12 .. 1.15 c. One round keeps the
-    # c legs and drops the 2.3 c ones: the offset, and so the constant A, is the mean of
-    # 17 bearings, var(A) = s_b^2 / 17 (the exact compass pins A - p0 and the drift)
+    # 41 noise-free legs, one drift interval, exact compass; bearing errors of c, 1.4 c and
+    # 3 c on four legs each, {3, 4, 36, 37}, {10, 11, 29, 30}, {16, 17, 23, 24} with signs
+    # (+, -, -, +): each set sums to 0 and to 0 against the leg times, so it is orthogonal to
+    # the offset and drift columns and the residuals are the errors exactly. 29 residuals
+    # are 0, so the robust sigma is 0 and the rejection bound is 3 x s_b / 3 = s_b, with
+    # s_b^2 = 4 c^2 (1 + 1.4^2 + 3^2) / r and the bearings' redundancy r between 39 and 40:
+    # s_b = 1.094 .. 1.108 c. One round keeps the c legs and drops the 1.4 c and 3 c ones
+    # (a floor of s_b / 4 would drop the c legs too, s_b / 2 keep the 1.4 c ones): the
+    # offset, and so the constant A, is the mean of 33 bearings, var(A) = s_b^2 / 33 (the
+    # exact compass pins A - p0 and the drift)
     from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
 
-    n = 21
+    n = 41
     t = np.arange(n) * 5.0
     b = np.radians(17.0 * np.arange(n)) % (2 * np.pi)
     corr = 0.02
@@ -713,9 +715,10 @@ def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
     g = b - 0.7 - np.radians(0.5) * t / t[-1]
     c = 0.5 * DEG
     err = np.zeros(n)
-    err[[3, 17]], err[[4, 16]], err[[7, 13]], err[[8, 12]] = c, -c, 2.3 * c, -2.3 * c
+    for k, size in ((3, c), (10, 1.4 * c), (16, 3.0 * c)):
+        err[[k, n - 1 - k]], err[[k + 1, n - 2 - k]] = size, -size
     fit = fit_deviation_gyro(m, b + err, g, t, corr, drift_knot_s=1e6, rounds=1)
-    s_b = fit["sigma_bearing_rad"]
-    assert c * math.sqrt(4 * (1 + 2.3**2) / 20) <= s_b <= c * math.sqrt(4 * (1 + 2.3**2) / 19)
-    assert fit["cov_coeffs_rad2"][0, 0] == pytest.approx(s_b**2 / 17, rel=1e-6)
+    s_b, s2 = fit["sigma_bearing_rad"], 4 * (1 + 1.4**2 + 3.0**2)
+    assert c * math.sqrt(s2 / 40) <= s_b <= c * math.sqrt(s2 / 39)
+    assert fit["cov_coeffs_rad2"][0, 0] == pytest.approx(s_b**2 / 33, rel=1e-6)
     np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-12)
