@@ -290,3 +290,40 @@ def test_a_record_shorter_than_a_window_is_standing_from_four_samples(n, want):
     t = np.arange(n) / 134.0
     gyro, accel = np.zeros((n, 3)), np.tile([0.0, 0.0, -9.81], (n, 1))
     assert detect_standstill(t, gyro, accel) == want
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+def test_the_absorbed_bias_note_is_only_for_accelerometer_levelling():
+    # levelled by the accelerometers, the horizontal biases are absorbed into the tilt (the
+    # note says so); levelled by an inclinometer stream they are not, and no note is given
+    imu = static_imu(np.random.default_rng(16), duration_s=20.0)
+    t = imu.records["t_s"][::134]
+    lev = StreamInput("incl.levelling", LEVELLING,
+                      {"t_s": t, "bank_rad": np.full(len(t), BANK),
+                       "elevation_rad": np.full(len(t), ELEV)}, Mounting(), "inclinometer")
+    assert calibrate(imu, lev).attrs["note"] == ""
+    assert "absorbed" in calibrate(imu).attrs["note"]
+
+
+def test_the_detectors_default_thresholds_end_the_standstill():
+    # 134 Hz, 20 s, still for 10 s, then (a) a steady turn of 2 deg/s, over the default 0.5
+    # deg/s; or a vibration: the force alternating +-a sample by sample (a window's spread is
+    # a x sqrt(w / (w - 1)) exactly, its mean unchanged), a = 0.01 m/s^2 for 10 s and then
+    # (b) 3.5 x that, over the default noise_factor 3 x the first window's spread: the
+    # standstill ends within a window (1 s) of 10 s; (c) 2.5 x, under it: all of it stands
+    n = 20 * 134
+    t = np.arange(n) / 134.0
+    accel = np.tile([0.0, 0.0, -9.81], (n, 1))
+    turn = np.zeros((n, 3))
+    turn[t >= 10.0, 2] = math.radians(2.0)
+    k = detect_standstill(t, turn, accel)
+    assert 9.0 <= t[k] <= 10.0
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)[:, None]
+    for factor, end in ((3.5, 10.0), (2.5, None)):
+        shaking = accel + 0.01 * sign * np.where(t >= 10.0, factor, 1.0)[:, None]
+        k = detect_standstill(t, np.zeros((n, 3)), shaking)
+        if end is None:
+            assert k == n
+        else:
+            assert end - 1.0 <= t[k] <= end

@@ -166,3 +166,12 @@ def test_kalman_smooth_option_equals_the_rts_plugin():
     fused = Kalman(KalmanOptions(smooth=True)).fuse(Context(inputs={"tracks": [tr]}, name="kf"))
     out = Rts().fuse(Context(inputs={"forward": [fused.filtered]}, fused={"kf": fused}))
     np.testing.assert_allclose(fused.smoothed.enu_m, out.smoothed.enu_m)
+
+
+def test_an_empty_pass_smooths_to_empty_arrays():
+    # (seed 26: the n == 0 guard.) no epochs: nothing to smooth, the shapes (0, 4), (0, 4, 4)
+    from ns1002_plugins.filters.rts import rts_backward
+
+    x_s, cov_s = rts_backward(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)),
+                              np.zeros((0, 4)), np.zeros((0, 4, 4)))
+    assert x_s.shape == (0, 4) and cov_s.shape == (0, 4, 4)

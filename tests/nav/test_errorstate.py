@@ -210,3 +210,30 @@ def test_heading_prior_innovation_wraps_across_north():
     # and 100 deg off stays 100 deg (a half-turn period would fold it to -80)
     dz, _, _ = es.heading_prior(np.array([0.0, 0.0, math.radians(100.0)]), 0.0, 0.1)
     assert dz[0] == pytest.approx(math.radians(100.0), abs=1e-12)
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+def test_the_gap_noise_is_the_white_acceleration_model_written_out():
+    # T = 2 s, sigma_a = 0.5 m/s^2: q = sigma_a^2 T = 0.5, so Q_pp = q T^3 / 3 = 4/3, Q_pv =
+    # q T^2 / 2 = 1, Q_vv = q T = 1 per axis (Bar-Shalom 6.2.2); the attitude's random
+    # constant rates of 0.01 and 0.02 rad/s: (0.01 x 2)^2 = 4e-4 (tilt), 1.6e-3 (yaw)
+    q = es.gap_noise(2.0, 0.5, 0.01, 0.02)
+    want = np.zeros((es.N_STATES, es.N_STATES))
+    want[es.P, es.P] = np.eye(3) * 4 / 3
+    want[es.P, es.V] = want[es.V, es.P] = np.eye(3)
+    want[es.V, es.V] = np.eye(3)
+    want[es.PSI, es.PSI] = np.diag([4e-4, 4e-4, 1.6e-3])
+    np.testing.assert_allclose(q, want, rtol=1e-12, atol=1e-18)
+
+
+def test_the_gap_distance_noise_follows_the_position_along_the_forward_axis():
+    # T = 2 s, sigma_a = 0.5 m/s^2, forward axis (0.6, 0.8, 0): var s = 0.25 x 16 / 3 = 4/3,
+    # cov(s, p) = (0.6, 0.8, 0) x 4/3, cov(s, v) = (0.6, 0.8, 0) x 0.25 x 8 / 2
+    u = np.array([0.6, 0.8, 0.0])
+    q = es.gap_distance_noise(2.0, 0.5, u)
+    want = np.zeros((es.N_STATES, es.N_STATES))
+    want[es.S_DIST, es.S_DIST] = 4 / 3
+    want[es.S_DIST, es.P] = want[es.P, es.S_DIST] = u * 4 / 3
+    want[es.S_DIST, es.V] = want[es.V, es.S_DIST] = u * 1.0
+    np.testing.assert_allclose(q, want, rtol=1e-12, atol=1e-18)

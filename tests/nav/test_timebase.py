@@ -311,3 +311,13 @@ def test_a_tiny_last_piece_joins_the_one_before_it():
     # before it, 40-95; the others stand
     np.testing.assert_array_equal(timebase._merge_tiny(np.array([0, 40, 80, 95]), 20),
                                   [0, 40, 95])
+
+
+@pytest.mark.parametrize(("gaps", "more"), [(5, False), (6, True)])
+def test_the_gap_report_lists_five_gaps_and_marks_more(gaps, more):
+    # (seed 26.) the first five gaps are listed; ", ..." says there are more than five
+    fit = timebase.ClockFit(0.0, 0.0, 0.0, 0.0, 100, gaps=gaps, pieces=gaps + 1,
+                            gap_list=tuple((10.0 * k, 1.5) for k in range(gaps)))
+    (text,) = fit.problems()
+    assert text.count(" s at t=") == 5
+    assert (", ..." in text) == more

@@ -422,3 +422,50 @@ def test_two_distance_epochs_suffice_and_a_small_step_back_is_refused():
     back = stream(ODO, t_s=np.array([0.0, 1.0, 0.5, 2.0]), distance_m=np.arange(4.0))
     with pytest.raises(ProcessingError, match="does not follow the previous one"):
         DrAk().compute(context(heading, back))
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+def test_live_returns_every_ready_epoch_at_once_and_its_time():
+    # 0.5 m/s north, the compass read to 10.95 s: the odometer's batch (0 .. 10 s) is ready
+    # as a whole, so its one update returns all eleven epochs, and the live form's time is
+    # the last of them
+    t = np.arange(0.0, 11.0)
+    odo = stream(ODO, t_s=t, distance_m=t * 0.5)
+    heading = stream(HEADING, t_s=np.arange(0.05, 11.0, 0.1), heading_rad=np.zeros(110))
+    live = DrAk().live(context(heading, odo))
+    live.update(heading.ref, heading.records)
+    out = live.update(odo.ref, odo.records)
+    assert out.t_s.tolist() == t.tolist()
+    np.testing.assert_allclose(out.enu_m[:, 1] - START[1], t * 0.5, atol=1e-12)
+    assert live.t_s == 10.0
+
+
+def test_live_skips_a_distance_that_is_not_a_number():
+    # the odometer's reading at 3 s is NaN (a dropped field): that epoch is left out, the
+    # others step 0.5 m north each (1.0 m from 2 s to 4 s)
+    t = np.arange(0.0, 6.0)
+    dist = t * 0.5
+    dist[3] = np.nan
+    odo = stream(ODO, t_s=t, distance_m=dist)
+    heading = stream(HEADING, t_s=np.arange(0.05, 6.0, 0.1), heading_rad=np.zeros(60))
+    live = DrAk().live(context(heading, odo))
+    parts = [live.update(heading.ref, heading.records), live.update(odo.ref, odo.records),
+             live.finish()]
+    parts = [p for p in parts if p is not None]
+    assert np.concatenate([p.t_s for p in parts]).tolist() == [0.0, 1.0, 2.0, 4.0, 5.0]
+    north = np.concatenate([p.enu_m[:, 1] for p in parts]) - START[1]
+    np.testing.assert_allclose(north, [0.0, 0.5, 1.0, 2.0, 2.5], atol=1e-12)
+
+
+def test_a_true_north_compass_takes_no_declination():
+    # a compass referenced to true north reads 90 deg: with convergence 0 the steps go due
+    # grid east, whatever declination_rad says (it is for magnetic headings only)
+    t = np.arange(0.0, 5.0)
+    odo = stream(ODO, t_s=t, distance_m=t * 0.5)
+    spec = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),
+                      attrs={"reference": "true"})
+    heading = stream(spec, t_s=np.arange(0.05, 5.0, 0.1), heading_rad=np.full(50, math.pi / 2))
+    track = DrAk(DrAkOptions(declination_rad=0.3)).compute(context(heading, odo))
+    np.testing.assert_allclose(track.enu_m[:, 0] - START[0], t * 0.5, atol=1e-9)
+    np.testing.assert_allclose(track.enu_m[:, 1] - START[1], 0.0, atol=1e-9)

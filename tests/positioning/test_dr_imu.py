@@ -705,3 +705,16 @@ def test_a_propagators_later_call_keeps_every_nth_record_from_its_first(monkeypa
     second = prop.advance(6.0)
     np.testing.assert_array_equal(second.t_s, t[k1:k2:3])
     assert np.all(np.isfinite(second.enu_m))
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_time_stepping_back_names_the_record_that_does():
+    # record 100 is timed between records 98 and 99 (98.5 / 134 s = 0.735075 s): the
+    # message names it and its own time, not a neighbour's
+    t = times(2.0)
+    t[100] = 98.5 / 134
+    n = len(t)
+    with pytest.raises(ValueError, match=r"t_s does not increase at record 100 "
+                                         r"\(t=0\.735075 s\)"):
+        run(imu_input(t, np.zeros((n, 3)), np.tile([0, 0, -G], (n, 1))))
