@@ -202,17 +202,23 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "at _t_ref == t[0] (no restart, or one at or before the first record: dt = 0) "
         "_tilt_at_ref is growth.tilt_rad (sqrt(x^2 + 0) = |x| in IEEE arithmetic), which is "
         "what the growth model takes for None",
-    ("dr_ak", "ok = np.isfinite(t_s) & np.isfinite(speed)", "core/ReplaceBinaryOperator_BitAnd_Mul"):
+    ("dr_ak", "ok = np.isfinite(t_s) & np.isfinite(speed)",
+     "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
     ("dr_ak", "if (np.isfinite(yaw) & ~(np.isfinite(roll) & np.isfinite(pitch))).any():",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
-    ("imu400cc", 'voltage = self.options.mode == "voltage"', "core/ReplaceComparisonOperator_Eq_GtE"):
+    ("imu400cc", 'voltage = self.options.mode == "voltage"',
+     "core/ReplaceComparisonOperator_Eq_GtE"):
         "mode is one of 'scaled', 'voltage', 'angle' (Options refuses others), and only "
         "'voltage' is >= 'voltage' as a string",
     ("imu400cc", 'voltage = opt.mode == "voltage"', "core/ReplaceComparisonOperator_Eq_GtE"):
         "mode is one of 'scaled', 'voltage', 'angle' (Options refuses others), and only "
         "'voltage' is >= 'voltage' as a string",
+    ("ins", "moved = (i1 >= 0) & (d[\"distance_m\"][np.maximum(i1, 0)] !=",
+     "core/ReplaceComparisonOperator_GtE_Gt"):
+        "at i1 = 0 the reading before the window's start is i0 <= i1 = 0, so both sides read "
+        "reading 0 (a finite distance: add drops the others) and `moved` is False either way",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "

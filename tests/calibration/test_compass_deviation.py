@@ -722,3 +722,33 @@ def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
     assert c * math.sqrt(s2 / 40) <= s_b <= c * math.sqrt(s2 / 39)
     assert fit["cov_coeffs_rad2"][0, 0] == pytest.approx(s_b**2 / 33, rel=1e-6)
     np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-12)
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+@pytest.mark.skipif(not (HAS_PYPROJ and HAS_PYGEOMAG), reason="pyproj/pygeomag not installed "
+                    "(extra `geo`)")
+def test_each_wmm_model_covers_five_years(caplog):
+    # WMM 2025 covers 2025.0 up to (not including) 2030.0: half a year either side of its end
+    lon, lat = 9.92, 57.04
+    declination_wmm_rad(lon, lat, 0.0, 2029.5)
+    assert "outside WMM" not in caplog.text
+    declination_wmm_rad(lon, lat, 0.0, 2030.5)
+    assert "2030.50 is outside WMM 2025's five years" in caplog.text
+
+
+def test_the_joint_fits_pairs_are_the_legs_bearing_less_reading_and_corrections():
+    # each leg's stored deviation is its bearing from the fixes less its compass mean and
+    # decl - conv: the hand-written deviation at that heading, to the leg's 0.16 deg (compass
+    # mean 0.11 deg, fix line 0.12 deg), here within 4 of those
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(4), decl, conv)
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    h = np.asarray(cal["pair_heading_rad"])
+    assert len(h) >= 34 and np.all((h >= 0) & (h < 2 * np.pi))
+    err = np.degrees(np.asarray(cal["pair_deviation_rad"])) - hand_deviation_deg(h)
+    assert np.max(np.abs(err)) < 0.65

@@ -510,3 +510,27 @@ def test_the_live_forms_store_grows_with_its_epochs_not_faster():
     n = fwd._n
     assert fwd.compiled and n > 500
     assert len(fwd._store["t"]) <= 2 * (n + 10 + 64)
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_compass_calibration_without_pairs_gives_the_constant_its_sigma_squared():
+    # a typed-in calibration (coefficients and a sigma only): the constant's variance is the
+    # stated sigma squared (0.01 rad -> 1e-4 rad^2), the other coefficients are known
+    from ns1002_core.interfaces import CalibrationResult
+    from ns1002_plugins.filters.ins import deviation_covariance
+
+    cal = CalibrationResult({"coeffs_rad": (np.zeros(5), "rad"),
+                             "sigma_heading_rad": (0.01, "rad")})
+    cov = deviation_covariance(cal, np.zeros(5))
+    assert cov[0, 0] == pytest.approx(1e-4, rel=1e-12)
+    np.testing.assert_array_equal(cov[1:, 1:], np.eye(4) * 1e-12)
+
+
+def test_the_ins_needs_an_imu_and_takes_every_aiding_as_optional():
+    # the plugin's declared inputs (what `ns1002 plugins` shows and a spec is checked
+    # against): one inertial stream at least, none of the aiding streams required
+    assert {s.name: s.min for s in Ins.inputs} == {
+        "imu": 1, **{s.name: 0 for s in Ins.inputs if s.name != "imu"}}
+    assert {"heading", "distance", "fixes", "levelling", "attitude"} <= {
+        s.name for s in Ins.inputs}

@@ -75,3 +75,15 @@ def test_a_slow_constant_rotation_is_the_closed_form_quaternion(batch):
     np.testing.assert_allclose(att[:, 3], np.sin(yaw / 2), rtol=0, atol=1e-13)
     np.testing.assert_allclose(att[:, 0], np.cos(yaw / 2), rtol=0, atol=1e-13)
     assert att[-1, 3] > 2.9e-4  # it turned: sin(3e-4)
+
+
+def test_the_first_order_start_attitude_is_the_zyx_dcm_of_its_angles():
+    # (seed 26.) roll 0.1, pitch -0.2, yaw 0.3 rad: C_nb = Rz(yaw) Ry(pitch) Rx(roll),
+    # written out here
+    r, p, y = 0.1, -0.2, 0.3
+    rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
+    ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+    rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
+    s = start_state(0.0, np.array([r, p, y]), np.zeros(3), np.array([0.0, 0.0, -9.81]), 9.81,
+                    first_order=True)
+    np.testing.assert_allclose(s.att, rz @ ry @ rx, atol=1e-15)

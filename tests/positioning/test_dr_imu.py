@@ -718,3 +718,18 @@ def test_a_time_stepping_back_names_the_record_that_does():
     with pytest.raises(ValueError, match=r"t_s does not increase at record 100 "
                                          r"\(t=0\.735075 s\)"):
         run(imu_input(t, np.zeros((n, 3)), np.tile([0, 0, -G], (n, 1))))
+
+
+def test_readings_only_long_before_the_start_leave_the_heading_to_those_after_it():
+    # no imu_static, the start at 20 s: readings at 0-5 s (250 deg), none in the 10 s before
+    # the start, then 123 deg from 20 s on: the window before the start is empty, so the
+    # heading is the one after it (20-30 s), not the old readings'
+    t_c = np.r_[np.arange(0.05, 5.0, 0.1), np.arange(20.05, 40.0, 0.1)]
+    deg = np.where(t_c < 10.0, 250.0, 123.0)
+    compass = StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad":
+                                                       np.radians(deg)},
+                          Mounting(), "azimuth1000", {"reference": "grid"})
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(t_start_s=20.0)).compute(ctx)
+    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
