@@ -327,3 +327,12 @@ def test_the_detectors_default_thresholds_end_the_standstill():
             assert k == n
         else:
             assert end - 1.0 <= t[k] <= end
+
+
+def test_the_accelerometer_bias_curve_ends_at_the_bias():
+    # (seed 26.) the accelerometers' bias-vs-length curve is the mean of the force less the
+    # expected force of the given levelling: over the whole record it is the bias estimate
+    res = calibrate(static_imu(np.random.default_rng(18)), bank_rad=BANK, elevation_rad=ELEV)
+    curve = res["accel_bias_vs_length_mps2"]
+    np.testing.assert_allclose(curve[-1], res["accel_bias_mps2"], rtol=1e-9, atol=1e-15)
+    assert np.all(np.abs(curve[-1] - BA) < 3 * res["sigma_accel_bias_mps2"] + 1e-12)
