@@ -132,3 +132,23 @@ def test_the_block_integrals_of_rate_and_forward_distance():
     assert acc[7] == pytest.approx(-2.0, abs=1e-4)
     assert acc[8] == pytest.approx(2.0, abs=1e-4)
     assert acc[3] == pytest.approx(-G, rel=1e-4)
+
+
+def test_the_forward_distance_of_a_climb_is_along_the_body_axis():
+    # (seed 26.) pitched 30 deg nose up, heading north, climbing along the body x axis at a
+    # steady 1.5 m/s for 1 s (v_n = 1.5 (cos 30, 0, -sin 30), the force -C_bn g that holds
+    # it): the forward body velocity (C_bn v)_x is 1.5 m/s, its down part counted with the
+    # tilt's sign, so the signed distance and the path are 1.5 m
+    th = np.radians(30.0)
+    c_nb = np.array([[np.cos(th), 0.0, np.sin(th)], [0.0, 1.0, 0.0],
+                     [-np.sin(th), 0.0, np.cos(th)]])
+    t = np.arange(0.0, 1.0 + 1e-9, 0.01)
+    f = np.tile(-(c_nb.T @ np.array([0.0, 0.0, G])), (len(t), 1))
+    nav = new_nav(quat_from_euler(np.array([0.0, th, 0.0])), t[0])
+    nav[4:7] = 1.5 * c_nb[:, 0]
+    acc = np.zeros(11)
+    z = np.zeros(3)
+    compiled()(t, np.zeros((len(t), 3)), f, 1, len(t), nav, z, z, z, G, np.inf, acc)
+    np.testing.assert_allclose(nav[4:7], 1.5 * c_nb[:, 0], atol=1e-12)
+    assert acc[7] == pytest.approx(1.5, abs=1e-12)
+    assert acc[8] == pytest.approx(1.5, abs=1e-12)
