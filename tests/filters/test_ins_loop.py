@@ -393,3 +393,19 @@ def test_the_small_inverse_is_the_adjugate_over_the_determinant():
         assert mdl.inverse(big, m, out)
         np.testing.assert_allclose(out[:m, :m], want, rtol=1e-14, atol=1e-16)
     assert not mdl.inverse(np.zeros((4, 4)), 2, np.zeros((3, 3)))
+
+
+def test_the_loops_gap_noise_is_the_white_acceleration_model_written_out():
+    # (seed 26.) what the loop adds over an IMU gap, T = 2 s, sigma_a = 0.5 m/s^2: per axis
+    # var p = s^2 T^4 / 3 = 4/3, cov p v = s^2 T^3 / 2 = 1, var v = s^2 T^2 = 1; the random
+    # constant rates 0.01 (tilt) and 0.02 rad/s (yaw): 4e-4 and 1.6e-3 rad^2
+    from ns1002_plugins.filters import _ins_models as mdl
+
+    cov = np.zeros((es.N_STATES, es.N_STATES))
+    mdl.add_gap_noise(cov, 2.0, 0.5, 0.01, 0.02)
+    want = np.zeros((es.N_STATES, es.N_STATES))
+    want[0:3, 0:3] = np.eye(3) * 4 / 3
+    want[0:3, 3:6] = want[3:6, 0:3] = np.eye(3)
+    want[3:6, 3:6] = np.eye(3)
+    want[6:9, 6:9] = np.diag([4e-4, 4e-4, 1.6e-3])
+    np.testing.assert_allclose(cov, want, rtol=1e-12, atol=1e-18)
