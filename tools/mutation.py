@@ -219,6 +219,12 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
      "core/ReplaceComparisonOperator_GtE_Gt"):
         "at i1 = 0 the reading before the window's start is i0 <= i1 = 0, so both sides read "
         "reading 0 (a finite distance: add drops the others) and `moved` is False either way",
+    ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/ReplaceBinaryOperator_LShift_BitAnd"):
+        "1 & 16 = 0 makes the first prefix 16 windows long: the prefix's length does not "
+        "change the answer (see the NumberReplacer entry of this line)",
+    ("compass_deviation", "a, b = t_g[i0] + (o.settle_s if i0 > 0 else 0.0), t_g[i1 - 1] - 0.5",
+     "core/ReplaceComparisonOperator_Gt_NotEq"):
+        "i0 runs over the leg bounds, which start at 0 and increase: i0 > 0 is i0 != 0",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
