@@ -601,3 +601,154 @@ def test_each_pairs_deviation_is_the_bearing_less_reading_and_corrections():
     bare = CompassDeviation(CompassDeviationOptions(
         pairs_deg=pairs, convergence_source="option")).calibrate(Context(name="compass"))
     assert bare["convergence_rad"] == 0.0 and bare["declination_rad"] == 0.0
+
+
+# --- seed 24's survivors and sample 5's open ones (tools/mutation.py, docs/testing.md) ----
+
+def test_a_leg_with_exactly_three_fixes_gives_a_bearing():
+    # the swing drive with its fixes thinned to three per leg, 5, 6 and 7 s into each 12 s
+    # leg (inside the leg's window: 3 s settle after the turn, 0.5 s before the next): three
+    # fixes 0.5 m apart are a line, so every one of the 36 legs counts
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(2), decl, conv)
+    sel = np.isin(np.mod(np.asarray(grid.records["t_s"]), 13.0), [5.0, 6.0, 7.0])
+    grid = attrs.evolve(grid, records={k: np.asarray(v)[sel] for k, v in grid.records.items()})
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 36
+
+
+def test_the_joint_fits_group_sigmas_estimate_the_simulated_noise():
+    # 200 legs, compass leg means with 0.3 deg white noise, bearings with 0.1 deg, one drift
+    # knot interval: each group's variance component (its residual square sum over its share
+    # of the redundancy, about 200 - 6 and 200 - 2) is an unbiased estimate of its noise; a
+    # sigma from about 195 degrees of freedom has a relative sigma of 1 / sqrt(2 x 195) = 5 %,
+    # so 4 of those (20 %) bound it; a redundancy off by the parameters' count (n // trace
+    # instead of n - trace) would make it 2.3 times too large
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    rng = np.random.default_rng(5)
+    n = 200
+    t = np.arange(n) * 5.0
+    b = rng.uniform(0, 2 * np.pi, n)
+    corr = 0.02
+    m = b.copy()
+    a, b1, c, d, e = TRUE_COEFFS
+    for _ in range(60):  # the reading whose corrected value is the bearing
+        m = b - corr - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
+                        + e * np.cos(2 * m))
+    g = b - 0.7 - np.radians(0.5) * t / t[-1]
+    fit = fit_deviation_gyro(m + rng.normal(0, 0.3 * DEG, n), b + rng.normal(0, 0.1 * DEG, n),
+                             g, t, corr, drift_knot_s=1e6, reject_sigma=0.0)
+    assert fit["sigma_compass_rad"] == pytest.approx(0.3 * DEG, rel=0.2)
+    assert fit["sigma_bearing_rad"] == pytest.approx(0.1 * DEG, rel=0.2)
+
+
+def test_a_leg_whose_compass_readings_spread_is_left_out_of_the_joint_fit():
+    # the swing drive with one leg's readings alternately 8 deg either side (their circular
+    # mean unchanged, their spread sqrt(-2 ln cos 8 deg) = 8.0 deg > max_spread_rad = 3 deg):
+    # that leg is dropped, 35 of the 36 remain
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(3), decl, conv)
+    t = np.asarray(heading.records["t_s"])
+    leg = np.flatnonzero((t > 13.0 * 10) & (t < 13.0 * 10 + 12.0))  # the 11th leg
+    h = np.array(heading.records["heading_rad"], float)
+    h[leg] += np.where(np.arange(len(leg)) % 2 == 0, 8.0, -8.0) * DEG
+    heading = attrs.evolve(heading, records={**heading.records, "heading_rad": h})
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 35
+
+
+@pytest.mark.parametrize("with_quality", [False, True])
+def test_grid_positions_without_a_quality_filter_are_all_used(with_quality):
+    # the straight legs' fixes as a grid-position stream: without a quality column the
+    # default filter (RTK fixed) has nothing to read, and with qualities = () a column is
+    # not read: either way every fix is used, the same pairs as the fixes as a track
+    sig = [0.8, 0.4, 1.1, 1.6, 1.0, 0.7, 1.6, 0.7]
+    t_fix, e, n, t_c, h = straight_legs(np.random.default_rng(3), sig)
+    opts = CompassDeviationOptions(min_step_m=0.9, max_spread_rad=10 * DEG, min_per_sector=5)
+    head = stream(HEADING, t_s=t_c, heading_rad=h)
+    ref = Track(t_fix, np.stack([e, n, np.zeros_like(e)], 1), np.zeros((len(e), 3, 3)))
+    want = CompassDeviation(opts).calibrate(Context(inputs={"heading": [head],
+                                                            "reference": [ref]}))
+    cols = {"t_s": t_fix, "e_m": e, "n_m": n, "u_m": np.zeros_like(e)}
+    spec = StreamSpec("grid", "grid_position", tuple(
+        Column(c, "float64", "m") for c in ("e_m", "n_m", "u_m")))
+    if with_quality:
+        cols["quality"], spec, opts = (np.ones(len(e)), GRID,
+                                       attrs.evolve(opts, qualities=()))
+    got = CompassDeviation(opts).calibrate(Context(inputs={"heading": [head],
+                                                           "reference": [stream(spec, **cols)]}))
+    assert len(want["pair_deviation_rad"]) >= 8 * 20
+    np.testing.assert_array_equal(got["pair_deviation_rad"], want["pair_deviation_rad"])
+
+
+def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
+    # 41 noise-free legs, one drift interval, exact compass; bearing errors of c, 1.4 c and
+    # 3 c on four legs each, {3, 4, 36, 37}, {10, 11, 29, 30}, {16, 17, 23, 24} with signs
+    # (+, -, -, +): each set sums to 0 and to 0 against the leg times, so it is orthogonal to
+    # the offset and drift columns and the residuals are the errors exactly. 29 residuals
+    # are 0, so the robust sigma is 0 and the rejection bound is 3 x s_b / 3 = s_b, with
+    # s_b^2 = 4 c^2 (1 + 1.4^2 + 3^2) / r and the bearings' redundancy r between 39 and 40:
+    # s_b = 1.094 .. 1.108 c. One round keeps the c legs and drops the 1.4 c and 3 c ones
+    # (a floor of s_b / 4 would drop the c legs too, s_b / 2 keep the 1.4 c ones): the
+    # offset, and so the constant A, is the mean of 33 bearings, var(A) = s_b^2 / 33 (the
+    # exact compass pins A - p0 and the drift)
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    n = 41
+    t = np.arange(n) * 5.0
+    b = np.radians(17.0 * np.arange(n)) % (2 * np.pi)
+    corr = 0.02
+    m = b.copy()
+    a, b1, c1, d, e = TRUE_COEFFS
+    for _ in range(60):  # the reading whose corrected value is the bearing
+        m = b - corr - (a + b1 * np.sin(m) + c1 * np.cos(m) + d * np.sin(2 * m)
+                        + e * np.cos(2 * m))
+    g = b - 0.7 - np.radians(0.5) * t / t[-1]
+    c = 0.5 * DEG
+    err = np.zeros(n)
+    for k, size in ((3, c), (10, 1.4 * c), (16, 3.0 * c)):
+        err[[k, n - 1 - k]], err[[k + 1, n - 2 - k]] = size, -size
+    fit = fit_deviation_gyro(m, b + err, g, t, corr, drift_knot_s=1e6, rounds=1)
+    s_b, s2 = fit["sigma_bearing_rad"], 4 * (1 + 1.4**2 + 3.0**2)
+    assert c * math.sqrt(s2 / 40) <= s_b <= c * math.sqrt(s2 / 39)
+    assert fit["cov_coeffs_rad2"][0, 0] == pytest.approx(s_b**2 / 33, rel=1e-6)
+    np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-12)
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+@pytest.mark.skipif(not (HAS_PYPROJ and HAS_PYGEOMAG), reason="pyproj/pygeomag not installed "
+                    "(extra `geo`)")
+def test_each_wmm_model_covers_five_years(caplog):
+    # WMM 2025 covers 2025.0 up to (not including) 2030.0: half a year either side of its end
+    lon, lat = 9.92, 57.04
+    declination_wmm_rad(lon, lat, 0.0, 2029.5)
+    assert "outside WMM" not in caplog.text
+    declination_wmm_rad(lon, lat, 0.0, 2030.5)
+    assert "2030.50 is outside WMM 2025's five years" in caplog.text
+
+
+def test_the_joint_fits_pairs_are_the_legs_bearing_less_reading_and_corrections():
+    # each leg's stored deviation is its bearing from the fixes less its compass mean and
+    # decl - conv: the hand-written deviation at that heading, to the leg's 0.16 deg (compass
+    # mean 0.11 deg, fix line 0.12 deg), here within 4 of those
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(4), decl, conv)
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+    h = np.asarray(cal["pair_heading_rad"])
+    assert len(h) >= 34 and np.all((h >= 0) & (h < 2 * np.pi))
+    err = np.degrees(np.asarray(cal["pair_deviation_rad"])) - hand_deviation_deg(h)
+    assert np.max(np.abs(err)) < 0.65

@@ -685,3 +685,51 @@ def test_compass_readings_all_at_one_time_count_as_one_rate():
     track = DrImu(Options(t_start_s=20.0, covariances="all")).compute(ctx)
     assert track.cov_att_rad2[0, 2, 2] == pytest.approx(math.radians(1.6) ** 2 * 1.2 / 2,
                                                         rel=1e-12)
+
+
+# --- sample 5's open survivor (tools/mutation.py, docs/testing.md) ------------------------
+
+def test_a_propagators_later_call_keeps_every_nth_record_from_its_first(monkeypatch):
+    # output_every = 3, chunks of 100 records: the first call keeps the start and every 3rd
+    # record after it; a later call keeps its first new record and every 3rd after that,
+    # across its chunk boundaries (the records' own times, counted here by hand)
+    import ns1002_plugins.positioning.dr_imu as mod
+
+    monkeypatch.setattr(mod, "CHUNK", 100)
+    t, gyro, accel, _, _ = circle(10.0)
+    prop = DrImu(Options(output_every=3)).propagator(context(imu_input(t, gyro, accel)))
+    k1 = int(np.searchsorted(t, 2.0, side="right"))  # records up to 2 s: 0 .. k1 - 1
+    first = prop.advance(2.0)
+    np.testing.assert_array_equal(first.t_s, t[0:k1:3])
+    k2 = int(np.searchsorted(t, 6.0, side="right"))
+    second = prop.advance(6.0)
+    np.testing.assert_array_equal(second.t_s, t[k1:k2:3])
+    assert np.all(np.isfinite(second.enu_m))
+
+
+# --- sample 6's survivors (seed 26; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_time_stepping_back_names_the_record_that_does():
+    # record 100 is timed between records 98 and 99 (98.5 / 134 s = 0.735075 s): the
+    # message names it and its own time, not a neighbour's
+    t = times(2.0)
+    t[100] = 98.5 / 134
+    n = len(t)
+    with pytest.raises(ValueError, match=r"t_s does not increase at record 100 "
+                                         r"\(t=0\.735075 s\)"):
+        run(imu_input(t, np.zeros((n, 3)), np.tile([0, 0, -G], (n, 1))))
+
+
+def test_readings_only_long_before_the_start_leave_the_heading_to_those_after_it():
+    # no imu_static, the start at 20 s: readings at 0-5 s (250 deg), none in the 10 s before
+    # the start, then 123 deg from 20 s on: the window before the start is empty, so the
+    # heading is the one after it (20-30 s), not the old readings'
+    t_c = np.r_[np.arange(0.05, 5.0, 0.1), np.arange(20.05, 40.0, 0.1)]
+    deg = np.where(t_c < 10.0, 250.0, 123.0)
+    compass = StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad":
+                                                       np.radians(deg)},
+                          Mounting(), "azimuth1000", {"reference": "grid"})
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(t_start_s=20.0)).compute(ctx)
+    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
