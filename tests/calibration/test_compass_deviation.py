@@ -30,6 +30,18 @@ from ns1002_plugins.calibration.compass_deviation import (
 
 DEG = math.pi / 180
 TRUE_COEFFS = np.array([0.5, 2.8, -0.6, 0.4, -0.3]) * DEG
+
+
+def _reading_of(bearing_rad: np.ndarray, corr_rad: float) -> np.ndarray:
+    """The compass reading m whose corrected value m + dev(m) + corr is the bearing, the
+    deviation written out from TRUE_COEFFS (A + B sin + C cos + D sin 2 + E cos 2), by fixed
+    point iteration (the deviation's slope, under 0.07, makes it contract)."""
+    a, b1, c, d, e = TRUE_COEFFS
+    m = bearing_rad.copy()
+    for _ in range(60):
+        m = bearing_rad - corr_rad - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
+                                      + e * np.cos(2 * m))
+    return m
 HEADING = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),
                      attrs={"reference": "magnetic"})
 HAS_PYPROJ = importlib.util.find_spec("pyproj") is not None
@@ -337,6 +349,15 @@ def hand_deviation_deg(h_rad):
             + 0.3 * np.cos(2 * h_rad))
 
 
+def _calibrate_swing(heading, grid, imu, decl: float, conv: float):
+    """compass_deviation over a swing drive's streams, declination and convergence given."""
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    return CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv)
+    ).calibrate(ctx)
+
+
 def swing_drive(rng, decl, conv):
     """A 36-gon drive: 12 s straight at 0.5 m/s per grid heading 0, 10, ..., 350 deg, turns of
     10 deg at 10 deg/s on the spot. Gyro at 100 Hz with a 0.05 deg/s bias and the IMU400CC's
@@ -495,15 +516,6 @@ def test_a_typed_in_table_needs_no_input_stream():
     assert problems == [] and spec.calibration["dev"].inputs == ()
 
 
-def test_a_date_beyond_the_last_wmm_epoch_is_extrapolated_with_a_warning(caplog):
-    # WMM 2025 covers 2025.0-2030.0: 2027.5 is inside (no warning), 2031.0 is extrapolated
-    lon, lat = 9.92, 57.04
-    declination_wmm_rad(lon, lat, 0.0, 2027.5)
-    assert "outside WMM" not in caplog.text
-    declination_wmm_rad(lon, lat, 0.0, 2031.0)
-    assert "2031.00 is outside WMM 2025's five years" in caplog.text
-
-
 def test_a_joint_fit_over_too_few_legs_is_explained():
     # the first five legs of the swing drive: an order-2 series (5 coefficients) with the
     # gyro's unknown start heading needs more than 1 + 2 * 2 = 5 legs
@@ -535,11 +547,7 @@ def test_the_joint_fit_takes_a_gyro_drift_with_knots_every_drift_knot_s():
     t = np.arange(0.0, 101.0, 5.0)
     b = np.radians(17.0 * np.arange(21)) % (2 * np.pi)  # grid bearing of each leg
     corr = 0.02  # declination - convergence
-    m = b.copy()
-    a, b1, c, d, e = TRUE_COEFFS
-    for _ in range(60):  # the reading whose corrected value is the bearing
-        m = b - corr - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
-                        + e * np.cos(2 * m))
+    m = _reading_of(b, corr)
     drift = np.interp(t, np.arange(0.0, 101.0, 20.0),
                       np.radians([0.0, 0.4, -0.3, 0.5, 0.1, -0.6]))
     g = b - 0.7 - drift
@@ -613,11 +621,7 @@ def test_a_leg_with_exactly_three_fixes_gives_a_bearing():
     heading, grid, imu = swing_drive(np.random.default_rng(2), decl, conv)
     sel = np.isin(np.mod(np.asarray(grid.records["t_s"]), 13.0), [5.0, 6.0, 7.0])
     grid = attrs.evolve(grid, records={k: np.asarray(v)[sel] for k, v in grid.records.items()})
-    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
-                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
-    cal = CompassDeviation(CompassDeviationOptions(
-        declination_rad=decl, convergence_source="option", convergence_rad=conv)
-    ).calibrate(ctx)
+    cal = _calibrate_swing(heading, grid, imu, decl, conv)
     assert cal.attrs["n_legs"] == 36
 
 
@@ -635,11 +639,7 @@ def test_the_joint_fits_group_sigmas_estimate_the_simulated_noise():
     t = np.arange(n) * 5.0
     b = rng.uniform(0, 2 * np.pi, n)
     corr = 0.02
-    m = b.copy()
-    a, b1, c, d, e = TRUE_COEFFS
-    for _ in range(60):  # the reading whose corrected value is the bearing
-        m = b - corr - (a + b1 * np.sin(m) + c * np.cos(m) + d * np.sin(2 * m)
-                        + e * np.cos(2 * m))
+    m = _reading_of(b, corr)
     g = b - 0.7 - np.radians(0.5) * t / t[-1]
     fit = fit_deviation_gyro(m + rng.normal(0, 0.3 * DEG, n), b + rng.normal(0, 0.1 * DEG, n),
                              g, t, corr, drift_knot_s=1e6, reject_sigma=0.0)
@@ -658,11 +658,7 @@ def test_a_leg_whose_compass_readings_spread_is_left_out_of_the_joint_fit():
     h = np.array(heading.records["heading_rad"], float)
     h[leg] += np.where(np.arange(len(leg)) % 2 == 0, 8.0, -8.0) * DEG
     heading = attrs.evolve(heading, records={**heading.records, "heading_rad": h})
-    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
-                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
-    cal = CompassDeviation(CompassDeviationOptions(
-        declination_rad=decl, convergence_source="option", convergence_rad=conv)
-    ).calibrate(ctx)
+    cal = _calibrate_swing(heading, grid, imu, decl, conv)
     assert cal.attrs["n_legs"] == 35
 
 
@@ -707,11 +703,7 @@ def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
     t = np.arange(n) * 5.0
     b = np.radians(17.0 * np.arange(n)) % (2 * np.pi)
     corr = 0.02
-    m = b.copy()
-    a, b1, c1, d, e = TRUE_COEFFS
-    for _ in range(60):  # the reading whose corrected value is the bearing
-        m = b - corr - (a + b1 * np.sin(m) + c1 * np.cos(m) + d * np.sin(2 * m)
-                        + e * np.cos(2 * m))
+    m = _reading_of(b, corr)
     g = b - 0.7 - np.radians(0.5) * t / t[-1]
     c = 0.5 * DEG
     err = np.zeros(n)
@@ -728,7 +720,8 @@ def test_the_bearing_rejection_floor_is_a_third_of_the_groups_sigma():
 
 @pytest.mark.skipif(not (HAS_PYPROJ and HAS_PYGEOMAG), reason="pyproj/pygeomag not installed "
                     "(extra `geo`)")
-def test_each_wmm_model_covers_five_years(caplog):
+def test_each_wmm_model_covers_five_years_and_a_later_date_is_extrapolated_with_a_warning(
+        caplog):
     # WMM 2025 covers 2025.0 up to (not including) 2030.0: half a year either side of its end
     lon, lat = 9.92, 57.04
     declination_wmm_rad(lon, lat, 0.0, 2029.5)
@@ -743,11 +736,7 @@ def test_the_joint_fits_pairs_are_the_legs_bearing_less_reading_and_corrections(
     # mean 0.11 deg, fix line 0.12 deg), here within 4 of those
     decl, conv = 1.446 * DEG, 0.815 * DEG
     heading, grid, imu = swing_drive(np.random.default_rng(4), decl, conv)
-    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
-                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
-    cal = CompassDeviation(CompassDeviationOptions(
-        declination_rad=decl, convergence_source="option", convergence_rad=conv)
-    ).calibrate(ctx)
+    cal = _calibrate_swing(heading, grid, imu, decl, conv)
     h = np.asarray(cal["pair_heading_rad"])
     assert len(h) >= 34 and np.all((h >= 0) & (h < 2 * np.pi))
     err = np.degrees(np.asarray(cal["pair_deviation_rad"])) - hand_deviation_deg(h)

@@ -601,18 +601,24 @@ def test_the_standstill_end_starts_the_dead_reckoning():
         assert track.cov_enu_m2[0, 0, 0] == 0.0
 
 
-def test_without_a_standstill_the_compass_before_the_start_sets_the_heading():
-    # no imu_static: the start heading is the compass over alignment_s before the start
-    # (here 10-20 s, reading 123 deg); earlier and later readings (250, 300 deg) are not used
-    t_c = np.arange(0.05, 40.0, 0.1)
-    deg = np.select([t_c < 10.0, t_c <= 20.0], [250.0, 123.0], 300.0)
+def _start_heading_deg(t_c: np.ndarray, deg: np.ndarray, t_start_s: float) -> float:
+    """DR-IMU's start heading (deg) from 40 s standing still without imu_static and a grid
+    compass reading ``deg`` at ``t_c``."""
     compass = StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad":
                                                        np.radians(deg)},
                           Mounting(), "azimuth1000", {"reference": "grid"})
     ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
                   site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
-    track = DrImu(Options(t_start_s=20.0)).compute(ctx)
-    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
+    track = DrImu(Options(t_start_s=t_start_s)).compute(ctx)
+    return math.degrees(track.att_rpy_rad[0, 2])
+
+
+def test_without_a_standstill_the_compass_before_the_start_sets_the_heading():
+    # no imu_static: the start heading is the compass over alignment_s before the start
+    # (here 10-20 s, reading 123 deg); earlier and later readings (250, 300 deg) are not used
+    t_c = np.arange(0.05, 40.0, 0.1)
+    deg = np.select([t_c < 10.0, t_c <= 20.0], [250.0, 123.0], 300.0)
+    assert _start_heading_deg(t_c, deg, t_start_s=20.0) == pytest.approx(123.0, abs=1e-9)
 
 
 def test_the_start_attitude_covariance_is_the_prior():
@@ -726,10 +732,4 @@ def test_readings_only_long_before_the_start_leave_the_heading_to_those_after_it
     # heading is the one after it (20-30 s), not the old readings'
     t_c = np.r_[np.arange(0.05, 5.0, 0.1), np.arange(20.05, 40.0, 0.1)]
     deg = np.where(t_c < 10.0, 250.0, 123.0)
-    compass = StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad":
-                                                       np.radians(deg)},
-                          Mounting(), "azimuth1000", {"reference": "grid"})
-    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
-                  site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
-    track = DrImu(Options(t_start_s=20.0)).compute(ctx)
-    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
+    assert _start_heading_deg(t_c, deg, t_start_s=20.0) == pytest.approx(123.0, abs=1e-9)
