@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from ns1002_core.live.livenav import LiveNavigator, live_options, percentiles
-from ns1002_core.live.record import Recorder
+from ns1002_core.live.record import Recorder, hold_wakeup_latency
 from ns1002_core.pipeline import RunResult, _calibrate_all, decode_bytes, decode_raw
 from ns1002_core.session import Session
 from ns1002_core.sim import simulate_builtin
@@ -131,6 +131,8 @@ standstill_s = 11.5
 INSTRUMENTS = {"imu": "imu400cc", "compass": "azimuth1000", "gps": "gps500",
                "odometer": "odometer"}
 
+
+LOW_LATENCY = False  # --low-latency: the recorder holds the PM QoS request
 
 def spec_text(pipeline: str, ports: dict[str, str]) -> str:
     """The pipeline's spec with the emulators' ports, every instrument recorded."""
@@ -208,7 +210,7 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
         nav = LiveNavigator(spec, calibration=cal, options=live_options(spec))
         rec = folder / "rec.h5"
         cpu0 = time.process_time()
-        recorder = Recorder(spec, rec, navigator=nav, overwrite=True)
+        recorder = Recorder(spec, rec, navigator=nav, overwrite=True, low_latency=LOW_LATENCY)
         recorder.record(duration_s)
         cpu = time.process_time() - cpu0
     finally:
@@ -375,6 +377,9 @@ def main() -> None:
                     help="run the recorder (and the emulators) at SCHED_FIFO priority 10, as "
                     "`chrt -f 10` would: stands for a recording machine not shared with other "
                     "jobs (needs root or CAP_SYS_NICE)")
+    ap.add_argument("--low-latency", action="store_true",
+                    help="the recorder's --low-latency (the cores held out of deep idle, "
+                    "Linux PM QoS; root), and for --replay the same request held")
     ap.add_argument("--replay", action="store_true",
                     help="no emulators, no recorder: the simulated run session replayed "
                     "through the live navigator, back to back and paced (the processing "
@@ -382,9 +387,13 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true",
                     help="with --replay: a cProfile of one back-to-back replay")
     args = ap.parse_args()
+    global LOW_LATENCY
+    LOW_LATENCY = args.low_latency
+    qos = hold_wakeup_latency() if args.low_latency and args.replay else None  # noqa: F841
     if args.realtime:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-    print(f"scheduling: {'SCHED_FIFO 10' if args.realtime else 'normal'}; load average "
+    print(f"scheduling: {'SCHED_FIFO 10' if args.realtime else 'normal'}"
+          f"{', low-latency (PM QoS 0 us)' if args.low_latency else ''}; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

@@ -189,7 +189,8 @@ def cmd_record(args) -> int:
                 shown[f"{st.name} live"] = True
                 drawn[0] = False
 
-    rec = Recorder(spec, args.output, overwrite=args.force, on_status=show, navigator=nav)
+    rec = Recorder(spec, args.output, overwrite=args.force, on_status=show, navigator=nav,
+                   low_latency=args.low_latency)
 
     def stop(signum, _frame):
         # Ctrl-C (the README's way to stop) ends the recording as SIGTERM does: the same
@@ -299,6 +300,9 @@ def _short(v) -> str:
 
 
 def _live_arguments(q) -> None:
+    q.add_argument("--low-latency", action="store_true",
+                   help="keep the cores out of deep idle while recording (Linux PM QoS, "
+                   "root; costs power): the live positions' latency on a machine of its own")
     q.add_argument("--use-calibration", metavar="SESSION",
                    help="live: take the spec's calibrations from SESSION (recorded with "
                    "--calibration) instead of the standstill at the start")

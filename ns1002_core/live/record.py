@@ -408,6 +408,26 @@ class _EventLog:
             d.flush()
 
 
+WAKEUP_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+
+
+def hold_wakeup_latency(path: str = WAKEUP_LATENCY_DEVICE) -> int | None:
+    """Ask Linux to keep the cores out of deep idle states while the returned file is open
+    (PM QoS: a 0 us wake-up latency written to /dev/cpu_dma_latency, as cyclictest and
+    tuned's latency-performance profile do). A packet that wakes an idle core then meets warm
+    caches and clocks: the INS's update, paced at the packets, took 0.65 ms at p50 instead
+    of 1.02 (docs/live.md). It costs power; it needs root. None, with a warning, when the
+    request cannot be made."""
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        log.warning("%s: %s; recording without the low-latency request (run as root, or "
+                    "leave out --low-latency)", path, exc.strerror)
+        return None
+    os.write(fd, (0).to_bytes(4, sys.byteorder, signed=True))
+    return fd
+
+
 class Recorder:
     """Record every instrument of ``spec`` into a new session file.
 
@@ -417,7 +437,7 @@ class Recorder:
     def __init__(self, spec: Spec, path: str | Path, *, overwrite: bool = False,
                  flush_s: float = 1.0, silence_s: float = 2.0, reconnect_s: float = 0.5,
                  on_status: Callable[[dict[str, InstrumentStatus], float], None] | None = None,
-                 navigator=None):
+                 navigator=None, low_latency: bool = False):
         if not spec.instruments:
             raise UsageError(f"{spec.path}: no [instruments.*] to record from")
         for name, e in spec.instruments.items():
@@ -428,6 +448,7 @@ class Recorder:
         self.flush_s, self.silence_s, self.reconnect_s = flush_s, silence_s, reconnect_s
         self.on_status = on_status
         self.navigator = navigator  # a livenav.LiveNavigator: live positions while recording
+        self.low_latency = low_latency  # hold the cores out of deep idle (hold_wakeup_latency)
         self.navigator_error = ""
         self._failed_navigator = None
         self.stop_event = threading.Event()
@@ -459,6 +480,7 @@ class Recorder:
         # (frozen uncollected: a collection first took up to a second in a test runner,
         # and what garbage there is now is freed after the recording)
         gc.freeze()
+        qos = hold_wakeup_latency() if self.low_latency else None
         insts = {n: e.create() for n, e in self.spec.instruments.items()}
         # open every port and run its start sequence first: a device that does not answer
         # is an error before anything is recorded
@@ -470,6 +492,8 @@ class Recorder:
             for ser in sers.values():
                 ser.close()
             gc.unfreeze()
+            if qos is not None:
+                os.close(qos)
             raise
         session = Session.create(self.path, name=self.spec.session.name or self.path.stem,
                                  operator=self.spec.session.operator, site=self.spec.site,
@@ -548,6 +572,8 @@ class Recorder:
             sys.setswitchinterval(switch)
             unwatch_gc()
             gc.unfreeze()
+            if qos is not None:
+                os.close(qos)  # the request ends with its file
             session.close()
             self._store_events()
             if self.navigator is not None:

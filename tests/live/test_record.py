@@ -246,3 +246,17 @@ def test_ctrl_c_stops_like_sigterm_with_the_summary_and_rc_0(tmp_path, servers, 
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert "compass (" in out and "records" in out and "recorded" in out, out
+
+
+def test_the_low_latency_request_writes_a_zero_wakeup_latency_and_holds_it(tmp_path, caplog):
+    """PM QoS: the request is an int32 in microseconds, kept while the file is open."""
+    from ns1002_core.live.record import hold_wakeup_latency
+
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"\xff" * 4)
+    fd = hold_wakeup_latency(str(dev))
+    assert fd is not None
+    os.close(fd)
+    assert int.from_bytes(dev.read_bytes(), sys.byteorder, signed=True) == 0
+    assert hold_wakeup_latency(str(tmp_path / "missing")) is None
+    assert "recording without the low-latency request" in caplog.text
