@@ -389,7 +389,7 @@ def main() -> None:
     args = ap.parse_args()
     global LOW_LATENCY
     LOW_LATENCY = args.low_latency
-    qos = hold_wakeup_latency() if args.low_latency and args.replay else None  # noqa: F841
+    _qos = hold_wakeup_latency() if args.low_latency and args.replay else None  # held to exit
     if args.realtime:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     print(f"scheduling: {'SCHED_FIFO 10' if args.realtime else 'normal'}"

@@ -123,8 +123,7 @@ def imu_static(f, w, bg0, k0, k1, h, accel_limit, gyro_limit, out):  # pragma: n
         var = 0.0
         for ax in range(3):
             s1 = c1[z, ax] - c1[a, ax]
-            d = (c2[z, ax] - c2[a, ax]) - s1 * s1 / cnt
-            var = d if ax == 0 else var + d
+            var += (c2[z, ax] - c2[a, ax]) - s1 * s1 / cnt
         var = var / max(cnt - 1, 1) / 3
         ms = (cg[z] - cg[a]) / cnt / 3
         out[j] = var < accel_limit and ms < gyro_limit

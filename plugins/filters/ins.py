@@ -37,6 +37,7 @@ result's extras):
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -1483,18 +1484,15 @@ def _appended(rooms: dict, key: str, old: dict[str, np.ndarray] | None,
     return view
 
 
+@functools.cache
 def _loop():
     """:mod:`._ins_loop` (imported on first use: it imports numba; a ``from`` import per
     live update went through importlib's Python ``_handle_fromlist``)."""
-    global _LOOP
-    if _LOOP is None:
-        from ns1002_plugins.filters import _ins_loop
+    from ns1002_plugins.filters import _ins_loop
 
-        _LOOP = _ins_loop
-    return _LOOP
+    return _ins_loop
 
 
-_LOOP = None
 _COLUMNS = {
     "imu": ("t_s", "gyro_radps", "accel_mps2"),
     "heading": ("t_s", "heading_rad"),
