@@ -230,6 +230,18 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
         "the minimum latency, a change of at most the jitter (ms) that the rounding to whole "
         "wraps (>= 0.49 s) absorbs (an empty window would need two wraps at successive records)",
+    ("dr_imu", "d, lo, hi = self.options.decimate, max(a - 1, 0), min(b + 1, len(self._t))",
+     "core/NumberReplacer", 66,
+     "d, lo, hi = self.options.decimate, max(a - 1, 0), min(b + 2, len(self._t))"):
+        "one more record read after row b, which is cut off again (w[a - lo:b - lo]): rows "
+        "are turned into the body frame one by one, and the lever arm's w' at the rows kept "
+        "is np.gradient's central difference over their neighbours a - 1 .. b only (its "
+        "one-sided edge formula falls on row b, not kept); the tracks are the same to the "
+        "bit (checked: decimate 1 and 3, with and without a lever arm, chunks of 7 records)",
+    ("ins", "if k + 1 - lo < 8:", "core/ReplaceBinaryOperator_Sub_LShift"):
+        "k is a Python int (searchsorted wrapped in int, k1 + 1) and lo = max(k - 63, 0): "
+        "for k < 63 lo = 0 and (k + 1) << 0 = k + 1 - 0; for k >= 63 both sides are at "
+        "least 64 (a Python int shift does not overflow), never < 8",
 }
 
 

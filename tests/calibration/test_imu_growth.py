@@ -253,3 +253,14 @@ def test_the_floors_first_point_is_on_the_random_walks_side():
     la = np.where(x <= 1e-9, -x - 3.0, -3.0)
     n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
     assert n_coef[0] == pytest.approx(1e-3, rel=1e-9)
+
+
+def test_the_cluster_sizes_span_each_decade_in_equal_steps_both_ends_included():
+    # (seed 27.) 4000 samples at 100 Hz, max_fraction 1/4: cluster sizes from 1 to 1000, three
+    # per decade, so 3 x 3 + 1 = 10 sizes, m = 10^(i/3) rounded, i = 0..9 (10^(1/3) = 2.154,
+    # 10^(2/3) = 4.642): 1, 2, 5, 10, 22, 46, 100, 215, 464, 1000, tau = m x 10 ms
+    rate = np.random.default_rng(27).normal(0.0, 1.0, (4000, 1))
+    tau, adev = allan_deviation(rate, 0.01, points_per_decade=3)
+    m = [1, 2, 5, 10, 22, 46, 100, 215, 464, 1000]
+    np.testing.assert_allclose(tau, np.array(m) * 0.01, rtol=1e-12)
+    assert adev.shape == (10, 1)

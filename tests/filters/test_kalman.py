@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 
 import numpy as np
 import pytest
@@ -719,3 +720,28 @@ def test_a_restart_before_the_sources_first_epoch_keeps_that_epochs_height():
     t_r, enu, cov, vel = props["imu"][0].resets[0]
     assert t_r == 0.0
     assert enu[2] == START[2] and cov[2, 2] == 0.04 and vel[2] == 0.0
+
+
+# --- sample 7's survivors (seed 27; tools/mutation.py, docs/testing.md) --------------------
+
+def test_the_warm_up_runs_the_loop_on_one_epoch_before_a_live_recording(monkeypatch):
+    # the live navigator calls warm_up before recording (ns1002_core/live/livenav.py): one
+    # epoch at t = 0 with state 0, P0 = I and one observation (0, 0) with R = I. At the
+    # first epoch nothing is predicted (dt = 0), so the update alone, worked out by hand:
+    # K = P H' (H P H' + R)^-1 = [I/2; 0], P = (I - K H) P = diag(1/2, 1/2, 1, 1), x = 0.
+    # A shape error there would stop the recording before its first packet.
+    runs = []
+
+    def recorded(*args, **kwargs):
+        runs.append(kalman_forward(*args, **kwargs))
+        return runs[-1]
+
+    monkeypatch.setattr(kmod, "kalman_forward", recorded)
+    Kalman.warm_up()
+    (fwd,) = runs
+    np.testing.assert_array_equal(fwd.x_filt, np.zeros((1, 4)))
+    np.testing.assert_array_equal(fwd.cov_filt[0], np.diag([0.5, 0.5, 1.0, 1.0]))
+    if not os.environ.get("NS1002_NO_NUMBA"):
+        # and the compiled loop has its signature now (loaded from numba's cache or
+        # compiled): the first live epoch does not pay for it
+        assert kmod.jit(kmod._forward_loop).signatures

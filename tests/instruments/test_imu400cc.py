@@ -391,16 +391,21 @@ def test_a_temperature_word_beyond_its_12_bit_adc_is_a_bad_record():
     assert dec.counters.bad_records == 1
 
 
+def _ahrs400_packet(mag: list[int]) -> bytes:
+    """One AHRS400 packet built after the manual (research 1.5): header, 3 rate, 3 accel,
+    3 mag words, temperature, timer, the sum of the body mod 256; rates and forces 0."""
+    import struct
+
+    body = struct.pack(">9hHH", 0, 0, 0, 0, 0, 0, *mag, 2048, 500)
+    return b"\xff" + body + bytes([sum(body) % 256])
+
+
 def test_ahrs400_magnetometer_words_are_mr_times_1_5_gauss_over_2_to_the_15():
     # research 1.5: B = counts * MR * 1.5 / 2^15 gauss, 1 gauss = 1e-4 T; MR = 1.25 (the
     # default): 16384 counts = 0.9375 gauss = 9.375e-5 T. The packet is built here after the
     # manual (header, 3 rate, 3 accel, 3 mag, temp, timer, sum of the body mod 256).
-    import struct
-
     mag = [16384, -8192, 1000]
-    body = struct.pack(">9hHH", 0, 0, 0, 0, 0, 0, *mag, 2048, 500)
-    packet = b"\xff" + body + bytes([sum(body) % 256])
-    recs, dec = decode_all(IMU400CC(Options(family="ahrs400")), packet)
+    recs, dec = decode_all(IMU400CC(Options(family="ahrs400")), _ahrs400_packet(mag))
     assert dec.counters.per_stream == {"inertial": 1, "magnetic": 1}
     np.testing.assert_allclose(recs["magnetic"]["mag_T"][0],
                                np.array(mag) * 1.25 * 1.5 / 32768 * 1e-4, rtol=1e-12)
@@ -410,6 +415,18 @@ def test_ahrs400_magnetometer_words_are_mr_times_1_5_gauss_over_2_to_the_15():
         "inertial", {"mag_T": np.array([[9.375e-5, -4.6875e-5, 0.0]]),
                      "timer_ticks": np.array([500], dtype=np.uint16)})
     assert np.frombuffer(enc.data[13:19], ">i2").tolist() == [16384, -8192, 0]
+
+
+def test_ahrs400_voltage_mode_gives_the_magnetometer_words_and_no_flux_density():
+    # (seed 27.) in voltage mode the words are the sensors' voltages, 12-bit ADC counts
+    # (research 1.5), not scaled readings: the flux density is not known, so each of the
+    # three axes is NaN (the column's shape (3,)), and the words are kept as counts
+    mag = [2048, 1000, 4095]
+    recs, _ = decode_all(IMU400CC(Options(family="ahrs400", mode="voltage")),
+                         _ahrs400_packet(mag))
+    assert recs["magnetic"]["mag_T"].shape == (1, 3)
+    assert np.all(np.isnan(recs["magnetic"]["mag_T"]))
+    assert recs["magnetic"]["mag_counts"][0].tolist() == mag
 
 
 def test_rates_beyond_full_scale_saturate_at_the_words_limits():

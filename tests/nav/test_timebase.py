@@ -321,3 +321,25 @@ def test_the_gap_report_lists_five_gaps_and_marks_more(gaps, more):
     (text,) = fit.problems()
     assert text.count(" s at t=") == 5
     assert (", ..." in text) == more
+
+
+def test_a_reception_dropped_by_the_block_minima_still_lowers_the_line():
+    # (seed 27.) 40001 records from device time 0 (over 20000: the hull runs over block
+    # minima, blocks of 2), clock 50 ppm fast, offset 5 s; latency 1 ms at the first and the
+    # last record, 3 ms elsewhere but for records 20000 and 20001 (200 s): 1 ms + 0.1 us and
+    # 1 ms - 0.2 us. A block keeps its record of smaller t_rx - t_dev: the second's is
+    # 10 ms x 50 ppm - 0.3 us = 0.2 us larger, so it is dropped. The hull of the kept records
+    # is the chord of the first and the last (every other one 0.1 us or more above it),
+    # offset 5.001 s; the dropped record lies 0.2 us below that line, so the line comes down
+    # 0.2 us to keep every reception at or after it: offset 5.001 s - 0.2 us, drift 50 ppm.
+    # Round-off on 400 s is ~1e-13 s, far under the 1e-9 s asked and the 0.2 us tested.
+    k = np.arange(40001)
+    t_dev = k * 0.01
+    latency = np.full(k.size, 0.003)
+    latency[[0, -1]] = 0.001
+    latency[20000], latency[20001] = 0.001 + 1e-7, 0.001 - 2e-7
+    t_rx = 5.0 + (1 + 50e-6) * t_dev + latency
+    fit = timebase.fit_clock(t_dev, t_rx)
+    assert fit.offset_s == pytest.approx(5.001 - 2e-7, abs=1e-9)
+    assert fit.drift == pytest.approx(50e-6, abs=1e-12)
+    assert np.min(t_rx - fit.apply(t_dev)) == pytest.approx(0.0, abs=1e-9)

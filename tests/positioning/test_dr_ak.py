@@ -458,14 +458,25 @@ def test_live_skips_a_distance_that_is_not_a_number():
     np.testing.assert_allclose(north, [0.0, 0.5, 1.0, 2.0, 2.5], atol=1e-12)
 
 
-def test_a_true_north_compass_takes_no_declination():
+@pytest.mark.parametrize(("reference", "options"), [
+    ("true", {"declination_rad": 0.3}),
+    ("grid", {"declination_rad": 0.3, "convergence_rad": 0.2})])
+def test_a_true_north_or_grid_compass_takes_no_declination(reference, options, caplog):
     # a compass referenced to true north reads 90 deg: with convergence 0 the steps go due
-    # grid east, whatever declination_rad says (it is for magnetic headings only)
+    # grid east, whatever declination_rad says (it is for magnetic headings only); one
+    # referenced to grid north (seed 27) takes neither declination nor convergence, and its
+    # facts say so (0 and 0). Every step holds ten readings (10 Hz, 1 s steps), so none is
+    # reported as without a reading
     t = np.arange(0.0, 5.0)
     odo = stream(ODO, t_s=t, distance_m=t * 0.5)
     spec = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),
-                      attrs={"reference": "true"})
+                      attrs={"reference": reference})
     heading = stream(spec, t_s=np.arange(0.05, 5.0, 0.1), heading_rad=np.full(50, math.pi / 2))
-    track = DrAk(DrAkOptions(declination_rad=0.3)).compute(context(heading, odo))
+    with caplog.at_level("INFO", logger="ns1002_plugins.positioning.dr_ak"):
+        prop = DrAk(DrAkOptions(**options)).propagator(context(heading, odo))
+        track = prop.advance(math.inf)
     np.testing.assert_allclose(track.enu_m[:, 0] - START[0], t * 0.5, atol=1e-9)
     np.testing.assert_allclose(track.enu_m[:, 1] - START[1], 0.0, atol=1e-9)
+    assert prop.facts["declination_rad"] == 0.0
+    assert prop.facts["convergence_rad"] == 0.0
+    assert "without a compass reading" not in caplog.text

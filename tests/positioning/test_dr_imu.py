@@ -615,8 +615,10 @@ def _start_heading_deg(t_c: np.ndarray, deg: np.ndarray, t_start_s: float) -> fl
 
 def test_without_a_standstill_the_compass_before_the_start_sets_the_heading():
     # no imu_static: the start heading is the compass over alignment_s before the start
-    # (here 10-20 s, reading 123 deg); earlier and later readings (250, 300 deg) are not used
-    t_c = np.arange(0.05, 40.0, 0.1)
+    # (here 10-20 s, reading 123 deg); earlier and later readings (250, 300 deg) are not used,
+    # not even one at 20.003 s, between the first IMU record kept (20 s) and the second
+    # (20.0075 s at 134 Hz): the window ends at the start record (seed 27)
+    t_c = np.sort(np.r_[np.arange(0.05, 40.0, 0.1), 20.003])
     deg = np.select([t_c < 10.0, t_c <= 20.0], [250.0, 123.0], 300.0)
     assert _start_heading_deg(t_c, deg, t_start_s=20.0) == pytest.approx(123.0, abs=1e-9)
 
