@@ -242,6 +242,13 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "k is a Python int (searchsorted wrapped in int, k1 + 1) and lo = max(k - 63, 0): "
         "for k < 63 lo = 0 and (k + 1) << 0 = k + 1 - 0; for k >= 63 both sides are at "
         "least 64 (a Python int shift does not overflow), never < 8",
+    ("ins", "acc = np.zeros(11)", "core/NumberReplacer", 23, "acc = np.zeros( 12)"):
+        "the block accumulator is read and written by index only: the kernel zeroes and fills "
+        "acc[0..10] (for i in range(11); 10 is spare) and _mechanise / _epoch read acc[0..9]; "
+        "a 12th element is never touched (np.zeros(10) is not equivalent: acc[10] is written)",
+    ("imu_growth", "left = (np.arange(len(tau_s)) <= max(kmin, 1)) & (tau_s <= tau_s[-1] / 10)",
+     "core/ReplaceBinaryOperator_BitAnd_Mul"):
+        "the product of two boolean arrays is their logical and, of dtype bool",
 }
 
 

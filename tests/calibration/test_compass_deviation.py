@@ -590,6 +590,11 @@ def test_a_joint_drive_ending_on_a_leg_keeps_it_and_its_readings_fill_every_sect
     assert cal.attrs["n_legs"] == 36
     np.testing.assert_allclose(cal["sector_centre_rad"], np.radians(np.arange(0.0, 360.0, 45.0)),
                                atol=1e-12)
+    # (seed 28.) the legs at grid 300-330 deg read 303-332 deg magnetic (less declination
+    # and deviation: swing_drive's fixed point), 5 deg or more (5 sigma of the compass
+    # noise) inside the sector of 315 deg (292.5-337.5): it holds at least their 4 x 75
+    # readings (each leg has about 85 settled ones), whole turns taken off at 360 deg only
+    assert cal["sector_count"][7] >= 4 * 75
 
 
 # --- seed 23's survivors (tools/mutation.py, docs/testing.md) ------------------------------

@@ -124,11 +124,15 @@ def test_dr_imu_uses_the_interval_polynomials():
     assert np.all(np.diff(track.cov_enu_m2[track.t_s > 60.0, 0, 0]) >= 0)
 
 
-def test_too_short_for_the_degree_is_explained():
-    # 2 min hold 3 intervals of at most 40 s: 9 lengths, too few for the original's degree 17
+@pytest.mark.parametrize("degree", [17, 8])
+def test_too_short_for_the_degree_is_explained(degree):
+    # 2 min at 20 Hz hold 3 intervals of at most 30 s (2399 // 600 = 3; 40 s: 2): 8 lengths,
+    # 1-5, 10, 20, 30 s, too few for the original's degree 17; and for degree 8 (seed 28):
+    # its 8 coefficients (no constant) would pass through all 8 points, with no length left
+    # over to average the variances' scatter, so d + 1 lengths are asked for
     imu = white_imu(np.random.default_rng(26), 120.0, 20.0)
-    with pytest.raises(ValueError, match="degree"):
-        ImuGrowth(Options(methods=("interval",), degree=17)).calibrate(
+    with pytest.raises(ValueError, match=f"8 usable interval lengths for a degree {degree} "):
+        ImuGrowth(Options(methods=("interval",), degree=degree)).calibrate(
             Context(inputs={"imu": [imu]}, site=SITE))
 
 

@@ -336,3 +336,19 @@ def test_the_accelerometer_bias_curve_ends_at_the_bias():
     curve = res["accel_bias_vs_length_mps2"]
     np.testing.assert_allclose(curve[-1], res["accel_bias_mps2"], rtol=1e-9, atol=1e-15)
     assert np.all(np.abs(curve[-1] - BA) < 3 * res["sigma_accel_bias_mps2"] + 1e-12)
+
+
+# --- sample 8's survivors (seed 28; tools/mutation.py, docs/testing.md) --------------------
+
+def test_the_window_length_comes_from_the_first_ten_thousand_samples_rate():
+    # 12 000 samples, the first 5000 steps 10 ms, the later ones 20 ms (the unit's rate
+    # switched): the rate is the median step of the first 10 000 samples, 5000 of 10 ms and
+    # 4999 of 20 ms, so 10 ms, and a 1 s window is 100 samples, one every 50. A turn of
+    # 1 rad/s from sample 11 000 on: the first window holding it starts at sample 10 950
+    # (50 j + 100 > 11 000), and the standstill is the 10 950 samples before it
+    n = 12_000
+    dt = np.where(np.arange(n - 1) < 5000, 0.01, 0.02)
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    gyro = np.zeros((n, 3))
+    gyro[11_000:, 2] = 1.0
+    assert detect_standstill(t, gyro, np.tile([0.0, 0.0, -9.81], (n, 1))) == 10_950

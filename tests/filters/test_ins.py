@@ -311,15 +311,15 @@ def test_without_a_compass_calibration_the_compass_sigma_is_1_6_deg(caplog):
         assert InsForward._compass_sigma(fwd, h) == pytest.approx(math.radians(1.6), rel=1e-12)
 
 
-def _buffers_stub():
+def _buffers_stub(**options):
     """What InsForward.add and _derived read, without a session."""
     from types import SimpleNamespace
 
     from ns1002_plugins.filters import _ins_kernel as kern
     from ns1002_plugins.filters.ins import InsOptions
 
-    return SimpleNamespace(o=InsOptions(fix_qualities=(3,), other_fix_sigma_m=None), buf={},
-                           _room={}, _columns={}, name="ins", _c_bs=np.eye(3),
+    return SimpleNamespace(o=InsOptions(fix_qualities=(3,), other_fix_sigma_m=None, **options),
+                           buf={}, _room={}, _columns={}, name="ins", _c_bs=np.eye(3),
                            _st=np.zeros(kern.S_SIZE))
 
 
@@ -461,9 +461,10 @@ def test_the_start_place_disturbance_sets_the_aligned_heading_sigma(tmp_path):
 
 # --- seed 24's survivors (tools/mutation.py, docs/testing.md) ------------------------------
 
-def _bare_forward(**options):
+def _bare_forward(compass: bool = False, compiled: bool = True, **options):
     """An InsForward on an IMU stream alone (level sensor frame, no calibration, a typed-in
-    start heading), at 57 deg N."""
+    start heading), at 57 deg N; ``compass``: with an (uncalibrated) compass input too;
+    ``compiled``: the compiled loop or the numpy path."""
     from ns1002_core.interfaces import Mounting, Site, StreamInput
     from ns1002_core.streams import Column, StreamSpec
     from ns1002_plugins.filters.ins import InsForward, InsOptions
@@ -473,16 +474,24 @@ def _bare_forward(**options):
         Column("accel_mps2", "float64", "m/s^2", shape=(3,))))
     imu = StreamInput("imu.inertial", spec, {"t_s": np.zeros(0), "gyro_radps": np.zeros((0, 3)),
                                              "accel_mps2": np.zeros((0, 3))}, Mounting(), "imu")
-    ctx = Context(inputs={"imu": [imu]}, name="ins",
+    inputs = {"imu": [imu]}
+    if compass:
+        hspec = StreamSpec("heading", "heading", (Column("heading_rad", "float64", "rad"),),
+                           attrs={"reference": "magnetic"})
+        inputs["heading"] = [StreamInput("compass.heading", hspec, {
+            "t_s": np.zeros(0), "heading_rad": np.zeros(0)}, Mounting(), "compass")]
+    ctx = Context(inputs=inputs, name="ins",
                   site=Site(latitude_rad=math.radians(57.0), start_heading_rad=0.3,
                             start_heading_sigma_rad=math.radians(5.0)))
-    return InsForward(Ins(InsOptions(**options)), ctx)
+    return InsForward(Ins(InsOptions(**options)), ctx, compiled=compiled)
 
 
-def _still_then_shaking(fwd, still_s, end_s=20.0):
-    """100 Hz: exactly at rest (0 rate, -g) for still_s, then 0.5 m/s^2 of vibration."""
+def _still_then_shaking(fwd, still_s, end_s=20.0, roll_rad=0.0):
+    """100 Hz: exactly at rest (0 rate, -g; rolled by ``roll_rad``) for still_s, then 0.5
+    m/s^2 of vibration."""
     t = np.arange(0.0, end_s, 0.01)
-    acc = np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))
+    g = fwd.gravity
+    acc = np.tile([0.0, -g * math.sin(roll_rad), -g * math.cos(roll_rad)], (len(t), 1))
     moving = t >= still_s - 1e-9
     acc[moving] += np.random.default_rng(0).normal(0, 0.5, (int(moving.sum()), 3))
     fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)), "accel_mps2": acc})
@@ -599,3 +608,78 @@ def test_the_ins_needs_an_imu_and_takes_every_aiding_as_optional():
         "imu": 1, **{s.name: 0 for s in Ins.inputs if s.name != "imu"}}
     assert {"heading", "distance", "fixes", "levelling", "attitude"} <= {
         s.name for s in Ins.inputs}
+
+
+# --- sample 8's survivors (seed 28; tools/mutation.py, docs/testing.md) --------------------
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_turn_on_the_spot_is_no_standstill(compiled):
+    # the force exactly -g throughout (a turntable), the rate 0 and then 2 deg/s about z from
+    # 5 s on: the gyro's mean square per axis (2 deg/s)^2 / 3 = 4.1e-4 (rad/s)^2 is 6 x the
+    # bound 1.6 ARW^2 x rate = 1.6 (6.5e-4 rad/sqrt(s))^2 x 100 Hz = 6.8e-5: no standstill
+    # once the +-0.25 s window (h = 25 samples) holds more than 9 turning samples
+    fwd = _bare_forward(compiled=compiled)
+    t = np.arange(0.0, 10.0, 0.01)
+    gyro = np.zeros((len(t), 3))
+    gyro[t >= 5.0 - 1e-9, 2] = math.radians(2.0)
+    fwd.add("imu", {"t_s": t, "gyro_radps": gyro,
+                    "accel_mps2": np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))})
+    fwd._rate = 100.0
+    static = fwd._static(0, len(t))
+    assert static[t < 4.7].all() and not static[t > 5.0].any()
+
+
+def test_the_input_buffer_grows_in_place():
+    # three chunks of 10 records: the first is copied (room 10), the second doubles it to
+    # max(2 x 10, 20, 64) = 64 rows, the third is written into that room (the buffer's
+    # arrays are the second's: amortised O(1) a record; one generation: the rows are those
+    # of before, so derived columns are extended, not computed again)
+    from ns1002_plugins.filters.ins import _appended
+
+    rooms: dict = {}
+    b1 = _appended(rooms, "x", None, {"t_s": np.arange(10.0)})
+    b2 = _appended(rooms, "x", b1, {"t_s": np.arange(10.0, 20.0)})
+    b3 = _appended(rooms, "x", b2, {"t_s": np.arange(20.0, 30.0)})
+    np.testing.assert_array_equal(b3["t_s"], np.arange(30.0))
+    assert np.shares_memory(b2["t_s"], b3["t_s"])
+    assert len(rooms["x"][1]["t_s"]) == 64 and rooms["x"][2] == 0
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_start_place_of_no_length_leaves_the_start_to_the_routes_rule(compiled):
+    # compass_start_disturbance_length_m = 0: no reading is within 0 m of driven ground of
+    # the start, so the route's rule holds from the start: one compass update per 1 m of
+    # path (compass_disturbance_length_m), the first at the start. Exactly at rest for
+    # 10 s (path 0), then 10 s of vibration: at most 1 + floor(path / 1 m) updates, not
+    # one a second while standing
+    fwd = _bare_forward(compass=True, compiled=compiled,
+                        compass_disturbance_sigma_rad=math.radians(0.5),
+                        compass_start_disturbance_length_m=0.0)
+    _still_then_shaking(fwd, 10.0)
+    tc = np.arange(0.05, 20.0, 0.1)
+    fwd.add("heading", {"t_s": tc, "heading_rad": np.full(len(tc), 0.3)})
+    fwd.advance(20.0, final=True)
+    assert 1 <= fwd.stats["compass"].accepted <= 1 + math.floor(fwd._path / 1.0)
+
+
+def test_the_alignment_takes_the_roll_from_the_force_at_rest():
+    # at rest rolled 5 deg right: f_b = (0, -g sin 5 deg, -g cos 5 deg), so
+    # roll = atan2(-f_y, -f_z) = 5 deg (Groves eq. 5.101), pitch 0; noise-free, to round-off
+    fwd = _bare_forward()
+    _still_then_shaking(fwd, 10.0, roll_rad=math.radians(5.0))
+    assert fwd._align(20.0)
+    roll, pitch, _ = fwd._rpy()
+    assert roll == pytest.approx(math.radians(5.0), abs=1e-9)
+    assert pitch == pytest.approx(0.0, abs=1e-9)
+
+
+def test_fixes_within_the_simulated_outage_are_dropped():
+    # fix_outage_s = (3, 5): the fixes at 3, 4 and 5 s (both ends included) are dropped,
+    # those before and after kept
+    from ns1002_plugins.filters.ins import InsForward
+
+    stub = _buffers_stub(fix_outage_s=(3.0, 5.0))
+    t = np.arange(10.0)
+    InsForward.add(stub, "fixes", {"t_s": t, "e_m": t, "n_m": t, "u_m": t,
+                                   "quality": np.full(10, 3.0), "sigma_m": np.full(10, 0.01)})
+    np.testing.assert_array_equal(stub.buf["fixes"]["t_s"], [0.0, 1.0, 2.0, 6.0, 7.0, 8.0, 9.0])

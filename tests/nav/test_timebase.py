@@ -343,3 +343,35 @@ def test_a_reception_dropped_by_the_block_minima_still_lowers_the_line():
     assert fit.offset_s == pytest.approx(5.001 - 2e-7, abs=1e-9)
     assert fit.drift == pytest.approx(50e-6, abs=1e-12)
     assert np.min(t_rx - fit.apply(t_dev)) == pytest.approx(0.0, abs=1e-9)
+
+
+# --- sample 8's survivors (seed 28; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_record_without_a_reception_time_is_left_out_of_the_fit():
+    # 100 records at 10 Hz, clock 50 ppm fast, offset 2 s, latency 1 ms, one reception lost
+    # (NaN): the fit is over the other 99, so the line of the 1 ms receptions, offset
+    # 2.001 s and drift 50 ppm, no jitter (round-off on 10 s: ~1e-15 s, asked 1e-12 s)
+    t_dev = np.arange(100) * 0.1
+    t_rx = 2.0 + (1 + 50e-6) * t_dev + 0.001
+    t_rx[37] = np.nan
+    fit = timebase.fit_clock(t_dev, t_rx)
+    assert fit.n == 99
+    assert fit.offset_s == pytest.approx(2.001, abs=1e-12)
+    assert fit.drift == pytest.approx(50e-6, abs=1e-12)
+    assert fit.jitter_s == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_least_latency_after_a_hidden_wrap_is_read_up_to_the_windows_last_record():
+    # 100 Hz records, 3 s lost after record 99: the decoder's device time misses the 57
+    # whole wraps of the gap (3 s / 51.8 ms = 57.9). After it the reader stalls: records
+    # 100-162 arrive 0.95 wrap (49 ms) late, record 163 on time (1 ms), the 64th record after
+    # the step, the last of the window of 64. The least latency after the step is that
+    # record's, so the jump of min(t_rx - t_dev) is 57 wraps (+ 0.1 wrap tol, rounded down),
+    # not 57.95 + 0.1 (58): the device time is restored exactly (round-off ~1e-15 s)
+    wrap = 65536 * 0.79e-6
+    r = np.arange(200)
+    t_true = np.where(r < 100, 0.01 * r, 3.0 + 0.01 * r)
+    t_dev = t_true - np.where(r < 100, 0, 57) * wrap
+    late = np.where((r >= 100) & (r <= 162), 0.95 * wrap, 0.0)
+    fixed = timebase.resolve_wraps(t_dev, t_true + 0.001 + late, wrap, window=64)
+    np.testing.assert_allclose(fixed, t_true, rtol=0, atol=1e-9)

@@ -480,3 +480,19 @@ def test_a_true_north_or_grid_compass_takes_no_declination(reference, options, c
     assert prop.facts["declination_rad"] == 0.0
     assert prop.facts["convergence_rad"] == 0.0
     assert "without a compass reading" not in caplog.text
+
+
+# --- sample 8's survivors (seed 28; tools/mutation.py, docs/testing.md) --------------------
+
+@pytest.mark.parametrize(("roll", "pitch"), [(0.1, math.nan), (math.nan, -0.2),
+                                             (math.nan, math.nan)])
+def test_an_attitude_without_roll_or_pitch_loses_only_the_mountings_azimuth(roll, pitch,
+                                                                              caplog):
+    # an AHRS mounted 30 deg in azimuth (C_bs a rotation about z) whose records lack roll,
+    # pitch or both: no C_nb can be formed, so the yaw (1.0 rad) loses the mounting's azimuth
+    # only, 1.0 - 30 deg, as a heading sensor's would, and the log says so
+    with caplog.at_level("WARNING", logger="ns1002_plugins.positioning.dr_ak"):
+        got = heading_of({"yaw_rad": np.array([1.0]), "roll_rad": np.array([roll]),
+                          "pitch_rad": np.array([pitch])}, _rz(math.radians(30)))
+    assert got[0] == pytest.approx(1.0 - math.radians(30), abs=1e-12)
+    assert "attitude records without roll/pitch" in caplog.text

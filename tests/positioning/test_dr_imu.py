@@ -135,9 +135,16 @@ def test_mounting_rotation_is_undone():
     assert np.abs(local - en).max() < 1e-3
 
 
-def test_first_order_update_drifts_as_predicted():
+@pytest.mark.parametrize("chunk", [None, 100])
+def test_first_order_update_drifts_as_predicted(chunk, monkeypatch):
     # C(I+A) with constant A: each step scales the plane normal to the axis by sqrt(1+theta^2)
-    # exactly (the factors commute), so after n steps the norm is (1+theta^2)^(n/2)
+    # exactly (the factors commute), so after n steps the norm is (1+theta^2)^(n/2); the same
+    # when the 1350 records are read and integrated 100 at a time (seed 28: each chunk's
+    # rates and forces are its own records, one row each)
+    if chunk is not None:
+        import ns1002_plugins.positioning.dr_imu as mod
+
+        monkeypatch.setattr(mod, "CHUNK", chunk)
     t = np.arange(0, 30.0, 1 / 45.0)  # the original's 45 Hz
     n, w = len(t), 0.3
     gyro = np.tile([0, 0, w], (n, 1))
@@ -735,3 +742,24 @@ def test_readings_only_long_before_the_start_leave_the_heading_to_those_after_it
     t_c = np.r_[np.arange(0.05, 5.0, 0.1), np.arange(20.05, 40.0, 0.1)]
     deg = np.where(t_c < 10.0, 250.0, 123.0)
     assert _start_heading_deg(t_c, deg, t_start_s=20.0) == pytest.approx(123.0, abs=1e-9)
+
+
+# --- sample 8's survivors (seed 28; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_restart_carries_the_start_tilt_into_the_growth_after_it():
+    # no sensor noise at all (ARW, VRW, biases 0) and a levelling error s = 1 mrad: the tilt
+    # does not grow, so at a restart (10 s, the filter's velocity given) it is still s, and
+    # after it the horizontal error is that tilt's alone: a force error g s, twice
+    # integrated, g s tau^2 / 2, variance g^2 s^2 tau^4 / 4 on top of the restart's 0.01 m^2
+    s = 1e-3
+    prop = DrImu(Options(arw_rad_per_sqrt_s=0.0, vrw_mps_per_sqrt_h=0.0,
+                         gyro_bias_sigma_radps=0.0, accel_bias_sigma_mps2=0.0,
+                         sigma_levelling_rad=s, gravity_mps2=G)).propagator(
+        context(_still(30.0)))
+    first = prop.advance(10.0)
+    prop.reset(prop.t_s, first.enu_m[-1], np.diag([0.01, 0.01, 0.04]), np.zeros(3))
+    second = prop.advance(20.0)
+    tau = second.t_s - float(first.t_s[-1])  # since the restart (at the last record)
+    want = 0.01 + G**2 * s**2 * tau**4 / 4
+    np.testing.assert_allclose(second.cov_enu_m2[:, 0, 0], want, rtol=1e-12)
+    np.testing.assert_allclose(second.cov_enu_m2[:, 1, 1], want, rtol=1e-12)
