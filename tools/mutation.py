@@ -249,6 +249,11 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("imu_growth", "left = (np.arange(len(tau_s)) <= max(kmin, 1)) & (tau_s <= tau_s[-1] / 10)",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
+    ("timebase", "spans = [float(np.ptp(xs[a:b])) if b > a else 0.0 for a, b in pieces]",
+     "core/ReplaceComparisonOperator_Gt_IsNot"):
+        "the piece edges increase strictly (0, the cuts: unique indices in 1 .. n - 1, n; "
+        "_merge_tiny keeps an increasing subsequence ending at n), so b > a for every piece, "
+        "and two different numbers are two objects: `b is not a` is True as well",
 }
 
 

@@ -461,10 +461,12 @@ def test_the_start_place_disturbance_sets_the_aligned_heading_sigma(tmp_path):
 
 # --- seed 24's survivors (tools/mutation.py, docs/testing.md) ------------------------------
 
-def _bare_forward(compass: bool = False, compiled: bool = True, **options):
+def _bare_forward(compass: bool = False, compiled: bool = True, aiding: tuple = (),
+                  **options):
     """An InsForward on an IMU stream alone (level sensor frame, no calibration, a typed-in
     start heading), at 57 deg N; ``compass``: with an (uncalibrated) compass input too;
-    ``compiled``: the compiled loop or the numpy path."""
+    ``aiding``: more inputs by slot name (their records added later); ``compiled``: the
+    compiled loop or the numpy path."""
     from ns1002_core.interfaces import Mounting, Site, StreamInput
     from ns1002_core.streams import Column, StreamSpec
     from ns1002_plugins.filters.ins import InsForward, InsOptions
@@ -480,6 +482,9 @@ def _bare_forward(compass: bool = False, compiled: bool = True, **options):
                            attrs={"reference": "magnetic"})
         inputs["heading"] = [StreamInput("compass.heading", hspec, {
             "t_s": np.zeros(0), "heading_rad": np.zeros(0)}, Mounting(), "compass")]
+    for slot in aiding:
+        inputs[slot] = [StreamInput(f"{slot}.{slot}", None, {"t_s": np.zeros(0)}, Mounting(),
+                                    slot)]
     ctx = Context(inputs=inputs, name="ins",
                   site=Site(latitude_rad=math.radians(57.0), start_heading_rad=0.3,
                             start_heading_sigma_rad=math.radians(5.0)))
@@ -683,3 +688,37 @@ def test_fixes_within_the_simulated_outage_are_dropped():
     InsForward.add(stub, "fixes", {"t_s": t, "e_m": t, "n_m": t, "u_m": t,
                                    "quality": np.full(10, 3.0), "sigma_m": np.full(10, 0.01)})
     np.testing.assert_array_equal(stub.buf["fixes"]["t_s"], [0.0, 1.0, 2.0, 6.0, 7.0, 8.0, 9.0])
+
+
+# --- sample 9's survivors (seed 29; tools/mutation.py, docs/testing.md) --------------------
+
+def test_the_loops_counts_of_accepted_and_rejected_updates_are_kept():
+    # one loop call updated the compass (kind 6) once and rejected it once: both are
+    # counted, the accepted update's NIS (0.5) and the rejection's time (12 s) stored
+    from ns1002_plugins.filters import _ins_kernel as kern
+
+    fwd = _bare_forward()
+    counts = np.zeros((14, 3), np.int64)
+    counts[6] = (1, 1, 1)
+    fwd._st[kern.S_NIS] = 2
+    fwd._count(counts, np.array([0.5, 12.0]), np.array([6, -7]))
+    st = fwd.stats["compass"]
+    assert (st.accepted, st.rejected, st.dof) == (1, 1, 1)
+    assert st.nis == [0.5] and st.t_rejected_s == [12.0]
+
+
+def test_one_advance_reserves_the_store_for_the_epochs_to_come():
+    # 20 s at 100 Hz (still for 10 s), an odometer record every 0.5 s (40) and a fix every
+    # 4 s (5), all added before the one advance: the epochs to come are at most one a tick
+    # (0.1 s: 200), one per odometer record and fix (45), + 64 spare = 309, under the
+    # store's first doubling (2 x 256), so that is its room; every fix is used once
+    fwd = _bare_forward(aiding=("distance", "fixes"))
+    _still_then_shaking(fwd, 10.0)
+    td, tf = np.arange(0.05, 20.0, 0.5), np.arange(0.5, 20.0, 4.0)
+    fwd.add("distance", {"t_s": td, "distance_m": np.zeros(40),
+                         "resolution_m": np.full(40, 0.01)})
+    fwd.add("fixes", {"t_s": tf, "e_m": np.zeros(5), "n_m": np.zeros(5), "u_m": np.zeros(5),
+                      "quality": np.full(5, 4.0), "sigma_m": np.full(5, 0.02)})
+    fwd.advance(20.0, final=True)
+    assert fwd.compiled and len(fwd._store["t"]) == 2 * 256
+    assert fwd.stats["gnss"].accepted + fwd.stats["gnss"].rejected == 5

@@ -227,11 +227,12 @@ def test_propagator_in_pieces_equals_compute_and_reset_shifts():
     prop.advance(20.0)
     k = int(np.searchsorted(full.t_s, 20.0))
     offset = np.array([1.0, -2.0, 0.0])
-    cov = np.diag([0.04, 0.09, 0.0])
+    cov = np.diag([0.04, 0.09, 0.25])
     prop.reset(20.0, full.enu_m[k] + offset, cov)
     rest = prop.advance(math.inf)
     np.testing.assert_allclose(rest.enu_m, full.enu_m[k + 1:] + offset, atol=1e-9)
-    # the covariance restarts from the given one and grows by the same steps
+    # the covariance restarts from the given one and grows by the same steps; the height's
+    # 0.25 m^2 stays as given (DR-AK steps move nothing up: seed 29)
     grow = full.cov_enu_m2[k + 1:] - full.cov_enu_m2[k]
     np.testing.assert_allclose(rest.cov_enu_m2, cov + grow, atol=1e-15)
 
@@ -496,3 +497,21 @@ def test_an_attitude_without_roll_or_pitch_loses_only_the_mountings_azimuth(roll
                           "pitch_rad": np.array([pitch])}, _rz(math.radians(30)))
     assert got[0] == pytest.approx(1.0 - math.radians(30), abs=1e-12)
     assert "attitude records without roll/pitch" in caplog.text
+
+
+# --- sample 9's survivors (seed 29; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_start_point_given_a_sigma_starts_with_it_in_batch_and_live():
+    # initial_sigma_m = 0.5: the start's covariance is 0.25 m^2 in east and north (the
+    # surveyed point's own), none in height and none between the axes
+    t = np.arange(0.0, 5.0)
+    odo = stream(ODO, t_s=t, distance_m=t * 0.5)
+    heading = stream(HEADING, t_s=np.arange(0.05, 5.0, 0.1), heading_rad=np.zeros(50))
+    plugin = DrAk(DrAkOptions(initial_sigma_m=0.5))
+    batch = plugin.compute(context(heading, odo))
+    live = plugin.live(context(heading, odo))
+    parts = [live.update(heading.ref, heading.records), live.update(odo.ref, odo.records),
+             live.finish()]
+    first = next(p for p in parts if p is not None)
+    for track in (batch, first):
+        np.testing.assert_array_equal(track.cov_enu_m2[0], np.diag([0.25, 0.25, 0.0]))

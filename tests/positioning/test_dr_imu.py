@@ -763,3 +763,33 @@ def test_a_restart_carries_the_start_tilt_into_the_growth_after_it():
     want = 0.01 + G**2 * s**2 * tau**4 / 4
     np.testing.assert_allclose(second.cov_enu_m2[:, 0, 0], want, rtol=1e-12)
     np.testing.assert_allclose(second.cov_enu_m2[:, 1, 1], want, rtol=1e-12)
+
+
+# --- sample 9's survivors (seed 29; tools/mutation.py, docs/testing.md) --------------------
+
+def test_a_decimated_run_read_in_chunks_follows_the_circle(monkeypatch):
+    # every third record, read 100 kept samples (300 records) at a time: each chunk's rates
+    # and forces are its own records', so the track follows the closed-form circle as the
+    # whole-stream run does (the exact update at 45 Hz: within 1 mm over 60 s, as in the
+    # first-order comparison above)
+    import ns1002_plugins.positioning.dr_imu as mod
+
+    monkeypatch.setattr(mod, "CHUNK", 100)
+    t, gyro, accel, en, _ = circle(60.0)
+    track = run(imu_input(t, gyro, accel), decimate=3)
+    ref = np.stack([np.interp(track.t_s, t, en[:, 0]), np.interp(track.t_s, t, en[:, 1])], 1)
+    assert np.abs(track.enu_m[:, :2] - np.array([550000.0, 6320000.0]) - ref).max() < 1e-3
+
+
+def test_a_restart_with_a_climbing_velocity_climbs():
+    # standing still (exact gravity), restarted at 5 s with the filter's velocity 0.5 m/s
+    # east and 0.2 m/s up: the IMU feels no force, so the velocity holds and the track is
+    # the straight line E += 0.5 tau, U += 0.2 tau (round-off only, 1e-9 m)
+    prop = DrImu(Options(gravity_mps2=G)).propagator(context(_still(10.0)))
+    first = prop.advance(5.0)
+    start = first.enu_m[-1]
+    prop.reset(prop.t_s, start, np.diag([0.01, 0.01, 0.04]), np.array([0.5, 0.0, 0.2]))
+    second = prop.advance(10.0)
+    tau = second.t_s - float(first.t_s[-1])
+    np.testing.assert_allclose(second.enu_m - start,
+                               np.stack([0.5 * tau, 0 * tau, 0.2 * tau], 1), atol=1e-9)
