@@ -254,6 +254,19 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "the piece edges increase strictly (0, the cuts: unique indices in 1 .. n - 1, n; "
         "_merge_tiny keeps an increasing subsequence ending at n), so b > a for every piece, "
         "and two different numbers are two objects: `b is not a` is True as well",
+    ("timebase", "j = int(np.clip(np.searchsorted(xs_h[hull], xm) - 1, 0, len(hull) - 2))",
+     "core/ReplaceBinaryOperator_Sub_BitOr", 70):
+        "the clip's upper bound never binds (see its `+ 2` entry): len(hull) | 2 is larger "
+        "still",
+    ("kalman", "for j in range(c + 1, 4):", "core/ReplaceBinaryOperator_Add_Mul", 33):
+        "the PSD check's elimination from column c on: j = c also sets w[i, c] to "
+        "w[i, c] - (w[i, c] / d) d, a column no later pivot reads (pivot c' > c reads rows "
+        "and columns > c' only), so the check gives the same answer",
+    ("imu_growth", "sig_var = np.sqrt(2 / (m - 1))  # relative standard deviation of each "
+                   "variance", "core/NumberReplacer", 26):
+        "sig_var only scales the weighted least squares' rows (scale = 1 / (var sig_var)): "
+        "sqrt(3 / (m - 1)) or sqrt(1 / (m - 1)) is a common factor of every row, the same "
+        "solution (to the solver's round-off)",
 }
 
 

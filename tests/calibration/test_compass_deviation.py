@@ -746,3 +746,17 @@ def test_the_joint_fits_pairs_are_the_legs_bearing_less_reading_and_corrections(
     assert len(h) >= 34 and np.all((h >= 0) & (h < 2 * np.pi))
     err = np.degrees(np.asarray(cal["pair_deviation_rad"])) - hand_deviation_deg(h)
     assert np.max(np.abs(err)) < 0.65
+
+
+# --- sample 10's survivors (seed 30; tools/mutation.py, docs/testing.md) -------------------
+
+@pytest.mark.skipif(not HAS_PYGEOMAG, reason="pygeomag not installed (extra `geo`)")
+def test_the_wmm_declination_takes_the_height_in_km():
+    # WMM's altitude is in km above the ellipsoid: 1000 m is alt = 1 km, pygeomag's own
+    # answer for it (4.45891 deg at 57.04 N 9.92 E in mid-2026, 0.0024 deg less than at 0 m;
+    # a 0.1 % error in the height moves it by 2e-6 deg, over the 1e-9 deg asked)
+    from pygeomag import GeoMag
+
+    want = GeoMag(base_year=2025).calculate(glat=57.04, glon=9.92, alt=1.0, time=2026.5).d
+    got = math.degrees(declination_wmm_rad(9.92, 57.04, 1000.0, 2026.5))
+    assert got == pytest.approx(want, abs=1e-9)

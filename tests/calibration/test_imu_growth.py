@@ -31,10 +31,10 @@ ARW = 2.25 * math.pi / 180 / 60  # rad/sqrt(s), IMU400CC spec
 VRW = 0.1 / 60  # m/s/sqrt(s)
 
 
-def white_imu(rng, duration_s, rate_hz=50.0):
+def white_imu(rng, duration_s, rate_hz=50.0, gyro_bias=(1e-4, -2e-4, 9e-4)):
     t = np.arange(0, duration_s, 1 / rate_hz)
     n = len(t)
-    gyro = np.array([1e-4, -2e-4, 9e-4]) + rng.normal(0, ARW * math.sqrt(rate_hz), (n, 3))
+    gyro = np.array(gyro_bias) + rng.normal(0, ARW * math.sqrt(rate_hz), (n, 3))
     accel = (expected_specific_force(0.01, -0.02, G) + np.array([1e-3, 2e-3, -1e-3])
              + rng.normal(0, VRW * math.sqrt(rate_hz), (n, 3)))
     return StreamInput("imu.inertial", INERTIAL, {"t_s": t, "gyro_radps": gyro,
@@ -79,9 +79,13 @@ def test_noise_parameters_recovered_from_a_static_recording():
                   & (res["bias_instability_radps"] < floor * 2.0))
 
 
-def test_interval_method_matches_the_noise_model():
+@pytest.mark.parametrize("gyro_bias", [(1e-4, -2e-4, 9e-4), (0.05, -2e-4, 9e-4)])
+def test_interval_method_matches_the_noise_model(gyro_bias):
+    # (seed 30: also with an uncalibrated gyro bias of 0.05 rad/s, 2.9 deg/s, about x: the
+    # recording's own mean rate is taken off first, so the intervals see the noise alone;
+    # were it added instead, a 120 s interval would roll 12 rad and the variances not follow)
     rng = np.random.default_rng(24)
-    imu = white_imu(rng, 1800.0, rate_hz=20.0)
+    imu = white_imu(rng, 1800.0, rate_hz=20.0, gyro_bias=gyro_bias)
     res = ImuGrowth(Options(methods=("interval",), degree=4,
                             interval_lengths_s=(5.0, 10.0, 20.0, 30.0, 60.0, 90.0, 120.0))
                     ).calibrate(Context(inputs={"imu": [imu]}, site=SITE))
@@ -268,3 +272,15 @@ def test_the_cluster_sizes_span_each_decade_in_equal_steps_both_ends_included():
     m = [1, 2, 5, 10, 22, 46, 100, 215, 464, 1000]
     np.testing.assert_allclose(tau, np.array(m) * 0.01, rtol=1e-12)
     assert adev.shape == (10, 1)
+
+
+def test_the_random_walk_is_read_on_the_minus_one_half_slope_not_on_a_flat_stretch():
+    # (seed 30.) log10 adev flat at -1 up to tau = 0.1 s, then slope -1/2 down to the minimum
+    # at 10 s (= tau_max / 10), then rising: on the -1/2 stretch adev sqrt(tau) is
+    # 10^(-1 - (x + 1) / 2 + x / 2) = 10^-1.5 exactly (x = log10 tau); the flat points, also
+    # left of the minimum, are not the random walk's (their adev sqrt(tau) is 0.01 .. 0.03)
+    tau = np.logspace(-2, 2, 41)
+    x = np.log10(tau)
+    la = np.select([x <= -1 + 1e-9, x <= 1 + 1e-9], [-1.0, -1.5 - 0.5 * x], -2.5 + 0.5 * x)
+    n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
+    assert n_coef[0] == pytest.approx(10**-1.5, rel=1e-9)

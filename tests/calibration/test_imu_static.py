@@ -81,8 +81,9 @@ def test_a_drifting_bias_widens_its_uncertainty_beyond_white_noise():
     assert np.all(np.abs(res["gyro_bias_radps"] - BG) < 3 * sigma)
 
 
-def test_levelling_from_accelerometers_absorbs_the_horizontal_bias():
-    res = calibrate(static_imu(np.random.default_rng(12)))
+def test_levelling_from_accelerometers_absorbs_the_horizontal_bias(caplog):
+    with caplog.at_level("INFO", logger="ns1002_plugins.calibration.imu_static"):
+        res = calibrate(static_imu(np.random.default_rng(12)))
     # the horizontal biases act as a tilt of b/g: 1.5e-3/9.8 rad = 0.009 deg
     assert res["bank_rad"] == pytest.approx(BANK - BA[1] / G, abs=3 * res["sigma_bank_rad"])
     assert res["elevation_rad"] == pytest.approx(ELEV + BA[0] / G,
@@ -91,8 +92,12 @@ def test_levelling_from_accelerometers_absorbs_the_horizontal_bias():
     f_exp = expected_specific_force(res["bank_rad"], res["elevation_rad"], G)
     along = res["accel_bias_mps2"] @ (f_exp / G)
     assert along == pytest.approx(BA @ (expected_specific_force(BANK, ELEV, G) / G), abs=3e-4)
-    # 1 min of white noise: 0.019 m/s^2 / sqrt(8040) / g = 2.2e-5 rad (0.001 deg)
+    # 1 min of white noise: 0.019 m/s^2 / sqrt(8040) / g = 2.2e-5 rad (0.001 deg), for the
+    # elevation (the x force) as for the bank (seed 30)
     assert 1.5e-5 < res["sigma_bank_rad"] < 3e-5
+    assert 1.5e-5 < res["sigma_elevation_rad"] < 3e-5
+    # the log gives the standstill's length, 100-159.99 s: 60.0 s (seed 30)
+    assert ": 60.0 s static" in caplog.text
 
 
 def test_levelling_stream_is_used_when_given():

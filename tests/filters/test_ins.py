@@ -13,7 +13,8 @@ from ns1002_core.interfaces import Context
 from ns1002_core.pipeline import run, step_context
 from ns1002_core.sim.record import simulate
 from ns1002_core.sim.scenario import parse_scenario
-from ns1002_plugins.filters.ins import Ins, chi2_quantile
+from ns1002_plugins.filters.ins import Ins, InsOptions, chi2_quantile
+from tests.docfigures import assert_states, stated
 
 # 20 s standstill, 15 m, a right turn on the spot, 6 m, 3 m reversing, 4 s stop. The
 # compass has no deviation here, so no calibration drive is needed.
@@ -635,19 +636,19 @@ def test_a_turn_on_the_spot_is_no_standstill(compiled):
 
 
 def test_the_input_buffer_grows_in_place():
-    # three chunks of 10 records: the first is copied (room 10), the second doubles it to
-    # max(2 x 10, 20, 64) = 64 rows, the third is written into that room (the buffer's
+    # chunks of 100, 10 and 10 records: the first is copied (room 100), the second doubles
+    # the room, max(2 x 100, 110, 64) = 200 rows, the third is written into it (the buffer's
     # arrays are the second's: amortised O(1) a record; one generation: the rows are those
-    # of before, so derived columns are extended, not computed again)
+    # of before, so derived columns are extended, not computed again) (seeds 28 and 30)
     from ns1002_plugins.filters.ins import _appended
 
     rooms: dict = {}
-    b1 = _appended(rooms, "x", None, {"t_s": np.arange(10.0)})
-    b2 = _appended(rooms, "x", b1, {"t_s": np.arange(10.0, 20.0)})
-    b3 = _appended(rooms, "x", b2, {"t_s": np.arange(20.0, 30.0)})
-    np.testing.assert_array_equal(b3["t_s"], np.arange(30.0))
+    b1 = _appended(rooms, "x", None, {"t_s": np.arange(100.0)})
+    b2 = _appended(rooms, "x", b1, {"t_s": np.arange(100.0, 110.0)})
+    b3 = _appended(rooms, "x", b2, {"t_s": np.arange(110.0, 120.0)})
+    np.testing.assert_array_equal(b3["t_s"], np.arange(120.0))
     assert np.shares_memory(b2["t_s"], b3["t_s"])
-    assert len(rooms["x"][1]["t_s"]) == 64 and rooms["x"][2] == 0
+    assert len(rooms["x"][1]["t_s"]) == 200 and rooms["x"][2] == 0
 
 
 @pytest.mark.parametrize("compiled", [False, True])
@@ -722,3 +723,34 @@ def test_one_advance_reserves_the_store_for_the_epochs_to_come():
     fwd.advance(20.0, final=True)
     assert fwd.compiled and len(fwd._store["t"]) == 2 * 256
     assert fwd.stats["gnss"].accepted + fwd.stats["gnss"].rejected == 5
+
+
+# --- sample 10's survivors (seed 30; tools/mutation.py, docs/testing.md) -------------------
+
+def test_the_imu_gap_defaults_are_the_documented_ones():
+    # docs/estimator.md states the IMU-gap motion the filter assumes by default
+    accel, tilt, yaw = stated(
+        "docs/estimator.md", r"`gap_accel_sigma_mps2` = (\d+\.\d+) m/s\^2, "
+        r"`gap_tilt_rate_sigma_radps` = (\d+\.\d+) deg/s and `gap_yaw_rate_sigma_radps` = "
+        r"(\d+) deg/s")
+    o = InsOptions()
+    assert_states("docs/estimator.md", accel, o.gap_accel_sigma_mps2, "gap_accel_sigma_mps2")
+    assert_states("docs/estimator.md", tilt, math.degrees(o.gap_tilt_rate_sigma_radps),
+                  "gap_tilt_rate_sigma_radps (deg/s)")
+    assert_states("docs/estimator.md", yaw, math.degrees(o.gap_yaw_rate_sigma_radps),
+                  "gap_yaw_rate_sigma_radps (deg/s)")
+
+
+def test_the_ahrs_attitude_is_used_once_an_interval():
+    # an AHRS at 10 Hz reading level and 0.3 rad (the start's heading): its newest reading
+    # is used once every attitude_interval_s (1 s), not at every epoch (0.1 s): over the
+    # epochs of 0-20 s (the aligned filter runs from the first sample) 20 updates, +-1 for
+    # where the first falls and the ticks' round-off
+    fwd = _bare_forward(aiding=("attitude",))
+    _still_then_shaking(fwd, 10.0)
+    ta = np.arange(0.05, 20.0, 0.1)
+    fwd.add("attitude", {"t_s": ta, "roll_rad": np.zeros(len(ta)),
+                         "pitch_rad": np.zeros(len(ta)), "yaw_rad": np.full(len(ta), 0.3)})
+    fwd.advance(20.0, final=True)
+    st = fwd.stats["attitude"]
+    assert not fwd.compiled and 19 <= st.accepted + st.rejected <= 21

@@ -174,7 +174,9 @@ def test_plugin_explains_a_wrong_input():
     fused = kalman_result(np.random.default_rng(6))
     other = Track(np.zeros(1), np.zeros((1, 3)), np.zeros((1, 3, 3)), producer="dr")
     ctx = Context(inputs={"forward": [other]}, fused={"kf": fused}, name="smooth")
-    with pytest.raises(ProcessingError, match="give one of: kf"):
+    # named by the step's own name (seed 30), the input's and the ones to choose from
+    with pytest.raises(ProcessingError, match=r"^smooth: input 'dr' is not a kalman .* "
+                                              r"give one of: kf"):
         Rts().fuse(ctx)
 
 

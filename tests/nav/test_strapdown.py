@@ -87,3 +87,24 @@ def test_the_first_order_start_attitude_is_the_zyx_dcm_of_its_angles():
     s = start_state(0.0, np.array([r, p, y]), np.zeros(3), np.array([0.0, 0.0, -9.81]), 9.81,
                     first_order=True)
     np.testing.assert_allclose(s.att, rz @ ry @ rx, atol=1e-15)
+
+
+@pytest.mark.parametrize("batch", [False, True], ids=["first-order", "blocked-scan"])
+def test_a_constant_acceleration_in_two_calls_is_the_closed_form(batch):
+    # (seed 30.) level, not turning, 0.5 m/s^2 forward (north) at 100 Hz for 10 s, the
+    # samples passed in two calls (the second starts from the first's state): v = a t and
+    # x = a t^2 / 2, which the trapezoids integrate exactly (to round-off, 1e-12 m on 25 m).
+    # The first-order update, or the exact one over a trailing batch axis of one
+    a = 0.5
+    t = np.arange(1001) * 0.01
+    w, f = np.zeros((1001, 3)), np.tile([a, 0.0, -G], (1001, 1))
+    ax = (slice(None), None) if batch else (slice(None),)
+    s = (start_state(t[:1], np.zeros((1, 3)), w[:1], f[:1], G) if batch else
+         start_state(t[0], np.zeros(3), w[0], f[0], G, first_order=True))
+    parts = []
+    for c in (slice(1, 400), slice(400, None)):
+        _, _, pos, s = mechanise(s, t[c][ax], w[c][ax], f[c][ax], G, first_order=not batch)
+        parts.append(pos[:, 0] if batch else pos)
+    pos = np.concatenate(parts)
+    np.testing.assert_allclose(pos[:, 0], a * t[1:] ** 2 / 2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pos[:, 1:], 0.0, atol=1e-12)
