@@ -327,7 +327,10 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
     shares no mutant with the first (random.sample's draws are prefix-consistent: a larger
     ``fresh_size`` leaves out a superset of a smaller draw's mutants). ``fresh_drawn``, one
     number per earlier seed: only the first that many of each seed's draw (what it ran) are
-    left out, the rest of those draws stay in (a small module that supersets exhaust)."""
+    left out, the rest of those draws stay in (a small module that supersets exhaust). Each
+    earlier seed is redrawn as if drawn from the pool of the whole draws before it: a seed
+    that itself ran with ``fresh_drawn`` drew from the mutants not run instead, so its
+    redraw here is not what it ran (docs/testing.md, sample 10)."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
