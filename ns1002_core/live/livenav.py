@@ -277,7 +277,10 @@ class LiveNavigator:
             ref = f"{instrument}.{stream}"
             self._t_last[ref] = _t_max(recs["t_s"])
             if not self.started:
-                self._buffer.setdefault(ref, []).append(recs)
+                parts = self._buffer.setdefault(ref, [])
+                parts.append(recs)
+                if len(parts) >= 64:  # joined as they come, not all at the standstill's end
+                    parts[:] = [concat(parts)]
                 t = float(np.nanmin(recs["t_s"]))
                 self._t_first = t if self._t_first is None else min(self._t_first, t)
                 if float(np.nanmax(recs["t_s"])) - self._t_first >= self._standstill_end():
@@ -334,6 +337,7 @@ class LiveNavigator:
         return _coast(self._real, t_now, self.options.coast_accel_mps2)
 
     def _begin_after_standstill(self) -> list[Track]:
+        self._buffer = {ref: [concat(parts)] for ref, parts in self._buffer.items()}
         t1 = self._calibrate_standstill()
         self._start(self._received())
         out = []

@@ -130,6 +130,19 @@ def imu_static(f, w, bg0, k0, k1, h, accel_limit, gyro_limit, out):  # pragma: n
 
 
 @kernel
+def counter_still(d_t, d_m, t, k0, k1, window, ok):  # pragma: no cover - compiled
+    """The odometer's part of ins.InsForward._static, the same comparisons: ok[j] cleared
+    where the count read at t[k0 + j] + window differs from the count at t[k0 + j] - window
+    (the last record at or before each; a crawler creeping moves a count only every few
+    tenths of a second)."""
+    for j in range(k1 - k0):
+        i1 = np.searchsorted(d_t, t[k0 + j] + window, "right") - 1
+        i0 = np.searchsorted(d_t, t[k0 + j] - window, "right") - 1
+        if i1 >= 0 and d_m[max(i1, 0)] != d_m[max(i0, 0)]:
+            ok[j] = False
+
+
+@kernel
 def moving_vrw(f, t, k, vrw):  # pragma: no cover - compiled
     """The VRW while moving: the data sheet's, or the accelerometer spread over the 64
     samples up to k when larger (ins.InsForward._moving_vrw)."""
@@ -569,3 +582,47 @@ def rts_backward(phi, pm, pp, dx, q, v, p, n):  # pragma: no cover - compiled
         mdl.correct(nav, dxs)
         q[k, :], v[k, :], p[k, :] = nav[0:4], nav[4:7], nav[7:10]
     return -1
+
+
+# --- the output track --------------------------------------------------------------------------
+
+# grid ENU from NED: east = north's axis 1, north = axis 0, up = -down (nav.mounting.M_NED_ENU,
+# its own inverse), so the rotation of a vector and a covariance is exact: no sums
+ENU_AXIS, ENU_SIGN = np.array([1, 0, 2]), np.array([1.0, 1.0, -1.0])
+
+
+@kernel
+def track_rows(q, v, p, cov, start, enu, vel, cov_p, cov_v, rpy, cov_a):  # pragma: no cover
+    """ins.make_track's columns in one pass (its numpy form is the reference): grid ENU
+    position (``start`` added) and velocity with their covariances, the Z-Y-X Euler angles
+    and their covariance J C_psi J^T, J the Euler rates' Jacobian of the attitude error
+    (errorstate.euler_jacobian; d(rpy) = J psi)."""
+    jac, jc = np.zeros((3, 3)), np.empty((3, 3))
+    jac[2, 2] = 1.0
+    for k in range(q.shape[0]):
+        for i in range(3):
+            a, si = ENU_AXIS[i], ENU_SIGN[i]
+            enu[k, i] = si * p[k, a] + start[i]
+            vel[k, i] = si * v[k, a]
+            for j in range(3):
+                b, s = ENU_AXIS[j], si * ENU_SIGN[j]
+                cov_p[k, i, j] = s * cov[k, a, b]
+                cov_v[k, i, j] = s * cov[k, 3 + a, 3 + b]
+        mdl.rpy_of(q[k], rpy[k])
+        cp, sp = math.cos(rpy[k, 1]), math.sin(rpy[k, 1])
+        cy, sy = math.cos(rpy[k, 2]), math.sin(rpy[k, 2])
+        jac[0, 0], jac[0, 1] = cy / cp, sy / cp
+        jac[1, 0], jac[1, 1] = -sy, cy
+        jac[2, 0], jac[2, 1] = cy * sp / cp, sy * sp / cp
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for m in range(3):
+                    s += jac[i, m] * cov[k, 6 + m, 6 + j]
+                jc[i, j] = s
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for m in range(3):
+                    s += jc[i, m] * jac[j, m]
+                cov_a[k, i, j] = s

@@ -452,7 +452,12 @@ class InsForward:
         self._room: dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]] = {}
         self._columns: dict[tuple, tuple[int, int, np.ndarray]] = {}
         self._config: tuple | None = None  # _loop_config's, of what it depends on
-        self.stats = {k: Aiding() for k in AIDING}
+        self._stats = {k: Aiding() for k in AIDING}
+        # the compiled loop's counters (kinds, 3: accepted, rejected, dof) and NIS values
+        # (a rejection's time, kind -(i + 1)), kept whole; added to _stats when read
+        self._out = (np.zeros((len(AIDING), 3), np.int64), np.empty(256),
+                     np.empty(256, np.int64))
+        self._folded = (np.zeros((len(AIDING), 3), np.int64), 0)
         self._kern = kern.compiled()
         self._aligned = False
         self._done_k = 0          # IMU samples processed
@@ -603,8 +608,11 @@ class InsForward:
                             self.o.zupt_accel_ratio * sa2, self.o.zupt_gyro_ratio * sg2, ok)
         else:
             ok = self._imu_static(k0, k1, h, sa2, sg2)
-        if "distance" in self.buf and len(self.buf["distance"]["t_s"]):
-            d = self.buf["distance"]
+        d = self.buf.get("distance")
+        if d is not None and len(d["t_s"]) and self.compiled:  # (_ins_loop.counter_still)
+            _loop().counter_still(d["t_s"], d["distance_m"], t, k0, k1, self.o.zupt_window_s,
+                                  ok)
+        elif d is not None and len(d["t_s"]):
             tt = t[k0:k1]
             i1 = np.searchsorted(d["t_s"], tt + self.o.zupt_window_s, side="right") - 1
             i0 = np.searchsorted(d["t_s"], tt - self.o.zupt_window_s, side="right") - 1
@@ -898,15 +906,14 @@ class InsForward:
             xs = (self.nav, self.bg, self.ba, self.sg, self._coeffs, self.cov, self._dx_epoch,
                   self._st)
             room = min(len(self._store["t"]) - self._n, due)
-            nis_cap = loop.NIS_ROOM * room + pending + 16
-            out = (np.zeros((len(AIDING), 3), np.int64), np.empty(nis_cap),
-                   np.empty(nis_cap, np.int64))
-            self._st[kern.S_NIS] = 0
+            self._nis_room(loop.NIS_ROOM * room + pending + 16)
             k, status = loop.run_epochs(k, k_last, final, flags, self._k, imu, inputs, kp_t,
-                                        xs, out, tuple(self._store.values()), cfg)
-            self._count(*out)
+                                        xs, self._out, tuple(self._store.values()), cfg)
             if status == loop.FULL:
-                self._grow_store()
+                if self._n >= len(self._store["t"]):
+                    self._grow_store()
+                else:  # the NIS values' room
+                    self._nis_room(len(self._out[1]))
             elif status == loop.KNOWN:
                 self._known_point_updates(float(self.nav[16]))
                 self._restore_last()
@@ -915,19 +922,35 @@ class InsForward:
         self._k = k
         return self._n - n0
 
-    def _count(self, counts: np.ndarray, nis_val: np.ndarray, nis_kind: np.ndarray) -> None:
+    def _nis_room(self, m: int) -> None:
+        """Room for ``m`` more NIS values in :attr:`_out` (doubled when short)."""
+        counts, val, kind = self._out
         n = int(self._st[kern.S_NIS])
-        if not n:  # no update (each counts a NIS value or a rejection's time)
-            return
-        for i in np.flatnonzero(counts[:, 0] + counts[:, 1]).tolist():  # the kinds updated
-            accepted, rejected, dof = counts[i].tolist()
-            if accepted or rejected:
-                st = self.stats[AIDING[i]]
-                st.accepted += accepted
-                st.rejected += rejected
-                st.dof = dof
-                st.nis.extend(nis_val[:n][nis_kind[:n] == i].tolist())
-                st.t_rejected_s.extend(nis_val[:n][nis_kind[:n] == -(i + 1)].tolist())
+        if n + m > len(val):
+            size = max(2 * len(val), n + m)
+            grown = np.empty(size), np.empty(size, np.int64)
+            grown[0][:n], grown[1][:n] = val[:n], kind[:n]
+            self._out = (counts, *grown)
+
+    @property
+    def stats(self) -> dict[str, Aiding]:
+        """Per aiding type its counters and NIS values (the compiled loop's added on reading:
+        counting them on every live update cost a tenth of its time)."""
+        counts, nis_val, nis_kind = self._out
+        done, n0 = self._folded
+        n = int(self._st[kern.S_NIS])
+        if n == n0:
+            return self._stats
+        val, kind = nis_val[n0:n], nis_kind[n0:n]
+        for i in np.flatnonzero((counts[:, :2] != done[:, :2]).any(axis=1)).tolist():
+            st = self._stats[AIDING[i]]
+            st.accepted += int(counts[i, 0] - done[i, 0])
+            st.rejected += int(counts[i, 1] - done[i, 1])
+            st.dof = int(counts[i, 2])
+            st.nis.extend(val[kind == i].tolist())
+            st.t_rejected_s.extend(val[kind == -(i + 1)].tolist())
+        self._folded = (counts.copy(), n)
+        return self._stats
 
     def _loop_inputs(self, table: tuple[np.ndarray, np.ndarray] | None) -> tuple:
         """The aiding columns as the loop takes them (empty when an input is absent);
@@ -1506,18 +1529,26 @@ _COLUMNS = {
 
 # --- tracks -------------------------------------------------------------------------------------
 
-def make_track(t, q, v, p, cov, site, name: str, options: dict) -> Track:
-    """NED states and error covariances (n, 24, 24) -> a grid ENU :class:`Track`."""
+def make_track(t, q, v, p, cov, site, name: str, options: dict, compiled: bool = True) -> Track:
+    """NED states and error covariances (n, 24, 24) -> a grid ENU :class:`Track`;
+    ``compiled``: by :func:`._ins_loop.track_rows` (one call, where the numpy form below,
+    its reference, makes some 20: the live form builds a track on every update)."""
     start = np.asarray(site.start_enu_m, float)
-    enu = p @ NED_FROM_ENU.T + start
-    vel = v @ NED_FROM_ENU.T
-    t_ = NED_FROM_ENU
-    cov_p = t_ @ cov[:, es.P, es.P] @ t_.T
-    cov_v = t_ @ cov[:, es.V, es.V] @ t_.T
-    rpy = euler_from_quat(q)
-    # attitude covariance: d(rpy) = J psi
-    jac = euler_jacobians(rpy)
-    cov_a = jac @ cov[:, es.PSI, es.PSI] @ np.swapaxes(jac, 1, 2)
+    if compiled:
+        n = len(t)
+        enu, vel, rpy = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        cov_p, cov_v, cov_a = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3))
+        _loop().track_rows(q, v, p, cov, start, enu, vel, cov_p, cov_v, rpy, cov_a)
+    else:
+        enu = p @ NED_FROM_ENU.T + start
+        vel = v @ NED_FROM_ENU.T
+        t_ = NED_FROM_ENU
+        cov_p = t_ @ cov[:, es.P, es.P] @ t_.T
+        cov_v = t_ @ cov[:, es.V, es.V] @ t_.T
+        rpy = euler_from_quat(q)
+        # attitude covariance: d(rpy) = J psi
+        jac = euler_jacobians(rpy)
+        cov_a = jac @ cov[:, es.PSI, es.PSI] @ np.swapaxes(jac, 1, 2)
     return Track(t, enu, cov_p, vel, cov_v, rpy, cov_a, producer=name, plugin="ins",
                  options=options, crs=site.crs)
 

@@ -396,9 +396,10 @@ def test_the_small_inverse_is_the_adjugate_over_the_determinant():
 
 
 def test_the_compiled_standstill_test_equals_the_numpy_one(runs):
-    """_ins_loop.imu_static against InsForward._imu_static: the same flags, bit for bit, over
-    the whole session at once and in the small chunks the live form asks for (the window
-    sums then start elsewhere), both at rest and moving."""
+    """_ins_loop.imu_static and counter_still against InsForward._imu_static and the numpy
+    counter test: the same flags, bit for bit, over the whole session at once and in the
+    small chunks the live form asks for (the window sums then start elsewhere), both at
+    rest and moving, with the IMU alone and with the odometer's counts."""
     entry = runs.spec.filters["inspection"]
     ctx = step_context(runs.spec, entry, runs)
     fwd = InsForward(Ins(entry.options), ctx)
@@ -407,15 +408,52 @@ def test_the_compiled_standstill_test_equals_the_numpy_one(runs):
     fwd._rate = 1.0 / float(np.median(np.diff(t[:50])))
     n = len(t)
     chunks = [(0, n), (0, 1), (n - 1, n), (5, 5)] + [(k, k + 13) for k in range(0, n - 13, 997)]
-    for k0, k1 in chunks:
-        fwd.compiled = True
-        fast = fwd._static(k0, k1)
-        fwd.compiled = False
-        ref = fwd._static(k0, k1)
-        assert fast.dtype == ref.dtype == bool and len(fast) == max(k1 - k0, 0)
-        np.testing.assert_array_equal(fast, ref, err_msg=f"{k0}:{k1}")
-    whole = fwd._static(0, n)
-    assert 0.1 < whole.mean() < 0.9  # both outcomes tested
+    imu_only = {}
+    for counter in (False, True):
+        if counter:
+            fwd.add("distance", ctx.one("distance").records)
+        for k0, k1 in chunks:
+            fwd.compiled = True
+            fast = fwd._static(k0, k1)
+            fwd.compiled = False
+            ref = fwd._static(k0, k1)
+            assert fast.dtype == ref.dtype == bool and len(fast) == max(k1 - k0, 0)
+            np.testing.assert_array_equal(fast, ref, err_msg=f"{k0}:{k1}, counter {counter}")
+        whole = fwd._static(0, n)
+        assert 0.1 < whole.mean() < 0.9  # both outcomes tested
+        imu_only.setdefault("flags", whole)
+    # the counter's part was exercised: samples the IMU alone took for standstill (26 here:
+    # starts and stops, where the counts move and the IMU barely does) are moving by the
+    # counts, and it never makes a moving sample still
+    assert (imu_only["flags"] & ~whole).any() and not (whole & ~imu_only["flags"]).any()
+
+
+def test_the_compiled_track_equals_the_matrix_form():
+    """_ins_loop.track_rows (make_track's compiled form) against the numpy matrix form on
+    random states: position and velocity and their covariances exact (a permutation with
+    signs, nav.mounting.M_NED_ENU), the Euler angles and J C J^T to round-off of the
+    largest entry."""
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import make_track
+
+    rng = np.random.default_rng(5)
+    n = 40
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    a = rng.normal(size=(n, es.N_STATES + 1, es.N_STATES + 1))
+    cov = a @ np.swapaxes(a, 1, 2)
+    site = SimpleNamespace(start_enu_m=(559000.0, 6319500.0, 12.0), crs="EPSG:25832")
+    args = (np.arange(n) * 0.1, q, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) * 50,
+            cov, site, "x", {})
+    fast, ref = make_track(*args), make_track(*args, compiled=False)
+    for c in ("enu_m", "vel_enu_mps", "cov_enu_m2", "cov_vel_m2ps2"):
+        np.testing.assert_array_equal(getattr(fast, c), getattr(ref, c), err_msg=c)
+    np.testing.assert_allclose(fast.att_rpy_rad, ref.att_rpy_rad, rtol=0, atol=1e-15)
+    scale = np.abs(ref.cov_att_rad2).max(axis=(1, 2))[:, None, None]
+    np.testing.assert_allclose(fast.cov_att_rad2 / scale, ref.cov_att_rad2 / scale,
+                               rtol=0, atol=1e-14)
+    assert fast.crs == "EPSG:25832" and np.allclose(fast.enu_m[:, 0], 559000.0 + args[3][:, 1])
 
 
 def _records_one_by_one(ctx, t_max_s):
@@ -447,10 +485,14 @@ def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
     batch, arr, _ = _pass(plugin, ctx, True, T_MAX_S)
     live = plugin.live(ctx)
     parts = []
-    for _, _, ref, rec in _records_one_by_one(ctx, T_MAX_S):
+    seen = []  # the counters read along the way (the compiled loop's are added on reading)
+    for i, (_, _, ref, rec) in enumerate(_records_one_by_one(ctx, T_MAX_S)):
         out = live.update(ref, rec)
         if out is not None:
             parts.append(out)
+        if i % 1000 == 999:
+            seen.append(sum(st.accepted for st in live.fwd.stats.values()))
+    assert seen[-1] > 0 and seen == sorted(seen)
     parts.append(live.finish())
     got = live.fwd.arrays()
     assert len(got["t"]) == len(arr["t"]) > 500
