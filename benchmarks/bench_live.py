@@ -133,6 +133,8 @@ INSTRUMENTS = {"imu": "imu400cc", "compass": "azimuth1000", "gps": "gps500",
 
 
 LOW_LATENCY = False  # --low-latency: the recorder holds the PM QoS request
+EMULATOR_CPUS: set[int] = set()  # --pin: the cores the emulators run on
+
 
 def spec_text(pipeline: str, ports: dict[str, str]) -> str:
     """The pipeline's spec with the emulators' ports, every instrument recorded."""
@@ -192,7 +194,9 @@ def record_once(pipeline: str, folder: Path, sim: Path, cal_session: Path,
     exe = shutil.which("ns1002", path=str(Path(sys.executable).parent))
     cmd = [exe] if exe else [sys.executable, "-c", "from ns1002_core.cli import main; "
                              "raise SystemExit(main())"]
-    proc = subprocess.Popen([*cmd, "emulate", str(sim)], stdout=subprocess.PIPE, text=True)
+    pin = (lambda: os.sched_setaffinity(0, EMULATOR_CPUS)) if EMULATOR_CPUS else None
+    proc = subprocess.Popen([*cmd, "emulate", str(sim)], stdout=subprocess.PIPE, text=True,
+                            preexec_fn=pin)
     try:
         lines = []
         while not lines or not lines[-1].startswith("#"):
@@ -380,6 +384,11 @@ def main() -> None:
     ap.add_argument("--low-latency", action="store_true",
                     help="the recorder's --low-latency (the cores held out of deep idle, "
                     "Linux PM QoS; root), and for --replay the same request held")
+    ap.add_argument("--pin", action="store_true",
+                    help="the recorder on the last core, the emulators on the others (as "
+                    "`taskset` would): the emulators stand for devices outside the "
+                    "recording machine, whose work would otherwise share the recorder's "
+                    "core and its caches")
     ap.add_argument("--replay", action="store_true",
                     help="no emulators, no recorder: the simulated run session replayed "
                     "through the live navigator, back to back and paced (the processing "
@@ -387,13 +396,25 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true",
                     help="with --replay: a cProfile of one back-to-back replay")
     args = ap.parse_args()
-    global LOW_LATENCY
+    global LOW_LATENCY, EMULATOR_CPUS
     LOW_LATENCY = args.low_latency
+    if args.pin and args.realtime:
+        # measured: the recorder's threads at SCHED_FIFO on one core starved one another
+        # (one ran, one never did; not investigated further)
+        raise SystemExit("--pin with --realtime locks up on one core; use one of them")
+    if args.pin:
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) < 2:
+            raise SystemExit("--pin needs two cores or more")
+        EMULATOR_CPUS = set(cpus[:-1])
+        os.sched_setaffinity(0, {cpus[-1]})  # before any thread: they all inherit it
     _qos = hold_wakeup_latency() if args.low_latency and args.replay else None  # held to exit
     if args.realtime:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     print(f"scheduling: {'SCHED_FIFO 10' if args.realtime else 'normal'}"
-          f"{', low-latency (PM QoS 0 us)' if args.low_latency else ''}; load average "
+          f"{', low-latency (PM QoS 0 us)' if args.low_latency else ''}"
+          f"{f', recorder on CPU {sorted(os.sched_getaffinity(0))}' if args.pin else ''}"
+          f"; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

@@ -15,7 +15,7 @@ from ns1002_core.pipeline import run
 from ns1002_core.sim.record import simulate
 from ns1002_core.sim.scenario import parse_scenario
 from ns1002_core.spec import load_spec
-from ns1002_core.streams import select
+from ns1002_core.streams import concat, select
 from ns1002_core.track import Track
 
 SCENARIO = """
@@ -202,6 +202,43 @@ def test_standstill_at_the_start_calibrates_then_navigates(batch):
     # 6 m + 3 m (the turn is on the spot): the shown distance sums the filtered steps
     assert 8.0 < nav.distance_m < 11.0
     assert "E=" in nav.status_line() and "latency" in nav.status_line()
+
+
+def test_the_standstills_records_joined_as_they_come_are_the_records_fed(batch):
+    """Before navigation starts the navigator buffers every record (joined every 64
+    parts): fed one packet per call (hundreds of parts a stream) or each stream's
+    standstill at once (one part), it calibrates on the same records, to the bit, and
+    navigates the same."""
+    standstill_s = 3.5
+    items = chunks(batch)
+    t_cut = items[0][0] + standstill_s - 0.5  # before the standstill's end
+    before = [it for it in items if it[0] < t_cut]
+    after = [it for it in items if it[0] >= t_cut]  # these end it, one by one in both
+    joined: dict[tuple[str, str], list] = {}
+    for _, inst, stream, recs in before:
+        joined.setdefault((inst, stream), []).append(recs)
+    assert max(len(v) for v in joined.values()) > 3 * 64  # the joining happens, many times
+    navs = []
+    for one_by_one in (True, False):
+        nav = LiveNavigator(batch.spec, options=live_options(batch.spec,
+                                                             standstill_s=standstill_s))
+        if one_by_one:
+            for t, inst, stream, recs in before:
+                nav.feed(inst, {stream: recs}, t)
+        else:
+            for (inst, stream), parts in joined.items():
+                nav.feed(inst, {stream: concat(parts)}, t_cut)
+        assert not nav.started
+        for t, inst, stream, recs in after:
+            nav.feed(inst, {stream: recs}, t)
+        assert nav.started
+        navs.append(nav)
+    a, b = (n.calibration["imu_bias"] for n in navs)
+    for key in ("gyro_bias_radps", "accel_bias_mps2", "t1_s"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    pa, pb = (n.positions() for n in navs)
+    assert len(pa["t_s"]) > 100
+    np.testing.assert_array_equal(pa["enu_m"][-50:], pb["enu_m"][-50:])
 
 
 def test_bad_live_table_is_a_spec_error(batch, tmp_path):
