@@ -210,6 +210,12 @@ class LiveNavigator:
                 else self.options.standstill_s for n in self._waiting]
         return max(ends, default=0.0)
 
+    def _silent(self) -> list[str]:
+        """The waiting calibrations' inputs with no record yet (an instrument not sending):
+        navigation waits for them rather than calibrate without."""
+        return sorted({ref for n in self._waiting for ref in self.spec.calibration[n].inputs
+                       if ref not in self._buffer})
+
     def _received(self) -> dict[str, StreamInput]:
         """Every instrument stream with the records buffered so far (the standstill)."""
         return {ref: self._stream_input(ref, concat(self._buffer.get(ref, []),
@@ -283,7 +289,8 @@ class LiveNavigator:
                     parts[:] = [concat(parts)]
                 t = float(np.nanmin(recs["t_s"]))
                 self._t_first = t if self._t_first is None else min(self._t_first, t)
-                if float(np.nanmax(recs["t_s"])) - self._t_first >= self._standstill_end():
+                if float(np.nanmax(recs["t_s"])) - self._t_first >= self._standstill_end() \
+                        and not self._silent():
                     out.extend(self._begin_after_standstill())
                 continue
             track = self._dispatch(ref, recs)
@@ -435,7 +442,9 @@ class LiveNavigator:
     def status_line(self) -> str:
         """Position, sigma, distance, speed, latency of the shown track."""
         if not self.started:
-            return f"calibrating: standstill {self._standstill_end():.0f} s, keep still"
+            silent = self._silent() if self._t_first is not None else []
+            return (f"calibrating: standstill {self._standstill_end():.0f} s, keep still"
+                    + (f"; waiting for {', '.join(silent)} (no data yet)" if silent else ""))
         tr = self.last
         if tr is None or not len(tr):
             return "navigating: waiting for the first position"

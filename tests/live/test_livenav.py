@@ -241,6 +241,24 @@ def test_the_standstills_records_joined_as_they_come_are_the_records_fed(batch):
     np.testing.assert_array_equal(pa["enu_m"][-50:], pb["enu_m"][-50:])
 
 
+def test_navigation_waits_for_a_calibrations_silent_instrument(batch):
+    """The IMU sends nothing while the other instruments' records cover the standstill
+    (its cable not yet in): the navigator does not calibrate without it, it waits and says
+    what for; once the IMU's records come it calibrates on them and navigates."""
+    nav = LiveNavigator(batch.spec, options=live_options(batch.spec, standstill_s=3.5))
+    items = chunks(batch)
+    imu = [it for it in items if it[1] == "imu"]
+    for t, inst, stream, recs in items:
+        if inst != "imu" and t < items[0][0] + 6.0:
+            nav.feed(inst, {stream: recs}, t)
+    assert not nav.started
+    assert "waiting for imu.inertial (no data yet)" in nav.status_line()
+    for t, inst, stream, recs in imu:
+        nav.feed(inst, {stream: recs}, t)
+    assert nav.started and "gyro_bias_radps" in nav.calibration["imu_bias"].values
+    assert "waiting for" not in nav.status_line()
+
+
 def test_bad_live_table_is_a_spec_error(batch, tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(SPEC + "[live]\nconfirm_probability = 1.5\nstandstill = 3\n")
