@@ -463,6 +463,9 @@ class InsForward:
         self._done_k = 0          # IMU samples processed
         self._epochs: list[tuple] = []
         self._store = {k: np.zeros((256, *shape)) for k, shape in STORE.items()}
+        # epochs dropped from the store's front, and how many more may be (the live form's,
+        # once shown: its store then stays 256 epochs long)
+        self.dropped = self.shown = 0
         self._gates = {d: chi2_quantile(o.gate_probability, d) for d in (1, 2, 3)}
         self._known = list(ctx.site.known_points) if o.known_points else []
         beyond = self._beyond_compiled()
@@ -841,8 +844,22 @@ class InsForward:
             self._grow_store(n)
 
     def _grow_store(self, size: int | None = None) -> None:
-        """Room for ``size`` epochs (default: twice the present room; amortised O(1))."""
-        size = max(size or 0, 2 * len(self._store["t"]))
+        """Room for ``size`` epochs (default: one more than stored): the epochs the live form
+        has shown dropped first (:attr:`shown`; the last one always stays, known points
+        update it), else twice the present room (amortised O(1))."""
+        size = max(size or 0, self._n + 1)
+        d = min(self.shown, self._n - 1)
+        if d > 0:
+            for v in self._store.values():
+                v[:self._n - d] = v[d:self._n]
+            self._n -= d
+            self.dropped += d
+            self.shown = 0
+            size -= d
+        cap = len(self._store["t"])
+        if size <= cap:
+            return
+        size = max(size, 2 * cap)
         for k, v in self._store.items():
             new = np.empty((size, *v.shape[1:]))
             new[:self._n] = v[:self._n]
@@ -1714,11 +1731,16 @@ class InsLive:
         return self._emit()
 
     def _emit(self) -> Track | None:
-        n = self.fwd._n
+        fwd = self.fwd
+        n = fwd.dropped + fwd._n  # epochs so far
         if n <= self._emitted:
             return None
-        a = self.fwd.arrays(self._emitted, copy=False)  # make_track copies what it keeps
+        a = fwd.arrays(self._emitted - fwd.dropped, copy=False)  # make_track copies
         self._emitted = n
         self.t_s = float(a["t"][-1])
-        return make_track(a["t"].copy(), a["q"], a["v"], a["p"], a["pp"], self.fwd.site,
-                          self.fwd.name, self._options)
+        track = make_track(a["t"].copy(), a["q"], a["v"], a["p"], a["pp"], fwd.site,
+                           fwd.name, self._options)
+        # shown: the store may drop them when full (no smoother runs live), so a day's
+        # recording holds 256 epochs of covariances, not 0.5 GB an hour
+        fwd.shown = fwd._n - 1
+        return track

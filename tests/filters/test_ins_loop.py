@@ -474,7 +474,7 @@ def _records_one_by_one(ctx, t_max_s):
 @pytest.mark.parametrize("name", ["inspection", "seed"])
 def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
     """InsLive fed one record per call (the odometer's and the fixes' records move the next
-    epoch's time, the known points stop the loop) stores the same forward pass as batch,
+    epoch's time, the known points stop the loop) computes the same forward pass as batch,
     bit for bit, and its tracks are batch's filtered track."""
     from ns1002_core.live.livenav import concat_tracks
     from ns1002_plugins.filters.ins import make_track
@@ -494,10 +494,10 @@ def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
             seen.append(sum(st.accepted for st in live.fwd.stats.values()))
     assert seen[-1] > 0 and seen == sorted(seen)
     parts.append(live.finish())
-    got = live.fwd.arrays()
-    assert len(got["t"]) == len(arr["t"]) > 500
+    got, fwd = live.fwd.arrays(), live.fwd  # (the store may have dropped shown epochs)
+    assert len(arr["t"]) > 500 and fwd.dropped + len(got["t"]) == len(arr["t"])
     for key, value in arr.items():
-        np.testing.assert_array_equal(got[key], value, err_msg=key)
+        np.testing.assert_array_equal(got[key], value[fwd.dropped:], err_msg=key)
     for kind, st in batch.stats.items():
         assert (live.fwd.stats[kind].accepted, live.fwd.stats[kind].rejected) == \
             (st.accepted, st.rejected), kind
@@ -505,8 +505,46 @@ def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
     want = make_track(arr["t"], arr["q"], arr["v"], arr["p"], arr["pp"], batch.site, "x", {})
     np.testing.assert_array_equal(track.t_s, want.t_s)
     if name == "seed":  # no known point updates an epoch after it was shown
-        np.testing.assert_array_equal(track.enu_m, want.enu_m)
-        np.testing.assert_array_equal(track.cov_enu_m2, want.cov_enu_m2)
+        for c in ("enu_m", "cov_enu_m2", "vel_enu_mps", "cov_vel_m2ps2", "att_rpy_rad",
+                  "cov_att_rad2"):
+            np.testing.assert_array_equal(getattr(track, c), getattr(want, c), err_msg=c)
+
+
+def test_the_live_forms_store_stays_bounded_over_a_long_recording(runs):
+    """Live, the shown epochs are dropped from the store when it fills (no smoother runs
+    live): over 11 minutes of a stationary IMU fed a second at a time, 6000 epochs, the
+    store stays at the size its first call needed (it held 0.5 GB an hour before), while a
+    live form kept from dropping grows with the recording, and both show the same tracks,
+    bit for bit."""
+    from ns1002_core.live.livenav import concat_tracks
+
+    entry = runs.spec.filters["inspection"]
+    ctx = step_context(runs.spec, entry, runs)
+    plugin = Ins(attrs.evolve(entry.options, known_points=False))
+    bounded, kept = plugin.live(ctx), plugin.live(ctx)
+    t = np.arange(0.0, 660.0, 1 / 134)
+    fwd = bounded.fwd
+    recs = {"t_s": t, "gyro_radps": np.tile(fwd._bg0, (len(t), 1)),
+            "accel_mps2": np.tile(fwd._ba0 + np.array([0.0, 0.0, -fwd.gravity]), (len(t), 1))}
+    parts: dict[int, list] = {0: [], 1: []}
+    sizes = []
+    for a in range(0, len(t), 134):
+        for i, live in enumerate((bounded, kept)):
+            out = live.update(ctx.one("imu").ref, {k: v[a:a + 134] for k, v in recs.items()})
+            if out is not None:
+                parts[i].append(out)
+        kept.fwd.shown = 0  # never drops
+        sizes.append(len(fwd._store["t"]))
+    for i, live in enumerate((bounded, kept)):
+        parts[i].append(live.finish())
+    n = kept.fwd._n
+    assert n > 6000 and kept.fwd.dropped == 0 and fwd.dropped + fwd._n == n
+    assert len(kept.fwd._store["t"]) >= n > 4 * max(sizes)  # the other grew with the run
+    assert len(set(sizes[len(sizes) // 4:])) == 1  # the size of the alignment's burst, kept
+    a, b = (concat_tracks([p for p in parts[i] if p is not None]) for i in (0, 1))
+    assert len(a) == n
+    for c in ("t_s", "enu_m", "cov_enu_m2", "vel_enu_mps", "att_rpy_rad", "cov_att_rad2"):
+        np.testing.assert_array_equal(getattr(a, c), getattr(b, c), err_msg=c)
 
 
 def test_the_loops_gap_noise_is_the_white_acceleration_model_written_out():
