@@ -396,9 +396,10 @@ def test_the_small_inverse_is_the_adjugate_over_the_determinant():
 
 
 def test_the_compiled_standstill_test_equals_the_numpy_one(runs):
-    """_ins_loop.imu_static against InsForward._imu_static: the same flags, bit for bit, over
-    the whole session at once and in the small chunks the live form asks for (the window
-    sums then start elsewhere), both at rest and moving."""
+    """_ins_loop.imu_static and counter_still against InsForward._imu_static and the numpy
+    counter test: the same flags, bit for bit, over the whole session at once and in the
+    small chunks the live form asks for (the window sums then start elsewhere), both at
+    rest and moving, with the IMU alone and with the odometer's counts."""
     entry = runs.spec.filters["inspection"]
     ctx = step_context(runs.spec, entry, runs)
     fwd = InsForward(Ins(entry.options), ctx)
@@ -407,15 +408,52 @@ def test_the_compiled_standstill_test_equals_the_numpy_one(runs):
     fwd._rate = 1.0 / float(np.median(np.diff(t[:50])))
     n = len(t)
     chunks = [(0, n), (0, 1), (n - 1, n), (5, 5)] + [(k, k + 13) for k in range(0, n - 13, 997)]
-    for k0, k1 in chunks:
-        fwd.compiled = True
-        fast = fwd._static(k0, k1)
-        fwd.compiled = False
-        ref = fwd._static(k0, k1)
-        assert fast.dtype == ref.dtype == bool and len(fast) == max(k1 - k0, 0)
-        np.testing.assert_array_equal(fast, ref, err_msg=f"{k0}:{k1}")
-    whole = fwd._static(0, n)
-    assert 0.1 < whole.mean() < 0.9  # both outcomes tested
+    imu_only = {}
+    for counter in (False, True):
+        if counter:
+            fwd.add("distance", ctx.one("distance").records)
+        for k0, k1 in chunks:
+            fwd.compiled = True
+            fast = fwd._static(k0, k1)
+            fwd.compiled = False
+            ref = fwd._static(k0, k1)
+            assert fast.dtype == ref.dtype == bool and len(fast) == max(k1 - k0, 0)
+            np.testing.assert_array_equal(fast, ref, err_msg=f"{k0}:{k1}, counter {counter}")
+        whole = fwd._static(0, n)
+        assert 0.1 < whole.mean() < 0.9  # both outcomes tested
+        imu_only.setdefault("flags", whole)
+    # the counter's part was exercised: samples the IMU alone took for standstill (26 here:
+    # starts and stops, where the counts move and the IMU barely does) are moving by the
+    # counts, and it never makes a moving sample still
+    assert (imu_only["flags"] & ~whole).any() and not (whole & ~imu_only["flags"]).any()
+
+
+def test_the_compiled_track_equals_the_matrix_form():
+    """_ins_loop.track_rows (make_track's compiled form) against the numpy matrix form on
+    random states: position and velocity and their covariances exact (a permutation with
+    signs, nav.mounting.M_NED_ENU), the Euler angles and J C J^T to round-off of the
+    largest entry."""
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import make_track
+
+    rng = np.random.default_rng(5)
+    n = 40
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    a = rng.normal(size=(n, es.N_STATES + 1, es.N_STATES + 1))
+    cov = a @ np.swapaxes(a, 1, 2)
+    site = SimpleNamespace(start_enu_m=(559000.0, 6319500.0, 12.0), crs="EPSG:25832")
+    args = (np.arange(n) * 0.1, q, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) * 50,
+            cov, site, "x", {})
+    fast, ref = make_track(*args), make_track(*args, compiled=False)
+    for c in ("enu_m", "vel_enu_mps", "cov_enu_m2", "cov_vel_m2ps2"):
+        np.testing.assert_array_equal(getattr(fast, c), getattr(ref, c), err_msg=c)
+    np.testing.assert_allclose(fast.att_rpy_rad, ref.att_rpy_rad, rtol=0, atol=1e-15)
+    scale = np.abs(ref.cov_att_rad2).max(axis=(1, 2))[:, None, None]
+    np.testing.assert_allclose(fast.cov_att_rad2 / scale, ref.cov_att_rad2 / scale,
+                               rtol=0, atol=1e-14)
+    assert fast.crs == "EPSG:25832" and np.allclose(fast.enu_m[:, 0], 559000.0 + args[3][:, 1])
 
 
 def _records_one_by_one(ctx, t_max_s):
@@ -436,7 +474,7 @@ def _records_one_by_one(ctx, t_max_s):
 @pytest.mark.parametrize("name", ["inspection", "seed"])
 def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
     """InsLive fed one record per call (the odometer's and the fixes' records move the next
-    epoch's time, the known points stop the loop) stores the same forward pass as batch,
+    epoch's time, the known points stop the loop) computes the same forward pass as batch,
     bit for bit, and its tracks are batch's filtered track."""
     from ns1002_core.live.livenav import concat_tracks
     from ns1002_plugins.filters.ins import make_track
@@ -447,15 +485,19 @@ def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
     batch, arr, _ = _pass(plugin, ctx, True, T_MAX_S)
     live = plugin.live(ctx)
     parts = []
-    for _, _, ref, rec in _records_one_by_one(ctx, T_MAX_S):
+    seen = []  # the counters read along the way (the compiled loop's are added on reading)
+    for i, (_, _, ref, rec) in enumerate(_records_one_by_one(ctx, T_MAX_S)):
         out = live.update(ref, rec)
         if out is not None:
             parts.append(out)
+        if i % 1000 == 999:
+            seen.append(sum(st.accepted for st in live.fwd.stats.values()))
+    assert seen[-1] > 0 and seen == sorted(seen)
     parts.append(live.finish())
-    got = live.fwd.arrays()
-    assert len(got["t"]) == len(arr["t"]) > 500
+    got, fwd = live.fwd.arrays(), live.fwd  # (the store may have dropped shown epochs)
+    assert len(arr["t"]) > 500 and fwd.dropped + len(got["t"]) == len(arr["t"])
     for key, value in arr.items():
-        np.testing.assert_array_equal(got[key], value, err_msg=key)
+        np.testing.assert_array_equal(got[key], value[fwd.dropped:], err_msg=key)
     for kind, st in batch.stats.items():
         assert (live.fwd.stats[kind].accepted, live.fwd.stats[kind].rejected) == \
             (st.accepted, st.rejected), kind
@@ -463,8 +505,46 @@ def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
     want = make_track(arr["t"], arr["q"], arr["v"], arr["p"], arr["pp"], batch.site, "x", {})
     np.testing.assert_array_equal(track.t_s, want.t_s)
     if name == "seed":  # no known point updates an epoch after it was shown
-        np.testing.assert_array_equal(track.enu_m, want.enu_m)
-        np.testing.assert_array_equal(track.cov_enu_m2, want.cov_enu_m2)
+        for c in ("enu_m", "cov_enu_m2", "vel_enu_mps", "cov_vel_m2ps2", "att_rpy_rad",
+                  "cov_att_rad2"):
+            np.testing.assert_array_equal(getattr(track, c), getattr(want, c), err_msg=c)
+
+
+def test_the_live_forms_store_stays_bounded_over_a_long_recording(runs):
+    """Live, the shown epochs are dropped from the store when it fills (no smoother runs
+    live): over 11 minutes of a stationary IMU fed a second at a time, 6000 epochs, the
+    store stays at the size its first call needed (it held 0.5 GB an hour before), while a
+    live form kept from dropping grows with the recording, and both show the same tracks,
+    bit for bit."""
+    from ns1002_core.live.livenav import concat_tracks
+
+    entry = runs.spec.filters["inspection"]
+    ctx = step_context(runs.spec, entry, runs)
+    plugin = Ins(attrs.evolve(entry.options, known_points=False))
+    bounded, kept = plugin.live(ctx), plugin.live(ctx)
+    t = np.arange(0.0, 660.0, 1 / 134)
+    fwd = bounded.fwd
+    recs = {"t_s": t, "gyro_radps": np.tile(fwd._bg0, (len(t), 1)),
+            "accel_mps2": np.tile(fwd._ba0 + np.array([0.0, 0.0, -fwd.gravity]), (len(t), 1))}
+    parts: dict[int, list] = {0: [], 1: []}
+    sizes = []
+    for a in range(0, len(t), 134):
+        for i, live in enumerate((bounded, kept)):
+            out = live.update(ctx.one("imu").ref, {k: v[a:a + 134] for k, v in recs.items()})
+            if out is not None:
+                parts[i].append(out)
+        kept.fwd.shown = 0  # never drops
+        sizes.append(len(fwd._store["t"]))
+    for i, live in enumerate((bounded, kept)):
+        parts[i].append(live.finish())
+    n = kept.fwd._n
+    assert n > 6000 and kept.fwd.dropped == 0 and fwd.dropped + fwd._n == n
+    assert len(kept.fwd._store["t"]) >= n > 4 * max(sizes)  # the other grew with the run
+    assert len(set(sizes[len(sizes) // 4:])) == 1  # the size of the alignment's burst, kept
+    a, b = (concat_tracks([p for p in parts[i] if p is not None]) for i in (0, 1))
+    assert len(a) == n
+    for c in ("t_s", "enu_m", "cov_enu_m2", "vel_enu_mps", "att_rpy_rad", "cov_att_rad2"):
+        np.testing.assert_array_equal(getattr(a, c), getattr(b, c), err_msg=c)
 
 
 def test_the_loops_gap_noise_is_the_white_acceleration_model_written_out():
