@@ -428,6 +428,37 @@ def hold_wakeup_latency(path: str = WAKEUP_LATENCY_DEVICE) -> int | None:
     return fd
 
 
+def log_off_thread() -> Callable[[], None]:
+    """Route the root logger's handlers through a queue and a thread of their own
+    (logging.handlers.QueueListener, the logging cookbook's answer to handlers that block)
+    until the returned function is called: a warning from a live form then costs the reading
+    thread a record put on a queue, where formatting and writing it to the console cost
+    0.2 ms (the INS logs two at its alignment, on the first live epoch). The returned call
+    stops the listener (every queued record written first) and puts the handlers back."""
+    import logging.handlers
+    import queue
+
+    root = logging.getLogger()
+    handlers = list(root.handlers)
+    if not handlers:
+        return lambda: None
+    q: queue.SimpleQueue = queue.SimpleQueue()
+    listener = logging.handlers.QueueListener(q, *handlers, respect_handler_level=True)
+    via = logging.handlers.QueueHandler(q)
+    for h in handlers:
+        root.removeHandler(h)
+    root.addHandler(via)
+    listener.start()
+
+    def restore() -> None:
+        root.removeHandler(via)
+        listener.stop()
+        for h in handlers:
+            root.addHandler(h)
+
+    return restore
+
+
 class Recorder:
     """Record every instrument of ``spec`` into a new session file.
 
@@ -519,6 +550,7 @@ class Recorder:
         self.chunk_times = {n: ChunkTimes() for n in self.status}
         self.pauses = Pauses(clock)
         unwatch_gc = self.pauses.watch_gc()
+        restore_logging = log_off_thread()  # from here on the finally below restores it
         delivered: collections.deque = collections.deque()  # append/popleft: thread-safe
 
         def deliver(port: _Port, t: float, data: bytes) -> None:
@@ -572,6 +604,7 @@ class Recorder:
             sys.setswitchinterval(switch)
             unwatch_gc()
             gc.unfreeze()
+            restore_logging()
             if qos is not None:
                 os.close(qos)  # the request ends with its file
             session.close()

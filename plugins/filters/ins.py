@@ -463,8 +463,8 @@ class InsForward:
         self._done_k = 0          # IMU samples processed
         self._epochs: list[tuple] = []
         self._store = {k: np.zeros((256, *shape)) for k, shape in STORE.items()}
-        # epochs dropped from the store's front, and how many more may be (the live form's,
-        # once shown: its store then stays 256 epochs long)
+        # epochs dropped from the store's front, and how many more may be when it fills (the
+        # live form's, once shown: its store then keeps the size its first burst needed)
         self.dropped = self.shown = 0
         self._gates = {d: chi2_quantile(o.gate_probability, d) for d in (1, 2, 3)}
         self._known = list(ctx.site.known_points) if o.known_points else []

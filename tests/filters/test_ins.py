@@ -694,18 +694,26 @@ def test_fixes_within_the_simulated_outage_are_dropped():
 # --- sample 9's survivors (seed 29; tools/mutation.py, docs/testing.md) --------------------
 
 def test_the_loops_counts_of_accepted_and_rejected_updates_are_kept():
-    # one loop call updated the compass (kind 6) once and rejected it once: both are
-    # counted, the accepted update's NIS (0.5) and the rejection's time (12 s) stored
+    # the loop updated the compass (kind 6) once and rejected it once: both are counted,
+    # the accepted update's NIS (0.5) and the rejection's time (12 s) stored; read again,
+    # nothing is added twice; a later call's update (NIS 0.7) adds on
     from ns1002_plugins.filters import _ins_kernel as kern
 
     fwd = _bare_forward()
-    counts = np.zeros((14, 3), np.int64)
+    counts, nis_val, nis_kind = fwd._out  # as the compiled loop leaves them
     counts[6] = (1, 1, 1)
+    nis_val[:2], nis_kind[:2] = (0.5, 12.0), (6, -7)
     fwd._st[kern.S_NIS] = 2
-    fwd._count(counts, np.array([0.5, 12.0]), np.array([6, -7]))
     st = fwd.stats["compass"]
     assert (st.accepted, st.rejected, st.dof) == (1, 1, 1)
     assert st.nis == [0.5] and st.t_rejected_s == [12.0]
+    assert fwd.stats["compass"].accepted == 1 and st.nis == [0.5]
+    counts[6, 0] = 2
+    nis_val[2], nis_kind[2] = 0.7, 6
+    fwd._st[kern.S_NIS] = 3
+    st = fwd.stats["compass"]
+    assert (st.accepted, st.rejected) == (2, 1) and st.nis == [0.5, 0.7]
+    assert sum(s.accepted + s.rejected for s in fwd.stats.values()) == 3  # no other kind
 
 
 def test_one_advance_reserves_the_store_for_the_epochs_to_come():

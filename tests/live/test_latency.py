@@ -1,12 +1,15 @@
 """The recorder's latency path: the reading loop's bookkeeping in O(1), every chunk's stages
-timed, the inertial port processed first, the INS loop compiled before recording.
+timed, the inertial port processed first, the INS loop compiled before recording, logging
+written by a thread of its own.
 
 The figures themselves (p50/p99 over runs on ptys) are a benchmark, not a test:
 benchmarks/bench_live.py, docs/live.md (Latency)."""
 
 from __future__ import annotations
 
+import logging
 import os
+import threading
 
 import h5py
 import numpy as np
@@ -14,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ns1002_core.live.emulation import PtyServer
-from ns1002_core.live.record import Recorder, _WindowMax
+from ns1002_core.live.record import Recorder, _WindowMax, log_off_thread
 from ns1002_core.live.stages import ChunkTimes
 from ns1002_core.registry import default_registry
 from ns1002_core.spec import load_spec
@@ -90,3 +93,29 @@ def test_the_ins_warm_up_compiles_its_loop_before_recording():
         # the compiled loop has its signature now (loaded from numba's cache or compiled):
         # the first live epoch does not pay for it (0.3-3.5 s, docs/live.md)
         assert _ins_loop.run_epochs.signatures
+
+
+def test_while_recording_log_records_are_written_by_a_thread_of_their_own():
+    """log_off_thread: a warning from the reading thread is only queued; the handlers see it
+    in the listener's thread, all of it written by the time logging is restored, and the
+    handlers are the root logger's again afterwards."""
+    root = logging.getLogger()
+    seen: list[tuple[str, str]] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            seen.append((threading.current_thread().name, record.getMessage()))
+
+    keep = Keep(logging.WARNING)
+    root.addHandler(keep)
+    try:
+        restore = log_off_thread()
+        assert keep not in root.handlers
+        logging.getLogger("ns1002_plugins.filters.ins").warning("ins: %d s of standstill", 3)
+        logging.getLogger("ns1002_plugins.filters.ins").info("below the handler's level")
+        restore()
+        assert keep in root.handlers
+        assert [m for _, m in seen] == ["ins: 3 s of standstill"]
+        assert seen[0][0] != threading.current_thread().name
+    finally:
+        root.removeHandler(keep)
