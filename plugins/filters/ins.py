@@ -452,6 +452,7 @@ class InsForward:
         self._room: dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray], int]] = {}
         self._columns: dict[tuple, tuple[int, int, np.ndarray]] = {}
         self._config: tuple | None = None  # _loop_config's, of what it depends on
+        self._config_fixed: tuple | None = None  # its fixed part
         self._stats = {k: Aiding() for k in AIDING}
         # the compiled loop's counters (kinds, 3: accepted, rejected, dof) and NIS values
         # (a rejection's time, kind -(i + 1)), kept whole; added to _stats when read
@@ -473,6 +474,26 @@ class InsForward:
             log.info("%s: %s run in the numpy loop (the compiled loop has no model for "
                      "them yet)", self.name, " and ".join(beyond))
             self.compiled = False
+        if self.compiled:  # the loop config's fixed part now, not on the first live epoch
+            self._config_fixed = self._fixed_config(_loop())
+        self._p0 = self._initial_covariance()
+
+    def _initial_covariance(self) -> np.ndarray:
+        """The error covariance at the alignment but for the start position's block and the
+        heading's variance (set there: they depend on the site and the heading's source)."""
+        o = self.o
+        p = np.zeros((es.N_STATES, es.N_STATES))
+        p[es.V, es.V] = np.eye(3) * 0.01 ** 2
+        p[es.PSI, es.PSI] = np.diag([(2 * DEG) ** 2, (2 * DEG) ** 2, (10 * DEG) ** 2])
+        p[es.BG, es.BG] = np.eye(3) * o.gyro_bias_sigma_radps ** 2
+        p[es.BA, es.BA] = np.eye(3) * o.accel_bias_sigma_mps2 ** 2
+        p[es.SG, es.SG] = np.eye(3) * o.gyro_scale_sigma ** 2
+        p[es.K_ODO, es.K_ODO] = o.odometer_scale_sigma ** 2
+        # the distance error starts at 0 (s = 0 here); a floor keeps P positive definite for
+        # the smoother's Cholesky factor
+        p[es.S_DIST, es.S_DIST] = 1e-3 ** 2
+        p[es.DC, es.DC] = self._dev_cov if "heading" in self.refs else np.eye(5) * 1e-12
+        return p
 
     def _beyond_compiled(self) -> list[str]:
         """The aiding of this configuration that only the numpy loop models: an AHRS
@@ -702,23 +723,14 @@ class InsForward:
         self.bg, self.ba, self.sg = self._bg0.copy(), self._ba0.copy(), np.zeros(3)
         self.k_odo = 0.0
         o = self.o
-        p = np.zeros((es.N_STATES, es.N_STATES))
+        p = self._p0.copy()
         s0 = self.site.start_sigma_m if self.site.start_sigma_m is not None else o.start_sigma_m
-        p[es.P, es.P] = np.diag([s0 ** 2, s0 ** 2, (2 * s0) ** 2])
-        p[es.V, es.V] = np.eye(3) * 0.01 ** 2
-        p[es.PSI, es.PSI] = np.diag([(2 * DEG) ** 2, (2 * DEG) ** 2, (10 * DEG) ** 2])
+        p[0, 0] = p[1, 1] = s0 ** 2
+        p[2, 2] = (2 * s0) ** 2
         if source == "typed-in":
             p[8, 8] = self._typed_heading_sigma() ** 2
         elif source == "none":
             p[8, 8] = (30 * DEG) ** 2
-        p[es.BG, es.BG] = np.eye(3) * o.gyro_bias_sigma_radps ** 2
-        p[es.BA, es.BA] = np.eye(3) * o.accel_bias_sigma_mps2 ** 2
-        p[es.SG, es.SG] = np.eye(3) * o.gyro_scale_sigma ** 2
-        p[es.K_ODO, es.K_ODO] = o.odometer_scale_sigma ** 2
-        # the distance error starts at 0 (s = 0 here); a floor keeps P positive definite for
-        # the smoother's Cholesky factor
-        p[es.S_DIST, es.S_DIST] = 1e-3 ** 2
-        p[es.DC, es.DC] = self._dev_cov if "heading" in self.refs else np.eye(5) * 1e-12
         self.cov = p
         # the levelling update with the standstill's mean specific force (Groves 5.6.2):
         # it ties the tilt to the horizontal accelerometer biases, as they truly are
@@ -1042,18 +1054,37 @@ class InsForward:
 
     def _loop_config(self, loop) -> tuple[np.ndarray, np.ndarray, tuple | None]:
         """The options and constants as the loop's ``cfg`` array, the pending known points'
-        times and :meth:`_sigma_table` (made again only when what they depend on changed)."""
-        # what changes while the filter runs (the alignment, the heading prior, the known
-        # points applied); the rest is set up with the filter
+        times and :meth:`_sigma_table` (made again only when what they depend on changed:
+        the alignment, the heading prior, the known points applied; the rest once, when the
+        filter is set up, so that the live form's first epoch does not build it)."""
         key = (self._t_motion, self._prior_done, self._facts.get("initial_heading_source"),
                [id(kp) for kp in self._known])
         if self._config is not None and self._config[0] == key and self._config[1] is self.site:
             return self._config[2]
+        if self._config_fixed is None:
+            self._config_fixed = self._fixed_config(loop)
+        cfg, table = self._config_fixed
+        cfg = cfg.copy()
+        prior = not (self.site.start_heading_rad is None or
+                     self._facts.get("initial_heading_source") == "typed-in")
+        cfg[loop.C_PRIOR_USE] = prior and not self._prior_done
+        cfg[loop.C_PRIOR_HEADING] = self.site.start_heading_rad if prior else 0.0
+        cfg[loop.C_PRIOR_SIGMA] = (self._typed_heading_sigma() if prior and not
+                                   self._prior_done else 1.0)
+        cfg[loop.C_T_MOTION] = self._t_motion
+        cfg[loop.C_KP_DIST] = min((kp.distance_m for kp in self._known
+                                   if kp.distance_m is not None), default=math.inf)
+        kp_t = np.array([kp.t_s for kp in self._known if kp.t_s is not None], float)
+        self._config = (key, self.site, (cfg, kp_t, table))
+        return cfg, kp_t, table
+
+    def _fixed_config(self, loop) -> tuple[np.ndarray, tuple | None]:
+        """The part of :meth:`_loop_config` fixed while the filter runs (nothing the
+        alignment or a start at the first fix changes), and the sigma table."""
         o, nz, cfg = self.o, self.noise, np.zeros(loop.C_SIZE)
         head = "heading" in self.refs
         table = self._sigma_table()
-        prior = not (self.site.start_heading_rad is None or
-                     self._facts.get("initial_heading_source") == "typed-in")
+        start_length, start_disturbance = self._start_place()
         values = {
             loop.C_TICK: o.update_interval_s, loop.C_ODO_INT: o.odometer_interval_s,
             loop.C_COMPASS_INT: o.compass_interval_s, loop.C_SETTLE: o.compass_settle_s,
@@ -1073,21 +1104,14 @@ class InsForward:
             loop.C_COMPASS_SIGMA: (math.nan if table is not None else
                                    self._compass_sigma(0.0) if head else 0.0),
             loop.C_GATE1: self._gates[1], loop.C_GATE2: self._gates[2],
-            loop.C_GATE3: self._gates[3], loop.C_PRIOR_USE: prior and not self._prior_done,
-            loop.C_PRIOR_HEADING: self.site.start_heading_rad if prior else 0.0,
-            loop.C_PRIOR_SIGMA: self._typed_heading_sigma() if prior and not
-            self._prior_done else 1.0,
-            loop.C_T_MOTION: self._t_motion,
+            loop.C_GATE3: self._gates[3],
             loop.C_HAVE_HEADING: head, loop.C_HAVE_DIST: "distance" in self.refs,
             loop.C_HAVE_FIXES: "fixes" in self.refs,
             loop.C_HAVE_LEV: "levelling" in self.refs, loop.C_HAVE_LEVER: self._lever is not None,
             loop.C_LEV_MOUNT0: self._lev_mount[0] if "levelling" in self.refs else 0.0,
             loop.C_LEV_MOUNT1: self._lev_mount[1] if "levelling" in self.refs else 0.0,
-            loop.C_KP_DIST: min((kp.distance_m for kp in self._known
-                                 if kp.distance_m is not None), default=math.inf),
             loop.C_DISTURB_SIGMA: o.compass_disturbance_sigma_rad,
-            loop.C_START_LENGTH: self._start_place()[0],
-            loop.C_START_DISTURB: self._start_place()[1],
+            loop.C_START_LENGTH: start_length, loop.C_START_DISTURB: start_disturbance,
             loop.C_DISTURB_LENGTH: o.compass_disturbance_length_m,
             loop.C_GAP_S: o.imu_gap_s, loop.C_GAP_ACCEL: o.gap_accel_sigma_mps2,
             loop.C_GAP_TILT: o.gap_tilt_rate_sigma_radps,
@@ -1095,9 +1119,7 @@ class InsForward:
         }
         for i, v in values.items():
             cfg[i] = v
-        kp_t = np.array([kp.t_s for kp in self._known if kp.t_s is not None], float)
-        self._config = (key, self.site, (cfg, kp_t, table))
-        return cfg, kp_t, table
+        return cfg, table
 
     def _next_measurement_time(self) -> float:
         nxt = math.inf
