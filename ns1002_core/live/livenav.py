@@ -406,8 +406,8 @@ class LiveNavigator:
         self.last = track
         self._positions.append((track.t_s, track.enu_m, track.cov_enu_m2, latency_s,
                                 np.full(len(track), coasting)))
-        if np.isfinite(latency_s).any():
-            self._latency.append(latency_s[np.isfinite(latency_s)])
+        if np.isfinite(latency_s).any():  # one per update: its epochs came with one packet
+            self._latency.append(latency_s[np.isfinite(latency_s)][-1:])
         for name, presenter in self.presenters.items():
             for ev in presenter.update(track):
                 self.events.append(ev)
@@ -418,6 +418,8 @@ class LiveNavigator:
 
     # --- figures and storage ------------------------------------------------------------------
     def latency(self, last: int | None = None) -> dict[str, float]:
+        """Percentiles of the latency of the updates (of the ``last`` ones): one figure per
+        update, however many epochs it brought (each position's is in :meth:`positions`)."""
         x = np.concatenate(self._latency) if self._latency else np.empty(0)
         return percentiles(x[-last:] if last else x)
 

@@ -185,10 +185,19 @@ def test_kalman_fed_in_time_order_is_the_batch_pass(batch):
 def test_standstill_at_the_start_calibrates_then_navigates(batch):
     nav = LiveNavigator(batch.spec, options=live_options(batch.spec, standstill_s=3.5))
     assert not nav.started and "calibrating" in nav.status_line()
-    last = None
-    for t, inst, stream, recs in chunks(batch):
+    items = chunks(batch)
+    last, updates, epochs = None, 0, 0
+    for t, inst, stream, recs in items[:-60]:
         out = nav.feed(inst, {stream: recs}, t, clock=lambda t=t: t + 0.001)
         last = out if out is not None else last
+        updates, epochs = updates + (out is not None), epochs + (len(out) if out else 0)
+    # the last 60 packets' IMU records in one chunk: one update of several epochs. The
+    # latency figures count updates; each position keeps its own in positions()
+    tail = [it for it in items[-60:] if it[1] == "imu"]
+    out = nav.feed("imu", {"inertial": concat([it[3] for it in tail])}, tail[-1][0],
+                   clock=lambda: tail[-1][0] + 0.001)
+    assert len(out) > 5 and nav.latency()["n"] == updates + 1
+    assert len(nav.positions()["t_s"]) == epochs + len(out)
     assert nav.started and "imu_bias" in nav.calibration
     cal = nav.calibration["imu_bias"]
     assert 2.0 <= float(cal["t1_s"]) <= 3.6  # from the 3.5 s it waited for
