@@ -486,10 +486,15 @@ class Recorder:
         self.status = {n: InstrumentStatus(n, e.port) for n, e in spec.instruments.items()}
 
     def preflight(self) -> None:
-        """Fail now, not after an hour: the folder must exist, be writable and have room."""
+        """Fail now, not after an hour (nor after the devices were started: the ports would
+        stay open): the folder must exist, be writable and have room, and the session must
+        not exist unless it may be overwritten."""
         folder = self.path.resolve().parent
         if not folder.is_dir():
             raise SessionError(f"{self.path}: the folder {folder} does not exist; create it")
+        if self.path.exists() and not self.overwrite:
+            raise SessionError(f"{self.path}: exists already; choose another name or pass "
+                               f"overwrite (CLI: --force)")
         free = shutil.disk_usage(folder).free
         if free < MIN_FREE_BYTES:
             raise SessionError(f"{self.path}: only {free / 1e6:.0f} MB free on {folder}; a "

@@ -681,7 +681,9 @@ def test_the_alignment_takes_the_roll_from_the_force_at_rest():
 
 def test_fixes_within_the_simulated_outage_are_dropped():
     # fix_outage_s = (3, 5): the fixes at 3, 4 and 5 s (both ends included) are dropped,
-    # those before and after kept
+    # those before and after kept; the outage is the receiver's only: the IMU's, the
+    # compass's and the levelling's records in it are all kept (seed 31's survivor: key >=
+    # "fixes" holds for "imu", "heading" and "levelling" as strings)
     from ns1002_plugins.filters.ins import InsForward
 
     stub = _buffers_stub(fix_outage_s=(3.0, 5.0))
@@ -689,6 +691,13 @@ def test_fixes_within_the_simulated_outage_are_dropped():
     InsForward.add(stub, "fixes", {"t_s": t, "e_m": t, "n_m": t, "u_m": t,
                                    "quality": np.full(10, 3.0), "sigma_m": np.full(10, 0.01)})
     np.testing.assert_array_equal(stub.buf["fixes"]["t_s"], [0.0, 1.0, 2.0, 6.0, 7.0, 8.0, 9.0])
+    InsForward.add(stub, "imu", {"t_s": t, "gyro_radps": np.zeros((10, 3)),
+                                 "accel_mps2": np.zeros((10, 3))})
+    InsForward.add(stub, "heading", {"t_s": t, "heading_rad": np.zeros(10)})
+    InsForward.add(stub, "levelling", {"t_s": t, "bank_rad": np.zeros(10),
+                                       "elevation_rad": np.zeros(10)})
+    for key in ("imu", "heading", "levelling"):
+        np.testing.assert_array_equal(stub.buf[key]["t_s"], t, err_msg=key)
 
 
 # --- sample 9's survivors (seed 29; tools/mutation.py, docs/testing.md) --------------------

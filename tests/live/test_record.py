@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import subprocess
@@ -13,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from ns1002_core.errors import DeviceError
+from ns1002_core.errors import DeviceError, SessionError
 from ns1002_core.interfaces import Emulator
 from ns1002_core.live.emulation import PtyServer
 from ns1002_core.live.record import Recorder
@@ -93,6 +94,31 @@ def test_device_that_never_answers_its_start_command(tmp_path, servers):
     msg = str(err.value)
     assert srv.port in msg and "did not answer" in msg and "check power, cable and baud" in msg
     assert not (tmp_path / "s.h5").exists()  # nothing recorded, nothing half-written
+
+
+def test_an_existing_session_is_refused_before_any_device_is_started(tmp_path, servers):
+    """The session exists (a recording from before): refused with the way out, before a
+    port is opened (the emulator sees no start command), and nothing of the recorder is
+    left held (gc not frozen); the old session's bytes are untouched."""
+    class Counting(Emulator):
+        commands = 0
+
+        def handle(self, data):
+            Counting.commands += 1
+            return b""
+
+        def poll(self, t_s):
+            return b""
+
+    srv = servers(Counting())
+    spec = spec_for(tmp_path, {"imu": ("imu400cc", srv.port)})
+    old = tmp_path / "s.h5"
+    old.write_bytes(b"an earlier recording")
+    with pytest.raises(SessionError, match="exists already; choose another name or pass "
+                       r"overwrite \(CLI: --force\)"):
+        Recorder(spec, old).record(duration_s=1)
+    assert Counting.commands == 0 and gc.get_freeze_count() == 0
+    assert old.read_bytes() == b"an earlier recording"
 
 
 def test_silent_device_is_a_gap_and_reconnects(tmp_path, servers):
