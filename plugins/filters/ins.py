@@ -841,10 +841,9 @@ class InsForward:
         self._dx_epoch += dx
 
     def _record_epoch(self, phi, p_prior, p_post, dx) -> None:
-        n = self._n
-        if n >= len(self._store["t"]):
-            self._grow_store()
-        s = self._store
+        if self._n >= len(self._store["t"]):
+            self._grow_store()  # (the live form's may drop shown epochs: n after it)
+        n, s = self._n, self._store
         s["t"][n], s["q"][n], s["v"][n], s["p"][n] = (self.nav[16], self.nav[0:4],
                                                       self.nav[4:7], self.nav[7:10])
         s["phi"][n], s["pm"][n], s["pp"][n], s["dx"][n] = phi, p_prior, p_post, dx
@@ -1197,10 +1196,13 @@ class InsForward:
         self._dx_epoch = np.zeros(es.N_STATES)
         t_k = float(self.nav[16])
         tick_due = t_k >= self._t_prev_tick + o.update_interval_s - 1e-9
+        # the inputs with records so far (live, an instrument may not have sent yet: the
+        # compiled loop takes it as empty)
+        have = self.refs.keys() & self.buf.keys()
         if tick_due:
             if static and (o.zupt or o.zaru):
                 self._standstill(k)
-            elif "velocity" in self.refs:
+            elif "velocity" in have:
                 self._velocity_update(t_k)
             elif o.nhc:
                 self._apply(*es.non_holonomic(c_nb, self.nav[4:7].copy(), o.nhc_sigma_mps),
@@ -1210,17 +1212,17 @@ class InsForward:
                     self._end_static_from
             else:
                 self._end_static_from = None
-        if "heading" in self.refs:
+        if "heading" in have:
             self._compass_updates(t_k)
         if not self._prior_done and t_k >= self._t_motion:
             self._heading_prior()
-        if "distance" in self.refs:
+        if "distance" in have:
             self._odometer_updates(t_k)
-        if "fixes" in self.refs:
+        if "fixes" in have:
             self._fix_updates(t_k)
-        if "levelling" in self.refs:
+        if "levelling" in have:
             self._inclinometer_updates(t_k, static)
-        if "attitude" in self.refs:
+        if "attitude" in have:
             self._attitude_updates(t_k)
         self._known_point_updates(t_k)
         self._record_epoch(phi, p_prior, self.cov, self._dx_epoch)
@@ -1690,13 +1692,13 @@ class Ins(Filter):
         arr = fwd.arrays(copy=False)  # fwd ends here
         options = attrs.asdict(self.options)
         filtered = make_track(arr["t"], arr["q"], arr["v"], arr["p"], arr["pp"], fwd.site,
-                              fwd.name, options)
+                              fwd.name, options, compiled=fwd.compiled)
         smoothed = None
         if self.options.smooth:
             # the filtered track holds copies, so the smoother may overwrite the pass
             s = smooth_compiled(arr, in_place=True) if fwd.compiled else smooth(arr)
             smoothed = make_track(s["t"], s["q"], s["v"], s["p"], s["cov"], fwd.site, fwd.name,
-                                  options)
+                                  options, compiled=fwd.compiled)
         return FusedResult(filtered, smoothed, aiding_extras(fwd))
 
 
@@ -1763,6 +1765,6 @@ class InsLive:
         track = make_track(a["t"].copy(), a["q"], a["v"], a["p"], a["pp"], fwd.site,
                            fwd.name, self._options)
         # shown: the store may drop them when full (no smoother runs live), so a day's
-        # recording holds 256 epochs of covariances, not 0.5 GB an hour
+        # recording keeps the size of its first burst of epochs, not 0.5 GB an hour
         fwd.shown = fwd._n - 1
         return track

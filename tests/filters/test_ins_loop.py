@@ -19,7 +19,7 @@ from ns1002_core.nav.rotation import euler_from_quat, quat_from_euler
 from ns1002_core.pipeline import run, step_context
 from ns1002_core.sim import simulate_builtin
 from ns1002_plugins.filters import _ins_models as mdl
-from ns1002_plugins.filters.ins import Ins, InsForward, smooth, smooth_compiled
+from ns1002_plugins.filters.ins import Ins, InsForward, InsLive, smooth, smooth_compiled
 
 G = 9.81
 RNG = np.random.default_rng(5)
@@ -510,18 +510,19 @@ def test_the_live_form_record_by_record_equals_the_batch_pass(runs, name):
             np.testing.assert_array_equal(getattr(track, c), getattr(want, c), err_msg=c)
 
 
-def test_the_live_forms_store_stays_bounded_over_a_long_recording(runs):
+@pytest.mark.parametrize("compiled", [True, False])
+def test_the_live_forms_store_stays_bounded_over_a_long_recording(runs, compiled):
     """Live, the shown epochs are dropped from the store when it fills (no smoother runs
     live): over 11 minutes of a stationary IMU fed a second at a time, 6000 epochs, the
     store stays at the size its first call needed (it held 0.5 GB an hour before), while a
     live form kept from dropping grows with the recording, and both show the same tracks,
-    bit for bit."""
+    bit for bit; in the compiled loop and in the numpy one (which stores epoch by epoch)."""
     from ns1002_core.live.livenav import concat_tracks
 
     entry = runs.spec.filters["inspection"]
     ctx = step_context(runs.spec, entry, runs)
     plugin = Ins(attrs.evolve(entry.options, known_points=False))
-    bounded, kept = plugin.live(ctx), plugin.live(ctx)
+    bounded, kept = (InsLive(plugin, ctx, compiled=compiled) for _ in range(2))
     t = np.arange(0.0, 660.0, 1 / 134)
     fwd = bounded.fwd
     recs = {"t_s": t, "gyro_radps": np.tile(fwd._bg0, (len(t), 1)),
@@ -539,7 +540,7 @@ def test_the_live_forms_store_stays_bounded_over_a_long_recording(runs):
         parts[i].append(live.finish())
     n = kept.fwd._n
     assert n > 6000 and kept.fwd.dropped == 0 and fwd.dropped + fwd._n == n
-    assert len(kept.fwd._store["t"]) >= n > 4 * max(sizes)  # the other grew with the run
+    assert len(kept.fwd._store["t"]) >= n > 2 * max(sizes)  # the other grew with the run
     assert len(set(sizes[len(sizes) // 4:])) == 1  # the size of the alignment's burst, kept
     a, b = (concat_tracks([p for p in parts[i] if p is not None]) for i in (0, 1))
     assert len(a) == n
