@@ -316,9 +316,35 @@ def _env(work: Path, target: Target) -> dict[str, str]:
     return env
 
 
+def _place(lines: list[str], row: int, col: int, operator: str) -> tuple[str, int, str]:
+    """A mutant's place by content: the stripped line, the column from its first character
+    and the operator, so it is found again after edits elsewhere in the file moved it (the
+    + 1 and - 1 of a number share their place)."""
+    line = lines[row - 1]
+    return line.strip(), col - (len(line) - len(line.lstrip())), operator
+
+
+def ran_before(folders: list[Path], name: str, target: Target) -> set[tuple[str, int, str]]:
+    """The places (``_place``) of every mutant of ``name`` that ran in the kept sessions of
+    ``folders``, read against the source each session mutated (its scratch copy)."""
+    places = set()
+    for folder in folders:
+        db = folder / f"{name}.sqlite"
+        if not db.exists():
+            continue
+        lines = (folder / target.path).read_text().splitlines()
+        con = sqlite3.connect(db)
+        rows = con.execute("SELECT m.start_pos_row, m.start_pos_col, m.operator_name FROM "
+                           "work_results r JOIN mutation_specs m ON r.job_id = m.job_id"
+                           ).fetchall()
+        con.close()
+        places.update(_place(lines, *r) for r in rows)
+    return places
+
+
 def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None,
            seed: int, fresh_after: tuple[int, ...] = (), fresh_size: int | None = None,
-           fresh_drawn: tuple[int, ...] = ()) -> int:
+           fresh_drawn: tuple[int, ...] = (), fresh_from: set = frozenset()) -> int:
     """Drop the mutants outside ``functions`` (if given) or inside annotations, then all but
     ``sample`` of the rest; returns how many were in scope before sampling. The draw is over
     the mutants sorted by place and operator (cosmic-ray's job ids are random), so a seed
@@ -330,7 +356,8 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
     left out, the rest of those draws stay in (a small module that supersets exhaust). Each
     earlier seed is redrawn as if drawn from the pool of the whole draws before it: a seed
     that itself ran with ``fresh_drawn`` drew from the mutants not run instead, so its
-    redraw here is not what it ran (docs/testing.md, sample 10)."""
+    redraw here is not what it ran (docs/testing.md, sample 10). ``fresh_from`` (places, see
+    ``ran_before``) leaves out by content what kept sessions ran, after those redraws."""
     keep_lines = _function_lines(source, functions)
     spans = _annotation_spans(source)
     con = sqlite3.connect(db)
@@ -349,6 +376,9 @@ def _prune(db: Path, source: str, functions: tuple[str, ...], sample: int | None
             drawn = set(draw)
             pool = [j for j in pool if j not in drawn]
         jobs = [j for j in jobs if j not in ran] if fresh_drawn else pool
+        if fresh_from:
+            lines = source.splitlines()
+            jobs = [j for j in jobs if _place(lines, j[0][0], j[0][1], j[0][4]) not in fresh_from]
         jobs = random.Random(seed).sample(jobs, min(sample, len(jobs)))
     keep = {j for _, j in jobs}
     drop = [(j,) for j, *_ in rows if j not in keep]
@@ -391,7 +421,8 @@ def _outcomes(db: Path, source: str, name: str = "") -> tuple[int, int, int, lis
 
 def run_module(name: str, target: Target, work: Path, sample: int | None, seed: int,
                retry: bool = False, fresh_after: tuple[int, ...] = (),
-               fresh_size: int | None = None, fresh_drawn: tuple[int, ...] = ()) -> dict:
+               fresh_size: int | None = None, fresh_drawn: tuple[int, ...] = (),
+               fresh_from: tuple[Path, ...] = ()) -> dict:
     """Mutate one module in ``work``; ``retry`` re-runs only the survivors of its last session
     (after new tests were copied in)."""
     env = _env(work, target)
@@ -422,8 +453,11 @@ def run_module(name: str, target: Target, work: Path, sample: int | None, seed: 
         db.unlink(missing_ok=True)
         subprocess.run(["cosmic-ray", "init", str(config), str(db)], cwd=work, env=env,
                        check=True)
+        places = ran_before(list(fresh_from), name, target)
         total = _prune(db, source, target.functions, sample, seed, fresh_after, fresh_size,
-                       fresh_drawn)
+                       fresh_drawn, places)
+        if fresh_from:
+            print(f"{name}: {len(places)} places ran in the kept sessions, left out", flush=True)
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
         con.execute("INSERT INTO meta VALUES ('in_scope', ?)", (str(total),))
@@ -470,6 +504,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fresh-drawn", type=int, nargs="+", metavar="N",
                     help="with --fresh-after: how many of each seed's draw it ran (one per "
                          "seed); only those are left out")
+    ap.add_argument("--fresh-from", type=Path, nargs="+", default=(), metavar="DIR",
+                    help="with --sample: leave out every mutant whose place (line, column, "
+                         "operator) ran in the kept sessions of these folders")
     ap.add_argument("--keep", type=Path, help="scratch folder to keep (default: a temporary one)")
     ap.add_argument("--retry-survivors", action="store_true",
                     help="with --keep: copy the checkout's tests and docs in again and re-run "
@@ -482,6 +519,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.fresh_drawn and len(args.fresh_drawn) != len(args.fresh_after):
         ap.error(f"--fresh-drawn: one number per --fresh-after seed "
                  f"({len(args.fresh_after)}), not {len(args.fresh_drawn)}")
+    if missing := [str(d) for d in args.fresh_from if not d.is_dir()]:
+        ap.error(f"--fresh-from: no kept session folder {', '.join(missing)}")
     if unknown := sorted(set(names) - set(TARGETS)):
         ap.error(f"unknown module {', '.join(unknown)}; choose from {', '.join(TARGETS)}")
     if args.list:
@@ -517,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             r = run_module(n, TARGETS[n], work, args.sample, args.seed, args.retry_survivors,
                            tuple(args.fresh_after), args.fresh_size,
-                           tuple(args.fresh_drawn or ()))
+                           tuple(args.fresh_drawn or ()), tuple(args.fresh_from))
         score = 100.0 * r["killed"] / r["run"] if r["run"] else float("nan")
         pooled[0] += r["killed"]
         pooled[1] += r["run"]
