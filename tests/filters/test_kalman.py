@@ -745,3 +745,90 @@ def test_the_warm_up_runs_the_loop_on_one_epoch_before_a_live_recording(monkeypa
         # and the compiled loop has its signature now (loaded from numba's cache or
         # compiled): the first live epoch does not pay for it
         assert kmod.jit(kmod._forward_loop).signatures
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_start_covariance_symmetric_to_round_off_is_predicted_exactly_symmetric():
+    # a P0 made by matrix products is symmetric only to round-off: here p03 and p30 differ
+    # in their last bit. The prediction symmetrises every pair, so what it stores (and the
+    # smoother factors) is exactly symmetric, and equal to the mean of F P0 F' + G Sw G' and
+    # its transpose (spec 6; G of the white-acceleration model written out)
+    p0 = P0.copy()
+    p0[0, 3] = p0[3, 0] = 1e-3
+    p0[1, 3] = p0[3, 1] = -2e-3
+    p0[2, 3] = p0[3, 2] = 4e-3
+    p0[3, 0] = np.nextafter(p0[3, 0], 1.0)
+    p0[3, 1] = np.nextafter(p0[3, 1], 0.0)
+    p0[3, 2] = np.nextafter(p0[3, 2], 1.0)
+    sw, dt = np.diag([0.25, 0.36]), 0.5
+    out = kalman_forward(np.array([dt]), np.zeros((1, 1, 2)), np.tile(np.eye(2), (1, 1, 1, 1)),
+                         np.zeros((1, 1), bool), np.zeros(4), p0, sw, t0_s=0.0)
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+    ref = f @ p0 @ f.T + g @ sw @ g.T
+    c = out.cov_pred[0]
+    np.testing.assert_array_equal(c, c.T)
+    np.testing.assert_allclose(c, (ref + ref.T) / 2, rtol=1e-14, atol=1e-18)
+
+
+def test_a_restarted_source_serving_more_epochs_than_its_track_had_is_fused_whole():
+    # method 2 sizes its store from the finished tracks (201 DR-IMU + 21 DR-AK epochs); a
+    # restarted DR-IMU that serves at 20 Hz (401 epochs) overflows it, and the store grows.
+    # Every served epoch is fused, in order, and the first window (up to the first DR-AK
+    # epoch at 0 s, then up to 1 s) is kalman_forward's over those epochs alone
+    imu, ak = scene(np.random.default_rng(12))
+    t_dense = np.round(np.arange(0.0, 20.0001, 0.05), 10)
+    dense = track(t_dense, np.column_stack([t_dense, 0.02 * t_dense**2]),
+                  0.01 + (0.02 * t_dense**2) ** 2, "imu", "dr_imu")
+
+    class Dense(FakeSource):
+        def propagator(self, ctx):
+            return FakeProp(dense)
+
+    ctx = Context(inputs={"tracks": [imu, ak]}, site=Site(crs="EPSG:25832", start_enu_m=START),
+                  sources={"imu": (Dense(imu, []), Context())}, name="kf")
+    o = KalmanOptions(method=2)
+    fused = Kalman(o).fuse(ctx)
+    np.testing.assert_array_equal(fused.filtered.t_s, t_dense)  # the DR-AK times among them
+    assert len(t_dense) > len(imu.t_s) + len(ak.t_s) + 1
+    # the window up to the first restart: the DR-IMU epoch and the DR-AK one at t = 0 s
+    z = np.stack([dense.enu_m[:1, :2], ak.enu_m[:1, :2]], axis=1) - np.array(START[:2])
+    r = np.stack([dense.cov_enu_m2[:1, :2, :2], ak.cov_enu_m2[:1, :2, :2]], axis=1)
+    r = r + o.obs_sigma_floor_m**2 * np.eye(2)
+    p0 = np.diag([o.initial_sigma_m**2] * 2 + [o.initial_sigma_mps**2] * 2)
+    first = kalman_forward(t_dense[:1], z, r, np.ones((1, 2), bool), np.zeros(4), p0,
+                           process_noise(o.sigma_w_mps2), 0.0)
+    origin = np.array([*START[:2], 0.0, 0.0])  # the extras are in grid E/N, as the track
+    np.testing.assert_allclose(fused.extras["x_filt"][0][:1] - origin, first.x_filt, atol=1e-9)
+    np.testing.assert_allclose(fused.extras["cov_filt"][0][:1], first.cov_filt, atol=1e-15)
+
+
+def test_a_late_fix_at_the_last_trimmed_epoch_continues_from_that_epochs_state():
+    # live, 3 s of history at t = 10 s: the epochs up to 6.9 s are trimmed and the state
+    # after 6.9 s is kept as the start of the rest. A fix stamped 6.9 s arriving now is not
+    # older than that state: it is applied to it (dt = 0) and the pass re-run from there.
+    # Sequential updates of independent observations at one epoch equal the joint update,
+    # so the state from 7 s on is the batch pass's over the same inputs
+    from ns1002_plugins.filters.kalman import KalmanLive
+    from ns1002_plugins.filters.kalman import _slice as cut
+
+    imu, _ = scene(np.random.default_rng(13))
+    site = Site(crs="EPSG:25832", start_enu_m=START)
+    plugin = Kalman(KalmanOptions())
+    live = KalmanLive(plugin, Context(inputs={"tracks": ["imu", "ak"]}, site=site, name="kf"),
+                      history_s=3.0)
+    live.update("imu", cut(imu, -1, 10.0))
+    t69 = imu.t_s[69]
+    assert t69 == 6.9 and live.state()[0][0] == 7.0  # 6.9 s is trimmed, 7.0 s is kept
+    fix = track(np.array([t69]), np.array([[t69 + 0.05, 0.03]]), 0.02**2, "ak", "dr_ak")
+    live.update("ak", fix)
+    assert live.late == 0
+    t, x, p = live.state()
+    batch = plugin.fuse(Context(inputs={"tracks": [cut(imu, -1, 10.0), fix]}, site=site,
+                                name="kf"))
+    k = np.searchsorted(batch.filtered.t_s, t)
+    np.testing.assert_array_equal(batch.filtered.t_s[k], t)
+    np.testing.assert_allclose(x, batch.extras["x_filt"][0][k], atol=1e-9)
+    np.testing.assert_allclose(p, batch.extras["cov_filt"][0][k], rtol=1e-9, atol=1e-15)
