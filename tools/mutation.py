@@ -59,12 +59,15 @@ class Target:
 # simulated routes of tests/filters/test_ins.py take a minute
 _INS_TESTS = ("tests/filters/test_ins_kernel.py tests/filters/test_ins.py "
               "tests/filters/test_ins_loop.py tests/nav/test_errorstate.py")
-# the INS loop's own modules run as Python when mutated, 100-600x slower: whole simulated
-# routes take an hour a mutant there, so only the loop's direct tests (each model, the
-# propagation, the update and the smoother against their matrix forms, the kernel against
-# strapdown) run; what only the routes would catch counts as survived
+# the INS loop's own modules run as Python when mutated, 100-600x slower: the routes of
+# tests/filters/test_ins.py would take an hour a mutant, so the loop's direct tests run (each
+# model, the propagation, the update and the smoother against their matrix forms, the kernel
+# against strapdown, and 90 s of a simulated route with every aiding kind against the numpy
+# reference: 10 s each as Python), not the live form's record-by-record and long-recording
+# runs (minutes as Python); what only those would catch counts as survived
 _LOOP_TESTS = ("tests/filters/test_ins_loop.py tests/filters/test_ins_kernel.py "
-               "-k 'not compiled_pass_equals and not stationary_imu and not store_is_full'")
+               "-k 'not record_by_record and not stays_bounded and not stationary_imu "
+               "and not store_is_full'")
 _ERRORSTATE_TESTS = ("tests/nav/test_errorstate.py tests/filters/test_ins_loop.py "
                      "tests/filters/test_ins.py")
 _INS_LOOP = ",".join(f"ns1002_plugins.filters._ins_{m}" for m in ("kernel", "loop", "models"))

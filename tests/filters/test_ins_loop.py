@@ -18,6 +18,7 @@ from ns1002_core.nav import errorstate as es
 from ns1002_core.nav.rotation import euler_from_quat, quat_from_euler
 from ns1002_core.pipeline import run, step_context
 from ns1002_core.sim import simulate_builtin
+from ns1002_core.spec import load_spec
 from ns1002_plugins.filters import _ins_models as mdl
 from ns1002_plugins.filters.ins import Ins, InsForward, InsLive, smooth, smooth_compiled
 
@@ -240,9 +241,15 @@ def runs(tmp_path_factory):
             {"name": "timed", **at(int(np.searchsorted(t, 60.0)), t_s=60.0)},
             {"name": "chainage", "sigma_u_m": 0.1, **at(i_chain, distance_m=float(dist[i_chain]))},
             {"name": "end", **at(int(np.searchsorted(t, T_MAX_S)), at="end")}])
-    spec = folder / "spec.toml"
+    # the tests build their own passes from the filters' contexts: the run decodes and
+    # calibrates only (the three filters over the whole route cost minutes a mutant when the
+    # loop runs as Python, tools/mutation.py), and takes the whole spec's entries
+    spec, inputs = folder / "spec.toml", folder / "inputs.toml"
     spec.write_text(SPEC)
-    return run(spec, session, out_dir=folder / "out", progress=False)
+    inputs.write_text(SPEC.partition("[filters.")[0])
+    result = run(inputs, session, out_dir=folder / "out", progress=False)
+    result.spec = attrs.evolve(load_spec(spec, session=session), site=result.spec.site)
+    return result
 
 
 def _pass(plugin, ctx, compiled, t_max_s):
