@@ -246,6 +246,15 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "the block accumulator is read and written by index only: the kernel zeroes and fills "
         "acc[0..10] (for i in range(11); 10 is spare) and _mechanise / _epoch read acc[0..9]; "
         "a 12th element is never touched (np.zeros(10) is not equivalent: acc[10] is written)",
+    ("ins", "lo = max(a - 1, 0)", "core/ReplaceBinaryOperator_Sub_RShift"):
+        "a >> 1 equals a - 1 for a = 1 and a = 2 (and 0 at a = 0 as max(-1, 0)); for a >= 3 "
+        "it is smaller: more rows before a - 1 are computed and cut off again by fo[a - lo:] "
+        "(row a's backward difference uses rows a - 1 and a only, elementwise: the same "
+        "numbers to the bit, as the a - 2 entry above; only the work grows with a)",
+    ("ins", "if k + 1 - lo < 8:", "core/ReplaceBinaryOperator_Sub_BitOr"):
+        "k >= 0 is an int and lo = max(k - 63, 0): for k < 63 lo = 0 and (k + 1) | 0 = k + 1 "
+        "- 0; for k >= 63 (k + 1) | lo >= k + 1 >= 64 (an or of non-negative ints is at least "
+        "each), never < 8, as k + 1 - lo = 64 is not (see the LShift entry of this line)",
     ("imu_growth", "left = (np.arange(len(tau_s)) <= max(kmin, 1)) & (tau_s <= tau_s[-1] / 10)",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",

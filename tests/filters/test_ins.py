@@ -771,3 +771,90 @@ def test_the_ahrs_attitude_is_used_once_an_interval():
     fwd.advance(20.0, final=True)
     st = fwd.stats["attitude"]
     assert not fwd.compiled and 19 <= st.accepted + st.rejected <= 21
+
+
+# --- seed 32's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def test_the_vibration_vrw_is_measured_from_eight_samples_on():
+    # the accelerometer alternating +-0.5 m/s^2 in x at 100 Hz (z -g, y 0): each difference
+    # is 1 m/s^2 in x and 0 in y and z, so mean(d^2) over the axes = 1/3, var = 1/6 (white
+    # noise: var(diff) = 2 var) and the VRW sqrt(var dt) = sqrt(0.01 / 6) = 0.0408 m/s/sqrt(s),
+    # above the data sheet's 0.1 / 60; from 8 samples up to k (k = 7) on, over the 64 up to k
+    # at most (k = 20: samples 0-20; k = 150: 87-150, the same spread); k = 6 (7 samples):
+    # the data sheet's
+    fwd = _bare_forward()
+    t = np.arange(0.0, 2.0, 0.01)
+    acc = np.zeros((len(t), 3))
+    acc[:, 0] = 0.5 * (-1.0) ** np.arange(len(t))
+    acc[:, 2] = -fwd.gravity
+    fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)), "accel_mps2": acc})
+    want = math.sqrt(0.01 / 6)
+    for k in (7, 20, 62, 150):
+        assert fwd._moving_vrw(k) == pytest.approx(want, rel=1e-9), k
+    assert fwd._moving_vrw(6) == pytest.approx(0.1 / 60, rel=1e-12)
+
+
+@pytest.mark.parametrize("other_fix_sigma_m", [None, 0.05])
+def test_with_no_fix_qualities_every_fix_is_kept_whatever_its_quality(other_fix_sigma_m):
+    # fix_qualities empty (the default) means all qualities carry the calibrated sigma
+    # (its option's doc: "empty: all"), so fixes of quality 0, 1, 2, 4 and 5 are all kept,
+    # whether other qualities would have been dropped (None) or down-weighted
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters import _ins_kernel as kern
+    from ns1002_plugins.filters.ins import InsForward
+
+    o = InsOptions(other_fix_sigma_m=other_fix_sigma_m)
+    assert o.fix_qualities == ()
+    stub = SimpleNamespace(o=o, buf={}, _room={}, _columns={}, name="ins", _c_bs=np.eye(3),
+                           _st=np.zeros(kern.S_SIZE))
+    t = np.arange(5.0)
+    InsForward.add(stub, "fixes", {"t_s": t, "e_m": t, "n_m": t, "u_m": t,
+                                   "quality": np.array([0.0, 1.0, 2.0, 4.0, 5.0]),
+                                   "sigma_m": np.full(5, 0.02)})
+    np.testing.assert_array_equal(stub.buf["fixes"]["t_s"], t)
+    np.testing.assert_array_equal(stub.buf["fixes"]["quality"], [0.0, 1.0, 2.0, 4.0, 5.0])
+
+
+def test_the_distance_states_prior_sigma_is_the_documented_1_mm():
+    # docs/estimator.md's state table: the signed forward distance s starts with a 1 mm
+    # sigma; the aligned filter's covariance holds it (the levelling updates do not touch s)
+    from ns1002_core.nav import errorstate as es
+
+    (mm,) = stated("docs/estimator.md", r"what the odometer measures\) \| (\d+) mm \|")
+    fwd = _bare_forward()
+    _still_then_shaking(fwd, 10.0)
+    assert fwd._align(20.0)
+    assert math.sqrt(fwd.cov[es.S_DIST, es.S_DIST]) == pytest.approx(float(mm) * 1e-3,
+                                                                       rel=1e-12)
+
+
+def test_a_fitted_deviation_covariance_of_fewer_terms_leaves_the_rest_known():
+    # a compass_deviation fit of three terms (A, B, C) with its covariance: that is the
+    # (3, 3) block as given; D and E are not estimated, so known (variance the 1e-12 rad^2
+    # floor that keeps P positive definite, as for a typed-in calibration), no correlation
+    from ns1002_core.interfaces import CalibrationResult
+    from ns1002_plugins.filters.ins import deviation_covariance
+
+    c = np.array([[4e-6, 1e-6, 0.0], [1e-6, 9e-6, -2e-6], [0.0, -2e-6, 1e-5]])
+    cal = CalibrationResult({"coeffs_rad": (np.zeros(3), "rad"), "cov_coeffs_rad2": (c, "rad2")})
+    cov = deviation_covariance(cal, np.zeros(3))
+    np.testing.assert_array_equal(cov[:3, :3], c)
+    np.testing.assert_array_equal(cov[3:, 3:], np.eye(2) * 1e-12)
+    np.testing.assert_array_equal(cov[:3, 3:], 0.0)
+    assert np.linalg.eigvalsh(cov).min() > 0  # a covariance: positive definite
+
+
+def test_the_compiled_loops_gates_are_the_chi2_quantiles_per_dof():
+    # gate_probability 0.99: the Mahalanobis gates of 1, 2 and 3 rows are chi-square
+    # quantiles, 6.635, -2 ln(1 - 0.99) = 9.210 (the 2-dof closed form) and 11.345 (tables;
+    # scipy's chi2.ppf here), as the loop's configuration gives them to its update
+    from scipy.stats import chi2
+
+    from ns1002_plugins.filters import _ins_loop as loop
+
+    fwd = _bare_forward(gate_probability=0.99)
+    cfg, _ = fwd._fixed_config(loop)
+    assert cfg[loop.C_GATE2] == pytest.approx(-2 * math.log(0.01), rel=1e-9)
+    for dof, idx in ((1, loop.C_GATE1), (2, loop.C_GATE2), (3, loop.C_GATE3)):
+        assert cfg[idx] == pytest.approx(chi2.ppf(0.99, dof), rel=1e-9), dof

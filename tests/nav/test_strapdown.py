@@ -108,3 +108,23 @@ def test_a_constant_acceleration_in_two_calls_is_the_closed_form(batch):
     pos = np.concatenate(parts)
     np.testing.assert_allclose(pos[:, 0], a * t[1:] ** 2 / 2, rtol=0, atol=1e-12)
     np.testing.assert_allclose(pos[:, 1:], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 10, 63])
+def test_a_short_batched_rotation_of_under_64_samples_is_the_closed_form_quaternion(n):
+    # (seed 32.) the blocked scan's short form: fewer than 64 samples over a trailing batch
+    # axis (two trajectories, 0.5 and -1.0 rad/s about z at 100 Hz): each step turns rate x
+    # 0.01 s (the mean of two equal rates), so q_k = (cos(yaw/2), 0, 0, sin(yaw/2)) with yaw =
+    # rate (t_k - t_0) (Groves eq. 2.37 composed); round-off over at most 63 steps ~1e-15
+    rates = np.array([0.5, -1.0])
+    t = np.arange(n + 1) * 0.01
+    w = np.zeros((n + 1, 2, 3))
+    w[..., 2] = rates
+    f = np.tile([0.0, 0.0, -G], (n + 1, 2, 1))
+    s0 = start_state(t[:1].repeat(2), np.zeros((2, 3)), w[0], f[0], G)
+    tb = np.repeat(t[1:, None], 2, axis=1)
+    att = mechanise(s0, tb, w[1:], f[1:], G)[0]
+    yaw = (t[1:, None] - t[0]) * rates
+    np.testing.assert_allclose(att[..., 0], np.cos(yaw / 2), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(att[..., 3], np.sin(yaw / 2), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(att[..., 1:3], 0.0, atol=1e-15)
