@@ -258,6 +258,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
      "core/ReplaceBinaryOperator_Sub_BitOr", 70):
         "the clip's upper bound never binds (see its `+ 2` entry): len(hull) | 2 is larger "
         "still",
+    ("timebase", "if len(x) < 2 or np.ptp(x) <= 0:", "core/ReplaceComparisonOperator_LtE_Eq"):
+        "x holds finite times only here (the pairs with a non-finite time are dropped above), "
+        "so np.ptp(x) = max - min is >= 0 (+inf at most, on overflow) and never NaN: "
+        "`<= 0` is `== 0`",
     ("kalman", "for j in range(c + 1, 4):", "core/ReplaceBinaryOperator_Add_Mul", 33):
         "the PSD check's elimination from column c on: j = c also sets w[i, c] to "
         "w[i, c] - (w[i, c] / d) d, a column no later pivot reads (pivot c' > c reads rows "

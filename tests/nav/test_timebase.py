@@ -375,3 +375,32 @@ def test_the_least_latency_after_a_hidden_wrap_is_read_up_to_the_windows_last_re
     late = np.where((r >= 100) & (r <= 162), 0.95 * wrap, 0.0)
     fixed = timebase.resolve_wraps(t_dev, t_true + 0.001 + late, wrap, window=64)
     np.testing.assert_allclose(fixed, t_true, rtol=0, atol=1e-9)
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_device_clock_jumping_ahead_twice_is_fitted_in_three_pieces_and_warned(caplog):
+    # 10 Hz for 60 s, reception steady; the device clock jumps 5 s ahead at 20 s and again at
+    # 40 s (a GPS re-acquiring): the device step there is 5.1 s against the reception's 0.1 s,
+    # 5 s more than cut_s (1 s), the only rule that marks a step forward without a pause. Each
+    # of the three 20 s pieces on its own latency-free envelope gives the reception times to
+    # round-off; one line over all would be seconds off. Two steps: "2 times", plural
+    t_rx = np.arange(600) * 0.1 + 0.05
+    t_dev = t_rx + 5.0 * (t_rx > 20.0) + 5.0 * (t_rx > 40.0) + 1000.0
+    t_s, _, fit = timebase.sync_clock(t_dev, t_rx, name="gps.grid")
+    assert fit.pieces == 3
+    np.testing.assert_allclose(t_s, t_rx, rtol=0, atol=1e-9)
+    assert "gps.grid: the device clock steps 2 times (back" in caplog.text
+
+
+def test_a_reconnect_alone_starts_a_new_piece():
+    # 10 Hz for 60 s, no reception pause; the recorder reconnects at 30.02 s, where the
+    # device clock's offset moves 0.5 s ahead (less than cut_s, so only the reconnect marks
+    # it): the first record received after it (30.05 s, index 300) starts a second piece,
+    # each piece on its own envelope, so the times are the reception times to round-off;
+    # one line over both would put one half up to 0.25 s off
+    t_rx = np.arange(600) * 0.1 + 0.05
+    t_dev = t_rx + 0.5 * (t_rx > 30.0) + 1000.0
+    t_s, _, fit = timebase.sync_clock(t_dev, t_rx, reconnects_s=np.array([30.02]))
+    assert fit.pieces == 2
+    np.testing.assert_allclose(t_s, t_rx, rtol=0, atol=1e-9)

@@ -515,3 +515,51 @@ def test_a_start_point_given_a_sigma_starts_with_it_in_batch_and_live():
     first = next(p for p in parts if p is not None)
     for track in (batch, first):
         np.testing.assert_array_equal(track.cov_enu_m2[0], np.diag([0.25, 0.25, 0.0]))
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_standstill_ending_after_the_distances_leaves_the_start_at_the_first_epoch():
+    # imu_static's standstill ends at 10 s, after the odometer's last epoch (4 s): it does not
+    # lie in this stream, so the traverse starts at the first distance epoch (docs/dr_ak.md,
+    # t_start_s), 0.5 m/s due north: 2 m from the start at 4 s
+    t = np.arange(0.0, 5.0)
+    odo = stream(ODO, t_s=t, distance_m=0.5 * t)
+    heading = stream(HEADING, t_s=np.arange(0.05, 5.0, 0.1), heading_rad=np.zeros(50))
+    static = CalibrationResult({"t1_s": (10.0, "s")})
+    track = DrAk().compute(context(heading, odo, {"imu_bias": static}))
+    assert track.t_s.tolist() == t.tolist()
+    np.testing.assert_allclose(track.enu_m[:, 1] - START[1], 0.5 * t, atol=1e-9)
+
+
+def test_a_time_going_back_names_its_own_epoch_at_any_rate():
+    # a 2 Hz odometer: 0, 0.5, 1.0 s, then 0.8 s, back 0.2 s: epoch 3 is the one that does
+    # not follow (the earlier steps, 0.5 s, are forward however short)
+    heading = stream(HEADING, t_s=np.arange(0.05, 3.0, 0.1), heading_rad=np.zeros(30))
+    back = stream(ODO, t_s=[0.0, 0.5, 1.0, 0.8], distance_m=[0.0, 0.5, 1.0, 1.5])
+    with pytest.raises(ProcessingError, match=r"distance epoch 3 \(t=0\.800000 s\)"):
+        DrAk().compute(context(heading, back))
+
+
+def test_live_gives_the_start_at_once_and_holds_a_step_for_a_later_compass_reading():
+    # 0.5 m/s; the compass reads north (0) before 2 s, grid east (90 deg) from 2 s on. The
+    # odometer's epochs (0-3 s) arrive first: the start needs no heading, so it comes out at
+    # once, on the start point, and no step does. Readings to 1.45 s complete the step to
+    # 1 s (0.5 m north); those to 3.95 s the steps to 2 s (north, 1.0 m) and to 3 s (east,
+    # 0.5 m), each with its own interval's readings
+    t = np.arange(0.0, 4.0)
+    odo = stream(ODO, t_s=t, distance_m=0.5 * t)
+    t_c = np.arange(0.05, 4.0, 0.1)
+    rec = {"t_s": t_c, "heading_rad": np.where(t_c < 2.0, 0.0, 0.5 * math.pi)}
+    live = DrAk().live(context(stream(HEADING, **rec), odo))
+    first = live.update(odo.ref, odo.records)
+    assert first.t_s.tolist() == [0.0]
+    np.testing.assert_array_equal(first.enu_m, [START])
+    early = t_c < 1.5
+    second = live.update("x.heading", {k: v[early] for k, v in rec.items()})
+    assert second.t_s.tolist() == [1.0]
+    np.testing.assert_allclose(second.enu_m[:, :2] - START[:2], [[0.0, 0.5]], atol=1e-12)
+    third = live.update("x.heading", {k: v[~early] for k, v in rec.items()})
+    assert third.t_s.tolist() == [2.0, 3.0]
+    np.testing.assert_allclose(third.enu_m[:, :2] - START[:2], [[0.0, 1.0], [0.5, 1.0]],
+                               atol=1e-12)

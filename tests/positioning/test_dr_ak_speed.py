@@ -48,3 +48,14 @@ def test_speed_log_dead_reckoning_batch_and_live():
     if tr is not None:
         out.append(tr.enu_m)
     np.testing.assert_allclose(np.concatenate(out)[-1], track.enu_m[-1], atol=1e-9)
+
+
+def test_a_speed_record_without_a_speed_or_time_is_skipped_not_spread():
+    # (seed 32.) |v| = 1, NaN, 1, 3 m/s at 0, 1, 2, 3 s: the NaN record gets no distance and
+    # the trapezoid runs over the others, 0-2 s at 1 m/s (2 m), 2-3 s at the mean 2 m/s (2 m
+    # more); likewise a record without a time (NaN at 1 s) is skipped: 0, NaN, 2 m
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    v = np.array([[1.0, 0, 0], [np.nan, 0, 0], [0, 1.0, 0], [3.0, 0, 0]])
+    np.testing.assert_allclose(speed_distance(t, v), [0.0, np.nan, 2.0, 4.0])
+    np.testing.assert_allclose(speed_distance(np.array([0.0, np.nan, 2.0]), np.tile(
+        [1.0, 0, 0], (3, 1))), [0.0, np.nan, 2.0])

@@ -608,12 +608,13 @@ def test_the_standstill_end_starts_the_dead_reckoning():
         assert track.cov_enu_m2[0, 0, 0] == 0.0
 
 
-def _start_heading_deg(t_c: np.ndarray, deg: np.ndarray, t_start_s: float) -> float:
-    """DR-IMU's start heading (deg) from 40 s standing still without imu_static and a grid
-    compass reading ``deg`` at ``t_c``."""
+def _start_heading_deg(t_c: np.ndarray, deg: np.ndarray, t_start_s: float,
+                       reference: str = "grid") -> float:
+    """DR-IMU's start heading (deg) from 40 s standing still without imu_static and a
+    compass (grid by default) reading ``deg`` at ``t_c``."""
     compass = StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad":
                                                        np.radians(deg)},
-                          Mounting(), "azimuth1000", {"reference": "grid"})
+                          Mounting(), "azimuth1000", {"reference": reference})
     ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]}, calibration={},
                   site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
     track = DrImu(Options(t_start_s=t_start_s)).compute(ctx)
@@ -793,3 +794,54 @@ def test_a_restart_with_a_climbing_velocity_climbs():
     tau = second.t_s - float(first.t_s[-1])
     np.testing.assert_allclose(second.enu_m - start,
                                np.stack([0.5 * tau, 0 * tau, 0.2 * tau], 1), atol=1e-9)
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_decimate_of_one_is_accepted_and_zero_refused():
+    # every record (1) is the least a decimation can keep; 0 would keep none (and divide by
+    # zero), so the option refuses it by name
+    assert Options(decimate=1).decimate == 1
+    with pytest.raises(ValueError, match="'decimate' must be >= 1: 0"):
+        Options(decimate=0)
+
+
+def test_a_reading_exactly_alignment_s_before_the_start_sets_the_heading():
+    # no imu_static, the start at the first IMU record at or after 20 s: the window before
+    # it is [start - alignment_s, start], both ends included. Its one reading lies on its
+    # first end (123 deg); later readings (from 20.05 s, 300 deg) are after the start, so the
+    # window after it is not used: the start heading is 123 deg
+    t = _still(40.0).records["t_s"]
+    start = float(t[np.searchsorted(t, 20.0)])
+    t_c = np.r_[start - 10.0, np.arange(20.05, 40.0, 0.1)]
+    deg = np.where(t_c < 20.0, 123.0, 300.0)
+    assert _start_heading_deg(t_c, deg, t_start_s=20.0) == pytest.approx(123.0, abs=1e-9)
+
+
+def test_a_magnetic_compass_without_a_calibration_gives_its_reading_uncorrected(caplog):
+    # no compass_deviation calibration: the start heading is the magnetic reading as it is
+    # (123 deg over the 10 s before the start), no deviation, declination or convergence
+    # added, and the log says so
+    t_c = np.arange(0.05, 40.0, 0.1)
+    with caplog.at_level("WARNING"):
+        got = _start_heading_deg(t_c, np.full(len(t_c), 123.0), t_start_s=20.0,
+                                 reference="magnetic")
+    assert got == pytest.approx(123.0, abs=1e-9)
+    assert "no compass_deviation calibration for compass.heading" in caplog.text
+
+
+def test_the_live_forms_first_rate_change_needs_no_earlier_record():
+    # with a lever arm, w' of the first record integrated live has no record before it: it
+    # is 0 (w[0] - w[0] over no time), whatever the chunk's last record holds. Here that
+    # record (the 134th, thinned away by output_every = 2) has no time (NaN): standing still
+    # with exact gravity, the 67 epochs kept (records 0, 2, ..., 132) stay on the start
+    # point exactly (no rotation, so the lever arm adds nothing; zero force error)
+    t = times(1.0).copy()
+    n = len(t)
+    t[-1] = np.nan
+    imu = imu_input(t, np.zeros((n, 3)), np.tile([0.0, 0.0, -G], (n, 1)),
+                    Mounting(lever_arm_m=(0.3, 0.1, -0.2)))
+    live = DrImu(Options(gravity_mps2=G, output_every=2)).live(context(imu))
+    out = live.update("imu.inertial", imu.records)
+    assert n == 134 and len(out.t_s) == 67
+    np.testing.assert_array_equal(out.enu_m, np.tile([550000.0, 6320000.0, 10.0], (67, 1)))
