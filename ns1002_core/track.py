@@ -68,7 +68,7 @@ class Track:
             if value is not None and value.shape != (n, *tail):
                 raise ValueError(f"Track.{name} must have shape {(n, *tail)}, got {value.shape}")
         if n > 1 and not np.all(np.diff(self.t_s) > 0):
-            k = int(np.argmax(np.diff(self.t_s) <= 0))
+            k = int(np.argmax(~(np.diff(self.t_s) > 0)))  # a NaN step too (NaN <= 0 is False)
             raise ValueError(f"Track.t_s must increase strictly; epoch {k + 1} "
                              f"(t={self.t_s[k + 1]:.6f} s) does not")
 

@@ -20,6 +20,9 @@ def test_shapes_are_checked():
         Track([0, 1, 2], np.zeros((3, 2)), np.zeros((3, 3, 3)))
     with pytest.raises(ValueError, match="must increase strictly; epoch 2"):
         Track([0, 1, 1], np.zeros((3, 3)), np.zeros((3, 3, 3)))
+    # a NaN time is named too (NaN <= 0 is False: it was reported as epoch 1)
+    with pytest.raises(ValueError, match="must increase strictly; epoch 3 "):
+        Track([0, 1, 2, np.nan, 4], np.zeros((5, 3)), np.zeros((5, 3, 3)))
 
 
 def test_sigma_and_interpolation():
