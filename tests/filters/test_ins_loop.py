@@ -569,3 +569,22 @@ def test_the_loops_gap_noise_is_the_white_acceleration_model_written_out():
     want[3:6, 3:6] = np.eye(3)
     want[6:9, 6:9] = np.diag([4e-4, 4e-4, 1.6e-3])
     np.testing.assert_allclose(cov, want, rtol=1e-12, atol=1e-18)
+
+
+def test_the_loops_gap_distance_noise_is_the_forward_axis_part_written_out():
+    # (seed 32.) the distance state over a gap, T = 2 s, sigma_a = 0.5 m/s^2, heading 30 deg
+    # level: the forward axis u = (cos 30, sin 30, 0) in NED, var s = s^2 T^4 / 3 = 4/3,
+    # cov(s, p) = u 4/3, cov(s, v) = u s^2 T^3 / 2 = u (errorstate.gap_distance_noise)
+    from ns1002_plugins.filters import _ins_models as mdl
+
+    yaw = math.radians(30.0)
+    c = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
+                  [0.0, 0.0, 1.0]])
+    cov = np.zeros((es.N_STATES, es.N_STATES))
+    mdl.add_gap_distance_noise(cov, 2.0, 0.5, c)
+    u = np.array([math.sqrt(3) / 2, 0.5, 0.0])
+    want = np.zeros((es.N_STATES, es.N_STATES))
+    want[es.S_DIST, es.S_DIST] = 4 / 3
+    want[es.S_DIST, 0:3] = want[0:3, es.S_DIST] = u * 4 / 3
+    want[es.S_DIST, 3:6] = want[3:6, es.S_DIST] = u
+    np.testing.assert_allclose(cov, want, rtol=1e-12, atol=1e-18)
