@@ -267,6 +267,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "sig_var only scales the weighted least squares' rows (scale = 1 / (var sig_var)): "
         "sqrt(3 / (m - 1)) or sqrt(1 / (m - 1)) is a common factor of every row, the same "
         "solution (to the solver's round-off)",
+    ("imu_growth", "L, m, var_e, var_n = (np.array(c, float) for c in zip(*rows, "
+                   "strict=True))", "core/ReplaceTrueWithFalse"):
+        "zip(*rows) zips the rows, each a 4-tuple built by the one rows.append above: "
+        "its iterables all have length 4, so strict can never fire",
 }
 
 

@@ -760,3 +760,158 @@ def test_the_wmm_declination_takes_the_height_in_km():
     want = GeoMag(base_year=2025).calculate(glat=57.04, glon=9.92, alt=1.0, time=2026.5).d
     got = math.degrees(declination_wmm_rad(9.92, 57.04, 1000.0, 2026.5))
     assert got == pytest.approx(want, abs=1e-9)
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_pair_exactly_reject_sigma_robust_sigmas_off_is_kept():
+    # docs/dr_ak.md: pairs whose residual EXCEEDS reject_sigma robust sigmas are dropped.
+    # 36 pairs with 0.5 deg of noise and pair 7 off by 2.5 deg more (4.5 robust sigmas, the
+    # largest residual); reject_sigma set so that reject_sigma x 1.4826 MAD is that residual
+    # to the bit: the pair lies on the bound and is kept (one ulp less drops it alone)
+    from ns1002_core.nav.compass import deviation_rad as dev
+
+    h = np.arange(0, 360, 10) * DEG
+    d = dev(h, TRUE_COEFFS) + np.random.default_rng(12).normal(0, 0.5 * DEG, 36)
+    d[7] += 2.5 * DEG
+    d = wrap_pi(d)
+    coeffs, _, _ = fit_deviation(h, d, 2)  # the first round: all pairs
+    r = wrap_pi(d - dev(h, coeffs))
+    scale = 1.4826 * np.median(np.abs(r - np.median(r)))
+    worst = float(np.abs(r[7]))
+    assert worst == np.abs(r).max() and 4.0 < worst / scale < 5.0
+    rs = worst / scale
+    for _ in range(8):  # the product to the bit
+        rs = (np.nextafter(rs, np.inf) if rs * scale < worst
+              else np.nextafter(rs, -np.inf) if rs * scale > worst else rs)
+    assert rs * scale == worst
+    assert fit_deviation_robust(h, d, 2, reject_sigma=rs)[3].all()
+    kept = fit_deviation_robust(h, d, 2, reject_sigma=float(np.nextafter(rs, 0.0)))[3]
+    assert np.flatnonzero(~kept).tolist() == [7]
+
+
+@pytest.mark.parametrize("missing", ["e_m", "n_m"])
+def test_a_reference_fix_missing_one_coordinate_is_left_out(missing):
+    # the straight legs' fixes as a grid-position stream whose first fix lacks its east or
+    # its north (NaN): it is dropped as a whole, so the pairs are those of the fixes without
+    # it (were it kept, every step from it would be NaN long: no pair at all)
+    sig = [0.8, 0.4, 1.1, 1.6, 1.0, 0.7, 1.6, 0.7]
+    t_fix, e, n, t_c, h = straight_legs(np.random.default_rng(3), sig)
+    opts = CompassDeviationOptions(min_step_m=0.9, max_spread_rad=10 * DEG, min_per_sector=5)
+    head = stream(HEADING, t_s=t_c, heading_rad=h)
+    spec = StreamSpec("grid", "grid_position", tuple(
+        Column(c, "float64", "m") for c in ("e_m", "n_m", "u_m")))
+    cols = {"t_s": t_fix, "e_m": e.copy(), "n_m": n.copy(), "u_m": np.zeros_like(e)}
+    want = CompassDeviation(opts).calibrate(Context(inputs={
+        "heading": [head], "reference": [stream(spec, **{k: v[1:] for k, v in cols.items()})]}))
+    cols[missing][0] = np.nan
+    got = CompassDeviation(opts).calibrate(Context(inputs={"heading": [head],
+                                                           "reference": [stream(spec, **cols)]}))
+    assert len(want["pair_deviation_rad"]) >= 8 * 20
+    np.testing.assert_array_equal(got["pair_deviation_rad"], want["pair_deviation_rad"])
+
+
+def test_a_sector_needs_ten_readings_by_default():
+    # the option's default min_per_sector is sigma_by_direction's min_count, 10 (a 36-pair
+    # table, 4-5 pairs a sector, has none: docs/dr_ak.md). A table of 10 pairs around north
+    # (-4.5 .. 4.5 deg), 9 around east (86 .. 94), 4 each at 180 and 270 deg, all kept
+    # (reject_sigma = 0): only the north sector is reported, with its 10 readings
+    north, east = np.arange(-4.5, 5.0, 1.0), np.arange(86.0, 95.0, 1.0)
+    h = np.concatenate([north % 360, east, np.full(4, 180.0), np.full(4, 270.0)])
+    wobble = 0.3 * np.where(np.arange(len(h)) % 2 == 0, 1.0, -1.0)  # deg
+    b = h + np.degrees(deviation_rad(np.radians(h), TRUE_COEFFS)) + wobble
+    cal = CompassDeviation(CompassDeviationOptions(
+        pairs_deg=[(float(x), float(y)) for x, y in zip(h, b % 360, strict=True)],
+        reject_sigma=0.0)).calibrate(Context(name="compass"))
+    assert cal["pair_kept"].all() and len(h) == 27
+    assert cal["sector_centre_rad"].tolist() == [0.0]
+    assert cal["sector_count"].tolist() == [10]
+
+
+def test_the_compass_rejection_floor_is_a_third_of_the_groups_sigma():
+    # as the bearings' floor test, for the compass: 40 legs, two per compass heading 0, 18,
+    # .., 342 deg, 5 s apart, one drift interval, exact bearings and gyro; the compass reads
+    # c, 1.4 c and 3 c off on four legs each, {4, 5, 34, 35}, {10, 11, 28, 29}, {16, 17, 22,
+    # 23}, signs (+, -, -, +): each set sums to 0, to 0 against the leg times and, its legs
+    # pairing up on one heading, to 0 against every term of the series, so the fit is exact
+    # and the residuals are the errors. 28 residuals are 0, the robust sigma is 0, and the
+    # bound is 3 x s_c / 3 = s_c, s_c^2 = 4 c^2 (1 + 1.4^2 + 3^2) / r with the compass's
+    # redundancy r between 40 - 7 and 40 - 5: s_c = 1.169 .. 1.204 c. One round keeps the c
+    # legs and drops the 1.4 c and 3 c ones; the series' covariance is then s_c^2 (X^T X)^-1
+    # over the 32 kept legs' headings (the exact bearings pin the frame)
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    n = 40
+    t = np.arange(n) * 5.0
+    m = np.radians(18.0 * (np.arange(n) // 2))
+    a, b1, c1, d2, e2 = TRUE_COEFFS  # the series written out
+    corr, c = 0.02, 0.5 * DEG
+    err = np.zeros(n)
+    for k, size in ((4, c), (10, 1.4 * c), (16, 3.0 * c)):
+        err[[k, n - 1 - k]], err[[k + 1, n - 2 - k]] = size, -size
+    # the grid heading whose compass reading m reads err too far: m + dev(m) + corr - err
+    grid = (m + a + b1 * np.sin(m) + c1 * np.cos(m) + d2 * np.sin(2 * m) + e2 * np.cos(2 * m)
+            + corr - err)
+    g = grid - 0.7 - np.radians(0.5) * t / t[-1]
+    fit = fit_deviation_gyro(m, grid, g, t, corr, drift_knot_s=1e6, rounds=1)
+    s2 = 4 * (1 + 1.4**2 + 3.0**2)
+    assert c * math.sqrt(s2 / 35) <= fit["sigma_compass_rad"] <= c * math.sqrt(s2 / 33)
+    assert np.flatnonzero(~fit["kept"]).tolist() == [10, 11, 16, 17, 22, 23, 28, 29]
+    np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, atol=1e-12)
+    x = design(m[fit["kept"]])
+    np.testing.assert_allclose(np.diag(fit["cov_coeffs_rad2"]), fit["sigma_compass_rad"] ** 2
+                               * np.diag(np.linalg.inv(x.T @ x)), rtol=1e-6)
+
+
+def zigzag_drive(decl, conv):
+    """24 straight legs of 12 s at 0.5 m/s, turning on the spot at 20 deg/s alternately +160
+    and -130 deg (the gyro heading goes back and forth, not steadily one way); noise-free
+    gyro at 100 Hz, compass at 10 Hz, fixes at 1 Hz."""
+    turns = np.where(np.arange(23) % 2 == 0, 160.0, -130.0)
+    rate, speed, dt = [], [], 0.01
+    for k in range(24):
+        rate.append(np.zeros(1200))
+        speed.append(np.full(1200, 0.5))
+        if k < 23:
+            steps = round(abs(turns[k]) / 20.0 / dt)
+            rate.append(np.full(steps, math.copysign(math.radians(20.0), turns[k])))
+            speed.append(np.zeros(steps))
+    rate, speed = np.concatenate(rate), np.concatenate(speed)
+    t_g = np.arange(len(rate)) * dt
+    psi = np.concatenate([[0.0], np.cumsum(rate[:-1] * dt)])
+    e = np.concatenate([[0.0], np.cumsum((speed * np.sin(psi))[:-1] * dt)])
+    n = np.concatenate([[0.0], np.cumsum((speed * np.cos(psi))[:-1] * dt)])
+    gyro = np.zeros((len(t_g), 3))
+    gyro[:, 2] = rate
+    t_c = np.arange(0.05, t_g[-1], 0.1)
+    grid = np.interp(t_c, t_g, psi)
+    m = grid - decl + conv
+    for _ in range(30):  # the reading whose corrected value is the grid heading
+        m = grid - decl + conv - np.radians(hand_deviation_deg(m))
+    t_f = np.arange(0.0, t_g[-1], 1.0)
+    return (stream(HEADING, t_s=t_c, heading_rad=np.mod(m, 2 * math.pi)),
+            stream(GRID, t_s=t_f, e_m=np.interp(t_f, t_g, e) + 552000.0,
+                   n_m=np.interp(t_f, t_g, n) + 6322000.0, u_m=np.zeros(len(t_f)),
+                   quality=np.full(len(t_f), 3)),
+            StreamInput("imu.inertial", INERTIAL, {
+                "t_s": t_g, "gyro_radps": gyro,
+                "accel_mps2": np.tile([0.0, 0.0, -9.81], (len(t_g), 1))}, Mounting(), "imu"))
+
+
+def test_each_legs_gyro_heading_is_its_mean_over_that_leg_only():
+    # a noise-free zigzag drive with one drift line (drift_knot_s = 1e6 s): the gyro heading
+    # of a leg is the mean of the integrated rate over the leg's own window; the frame
+    # (offset and a linear drift) fits it exactly, so the series is the hand-written
+    # deviation to round-off. (The mean from the drive's start up to the leg's end would be
+    # off by tens of degrees, back and forth from leg to leg: no drift line follows that)
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = zigzag_drive(decl, conv)
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv,
+        drift_knot_s=1e6)).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 24 and cal.attrs["n_rejected"] == 0
+    h = np.radians(np.arange(0.0, 360.0, 1.0))
+    err = np.degrees(design(h) @ cal["coeffs_rad"]) - hand_deviation_deg(h)
+    assert np.max(np.abs(err)) < 1e-6

@@ -10,6 +10,7 @@ import pytest
 from ns1002_core.interfaces import Context, Mounting, Site, StreamInput
 from ns1002_core.nav.gravity import normal_gravity
 from ns1002_core.nav.growth import Growth
+from ns1002_core.options import build_options
 from ns1002_core.streams import Column, StreamSpec
 from ns1002_plugins.calibration.imu_growth import (
     ImuGrowth,
@@ -20,6 +21,7 @@ from ns1002_plugins.calibration.imu_growth import (
 from ns1002_plugins.calibration.imu_static import expected_specific_force
 from ns1002_plugins.positioning.dr_imu import DrImu
 from ns1002_plugins.positioning.dr_imu import Options as DrOptions
+from tests.docfigures import stated
 
 LAT = math.radians(57.0)
 G = normal_gravity(LAT)
@@ -284,3 +286,87 @@ def test_the_random_walk_is_read_on_the_minus_one_half_slope_not_on_a_flat_stret
     la = np.select([x <= -1 + 1e-9, x <= 1 + 1e-9], [-1.0, -1.5 - 0.5 * x], -2.5 + 0.5 * x)
     n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
     assert n_coef[0] == pytest.approx(10**-1.5, rel=1e-9)
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_the_east_and_north_variances_are_each_their_own_axis():
+    # heading north, bank and elevation about 0: the body's y accelerometer drives east, its
+    # x north. Gyro noise-free, accelerometer white noise 3 VRW on y and VRW on x: a velocity
+    # random walk q gives a position variance q^2 t^3 / 3, so var_e / var_n = 9 at every
+    # length. 600 s at 20 Hz, lengths 1-20 s (599 .. 29 intervals): each log-ratio has a sd
+    # of about sqrt(2 x 2 / (m - 1)) (0.08 .. 0.38), their mean over five lengths one of 0.10:
+    # within 0.3 (3 sigma) of ln 9 = 2.20 (seed 32: 2.03; var_e = var_n would give 0)
+    rng = np.random.default_rng(32)
+    t = np.arange(0, 600.0, 0.05)
+    n = len(t)
+    gyro = np.tile([1e-4, -2e-4, 9e-4], (n, 1))
+    accel = np.tile(expected_specific_force(0.0, 0.0, G), (n, 1))
+    accel[:, 0] += rng.normal(0, VRW * math.sqrt(20.0), n)
+    accel[:, 1] += rng.normal(0, 3 * VRW * math.sqrt(20.0), n)
+    imu = StreamInput("imu.inertial", INERTIAL, {"t_s": t, "gyro_radps": gyro,
+                                                 "accel_mps2": accel}, Mounting(), "imu400cc")
+    res = ImuGrowth(Options(methods=("interval",), degree=2,
+                            interval_lengths_s=(1.0, 2.0, 5.0, 10.0, 20.0))
+                    ).calibrate(Context(inputs={"imu": [imu]}, site=SITE))
+    ratio = np.log(res["var_e_m2"] / res["var_n_m2"])
+    assert abs(ratio.mean() - math.log(9.0)) < 0.3
+    L = res["interval_s"]
+    assert np.all(np.abs(np.log(res["var_n_m2"] / (VRW**2 * L**3 / 3))) < 1.0)
+
+
+def test_the_allan_curve_has_the_documented_points_per_decade():
+    # docs/calibration.md: cluster sizes on a logarithmic grid, points_per_decade (10). A
+    # 4000-sample record (50 Hz, 80 s, standing still throughout) has m_max = 1000; between
+    # m = 100 and 1000 the grid is 10^(2 + i / 10), i = 0..10, rounded: 100, 126 (10^0.1 =
+    # 1.2589), 158, 200, 251, 316, 398, 501, 631, 794, 1000
+    per_decade = int(stated("docs/calibration.md",
+                            r"\(`points_per_decade`, (\d+)\)")[0])
+    assert per_decade == 10
+    imu = white_imu(np.random.default_rng(33), 80.0)
+    res = ImuGrowth(Options(methods=("allan",), standstill="all")).calibrate(
+        Context(inputs={"imu": [imu]}, site=SITE))
+    m = np.rint(np.asarray(res["allan_tau_s"]) / 0.02).astype(int)
+    assert m[-1] == 1000
+    assert m[m >= 100].tolist() == [100, 126, 158, 200, 251, 316, 398, 501, 631, 794, 1000]
+
+
+def test_the_random_walk_is_not_read_past_a_tenth_of_the_longest_tau():
+    # a hand-made curve on tau = 0.5, 1, 2, 4, 8, 10.5, 20, 40, 100 s (tau_max / 10 = 10 s):
+    # log10 adev flat at 0 up to 8 s, falling with slope -1 to its minimum at 10.5 s, then
+    # rising with slope +0.7. np.gradient's slope at 10.5 s is the spacing-weighted mean of
+    # its two sides, (0.118 x 0.7 + 0.280 x (-1)) / 0.398 = -0.496 (log10 steps 0.118 and
+    # 0.280), but 10.5 s is past tau_max / 10: not read. Left of it no slope is within 0.1 of
+    # -1/2 (8 s: (0.301 x (-1) + 0.118 x 0) / 0.419 = -0.72; the flat points 0), so the
+    # nearest, 8 s's, gives N = 10^0 x sqrt(8)
+    tau = np.array([0.5, 1.0, 2.0, 4.0, 8.0, 10.5, 20.0, 40.0, 100.0])
+    x = np.log10(tau)
+    x8, x105 = math.log10(8.0), math.log10(10.5)
+    la = np.select([x <= x8 + 1e-12, x <= x105 + 1e-12], [0.0, -(x - x8)],
+                   -(x105 - x8) + 0.7 * (x - x105))
+    n_coef, _ = noise_parameters(tau, 10 ** la[:, None])
+    assert n_coef[0] == pytest.approx(math.sqrt(8.0), rel=1e-12)
+
+
+@pytest.mark.parametrize(("n", "ok"), [(7, False), (8, True)])
+def test_the_allan_deviation_needs_eight_samples(n, ok):
+    # as its message says: 7 samples are refused, 8 give a curve (m_max = 8 // 4 = 2: m = 1,
+    # 2; for the alternating +-1 rate the integrated x is 0, 1, 0, 1, ..: m = 1 gives second
+    # differences of 2, sigma = sqrt(4 / 2) = sqrt(2); m = 2 gives 0)
+    rate = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    if not ok:
+        with pytest.raises(ValueError, match="need at least 8 samples, got 7"):
+            allan_deviation(rate, 1.0)
+        return
+    tau, adev = allan_deviation(rate, 1.0)
+    np.testing.assert_allclose(tau, [1.0, 2.0])
+    np.testing.assert_allclose(adev[:, 0], [math.sqrt(2.0), 0.0], atol=1e-15)
+
+
+def test_the_polynomial_degree_may_be_as_low_as_one():
+    # degree's validator: at least 1 (a straight line through the origin) is accepted, 0
+    # refused with the option's key
+    _, problems = build_options(Options, {"degree": 1})
+    assert problems == []
+    _, problems = build_options(Options, {"degree": 0})
+    assert problems and problems[0].key == "options.degree"

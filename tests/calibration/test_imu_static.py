@@ -17,6 +17,7 @@ from ns1002_plugins.calibration.imu_static import (
     expected_specific_force,
     window_stats,
 )
+from tests.docfigures import stated
 
 RATE_HZ = 134.0
 LAT = math.radians(57.0)
@@ -357,3 +358,56 @@ def test_the_window_length_comes_from_the_first_ten_thousand_samples_rate():
     gyro = np.zeros((n, 3))
     gyro[11_000:, 2] = 1.0
     assert detect_standstill(t, gyro, np.tile([0.0, 0.0, -9.81], (n, 1))) == 10_950
+
+
+# --- sample 12's survivors (seed 32; tools/mutation.py, docs/testing.md) -------------------
+
+def test_the_shortest_standstill_accepted_is_the_documented_min_duration_s():
+    # docs/calibration.md: less than min_duration_s (10 s) is an error. At 134 Hz, 1341
+    # samples span 1340 / 134 = 10.0 s exactly (accepted), 1340 samples 9.993 s (refused,
+    # the message giving the limit)
+    limit = float(stated("docs/calibration.md",
+                         r"Less than `min_duration_s` \((\d+) s; \d+ s for `imu_growth`\)")[0])
+    assert limit == 10.0
+    for n, ok in ((1341, True), (1340, False)):
+        t = np.arange(n) / RATE_HZ
+        accel = np.tile(expected_specific_force(BANK, ELEV, G), (n, 1))
+        imu = StreamInput("imu.inertial", INERTIAL, {"t_s": t, "gyro_radps": np.zeros((n, 3)),
+                                                     "accel_mps2": accel}, Mounting(), "imu")
+        if ok:
+            assert calibrate(imu, standstill="all")["duration_s"] == pytest.approx(10.0)
+        else:
+            with pytest.raises(ValueError, match=r"only 10\.0 s of standstill.*"
+                                                 r"min_duration_s = 10\.0 s"):
+                calibrate(imu, standstill="all")
+
+
+def test_the_accelerometer_halves_are_the_bias_in_each_half():
+    # noise-free force with an accelerometer bias ramping by D over the minute, levelling
+    # given: each half's mean less the expected force is the bias at a quarter of the record,
+    # BA - D/4 and BA + D/4 (the expected force, ~9.8 m/s^2, is taken off, not added)
+    drift = np.array([4e-3, -2e-3, 6e-3])  # m/s^2 over the minute
+    imu = static_imu(np.random.default_rng(13))
+    t = imu.records["t_s"] - imu.records["t_s"][0]
+    imu.records["accel_mps2"] = (expected_specific_force(BANK, ELEV, G) + BA
+                                 + np.outer(t / t[-1] - 0.5, drift))
+    res = calibrate(imu, bank_rad=BANK, elevation_rad=ELEV)
+    np.testing.assert_allclose(res["accel_bias_halves_mps2"], [BA - drift / 4, BA + drift / 4],
+                               rtol=0, atol=1e-6)  # one sample of the ramp is D / 8040
+
+
+def test_the_levelling_stream_is_averaged_over_the_whole_standstill():
+    # an inclinometer read once a second over the 60 s standstill (100 .. 159.99 s), its
+    # bank and elevation drifting by 1e-3 rad/s about BANK and ELEV at mid-standstill: the
+    # 60 readings at 100, 101, .., 159 s are BANK + 1e-3 (k - 29.5), k = 0..59, whose mean
+    # is BANK (the first reading alone is 29.5 mrad off)
+    imu = static_imu(np.random.default_rng(13))
+    k = np.arange(60)
+    ramp = 1e-3 * (k - 29.5)
+    lev = StreamInput("incl.levelling", LEVELLING,
+                      {"t_s": 100.0 + k, "bank_rad": BANK + ramp, "elevation_rad": ELEV - ramp},
+                      Mounting(), "inclinometer")
+    res = calibrate(imu, lev)
+    assert res.attrs["levelling"] == "levelling stream"
+    assert res["bank_rad"] == pytest.approx(BANK, abs=1e-12)
+    assert res["elevation_rad"] == pytest.approx(ELEV, abs=1e-12)
