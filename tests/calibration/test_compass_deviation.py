@@ -27,6 +27,7 @@ from ns1002_plugins.calibration.compass_deviation import (
     sigma_by_direction,
     site_lonlat_deg,
 )
+from tests.docfigures import stated
 
 DEG = math.pi / 180
 TRUE_COEFFS = np.array([0.5, 2.8, -0.6, 0.4, -0.3]) * DEG
@@ -812,8 +813,8 @@ def test_a_reference_fix_missing_one_coordinate_is_left_out(missing):
 
 
 def test_a_sector_needs_ten_readings_by_default():
-    # the option's default min_per_sector is sigma_by_direction's min_count, 10 (a 36-pair
-    # table, 4-5 pairs a sector, has none: docs/dr_ak.md). A table of 10 pairs around north
+    # the option's default min_per_sector is 10 (docs/dr_ak.md; a 36-pair table, 4-5 pairs a
+    # sector, has none). A table of 10 pairs around north
     # (-4.5 .. 4.5 deg), 9 around east (86 .. 94), 4 each at 180 and 270 deg, all kept
     # (reject_sigma = 0): only the north sector is reported, with its 10 readings
     north, east = np.arange(-4.5, 5.0, 1.0), np.arange(86.0, 95.0, 1.0)
@@ -826,6 +827,7 @@ def test_a_sector_needs_ten_readings_by_default():
     assert cal["pair_kept"].all() and len(h) == 27
     assert cal["sector_centre_rad"].tolist() == [0.0]
     assert cal["sector_count"].tolist() == [10]
+    assert stated("docs/dr_ak.md", r"`min_per_sector` readings \((\d+) by default\)") == ["10"]
 
 
 def test_the_compass_rejection_floor_is_a_third_of_the_groups_sigma():
