@@ -152,3 +152,17 @@ def test_the_forward_distance_of_a_climb_is_along_the_body_axis():
     np.testing.assert_allclose(nav[4:7], 1.5 * c_nb[:, 0], atol=1e-12)
     assert acc[7] == pytest.approx(1.5, abs=1e-12)
     assert acc[8] == pytest.approx(1.5, abs=1e-12)
+
+
+def test_the_block_integral_of_the_force_is_per_navigation_axis():
+    # (seed 32.) level, heading north, no rotation (C_nb = I exactly), a steady body force
+    # (0.3, -0.2, -g) for 1 s: the block's integral of f_n is that force times 1 s on each
+    # of north, east and down (what the error model's velocity-attitude coupling reads)
+    t = np.arange(0.0, 1.0 + 1e-9, 0.01)
+    force = np.array([0.3, -0.2, -G])
+    nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
+    acc = np.zeros(11)
+    z = np.zeros(3)
+    compiled()(t, np.zeros((len(t), 3)), np.tile(force, (len(t), 1)), 1, len(t), nav, z, z, z,
+               G, np.inf, acc)
+    np.testing.assert_allclose(acc[1:4], force * 1.0, rtol=1e-12)
