@@ -116,6 +116,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "the PSD check's elimination: c ^ 1 adds rows c - 1 (c = 1: rows 0 and 1) and drops "
         "row c + 1 only where c ^ 1 > c + 1 (never for c < 4); the extra rows are at or above "
         "the pivot, which no later pivot reads, so the check gives the same answer",
+    ("kalman", "for j in range(c + 1, 4):", "core/ReplaceBinaryOperator_Add_RShift"):
+        "the PSD check's elimination from column c >> 1 (<= c) on: the extra updates are of "
+        "columns at or left of the pivot's, which no later pivot reads (pivot c' > c reads "
+        "only columns >= c'), so the check gives the same answer",
     ("kalman", "for j in range(i + 1, 4):", "core/NumberReplacer", 31, "for j in range(i + 0, 4):"):
         "the prediction's symmetrisation from the diagonal on: v = 0.5 * (p[i, i] + p[i, i]) "
         "is p[i, i] exactly (a + a and the halving are exact in binary floating point)",
@@ -169,7 +173,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
      "core/ReplaceBinaryOperator_Add_Mod"):
         "the buffer's first capacity only: _Buffer.window grows it to max(2 x capacity, the "
         "epochs needed) and copies what it holds, so a capacity of 0 gives the same arrays",
-    ("rts", "k = int(info[0])", "core/NumberReplacer"):
+    ("rts", "k = int(info[0])", "core/NumberReplacer", 21, "k = int(info[ -1])"):
+        "info has one element (np.zeros(1)): info[-1] is info[0]",
+    ("rts", "if info[0] >= 0:", "core/NumberReplacer", 12, "if info[ -1] >= 0:"):
         "info has one element (np.zeros(1)): info[-1] is info[0]",
     ("imu_static", "m = min(n, max(16 * w, 1 << 16))", "core/NumberReplacer"):
         "the first prefix's length only: a prefix's windows are the whole's (full windows, "

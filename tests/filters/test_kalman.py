@@ -832,3 +832,40 @@ def test_a_late_fix_at_the_last_trimmed_epoch_continues_from_that_epochs_state()
     np.testing.assert_array_equal(batch.filtered.t_s[k], t)
     np.testing.assert_allclose(x, batch.extras["x_filt"][0][k], atol=1e-9)
     np.testing.assert_allclose(p, batch.extras["cov_filt"][0][k], rtol=1e-9, atol=1e-15)
+
+
+# --- sample 13's survivors (seed 33) ---------------------------------------------------------
+
+def test_a_small_covariance_that_is_clearly_indefinite_is_refused():
+    # the definiteness check is relative to the covariance's own scale (its largest
+    # variance, 1e-6 m^2 here): the E/N block [[1, 1 + 1e-6], [1 + 1e-6, 1]] 1e-6 has the
+    # eigenvalue -1e-12 m^2, a millionth of the scale, far past the 1e-9 round-off allowance.
+    # No time passes (t0 = t_s[0]) and nothing is observed, so the pass stores it as given
+    p0 = np.eye(4) * 1e-6
+    p0[0, 1] = p0[1, 0] = 1e-6 * (1 + 1e-6)
+    with pytest.raises(ProcessingError, match="not positive semi-definite"):
+        kalman_forward(np.array([0.0]), np.zeros((1, 1, 2)), np.tile(np.eye(2), (1, 1, 1, 1)),
+                       np.zeros((1, 1), bool), np.zeros(4), p0, SW, t0_s=0.0)
+    # and one a thousand times less indefinite than the allowance passes
+    p0[0, 1] = p0[1, 0] = 1e-6 * (1 + 1e-12)
+    kalman_forward(np.array([0.0]), np.zeros((1, 1, 2)), np.tile(np.eye(2), (1, 1, 1, 1)),
+                   np.zeros((1, 1), bool), np.zeros(4), p0, SW, t0_s=0.0)
+
+
+def test_the_live_tracks_velocity_and_its_covariance_are_batchs():
+    # one DR-IMU track in one call: the live form emits every epoch once, filtered with
+    # what batch had at that epoch, so its track is batch's, velocities (about 1 m/s east
+    # and 0.04 t m/s north, scene()) and their covariance included
+    from ns1002_plugins.filters.kalman import KalmanLive
+
+    imu, _ = scene(np.random.default_rng(14))
+    site = Site(crs="EPSG:25832", start_enu_m=START)
+    plugin = Kalman(KalmanOptions())
+    live = KalmanLive(plugin, Context(inputs={"tracks": ["imu"]}, site=site, name="kf"),
+                      history_s=100.0)
+    got = live.update("imu", imu)
+    want = plugin.fuse(Context(inputs={"tracks": [imu]}, site=site, name="kf")).filtered
+    np.testing.assert_array_equal(got.t_s, want.t_s)
+    assert np.ptp(want.vel_enu_mps[:, 1]) > 0.1  # north and east velocities differ
+    np.testing.assert_allclose(got.vel_enu_mps, want.vel_enu_mps, atol=1e-12)
+    np.testing.assert_allclose(got.cov_vel_m2ps2, want.cov_vel_m2ps2, rtol=1e-12, atol=1e-15)

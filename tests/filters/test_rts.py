@@ -198,3 +198,24 @@ def test_an_empty_pass_smooths_to_empty_arrays():
     x_s, cov_s = rts_backward(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4)),
                               np.zeros((0, 4)), np.zeros((0, 4, 4)))
     assert x_s.shape == (0, 4) and cov_s.shape == (0, 4, 4)
+
+
+# --- sample 13's survivors (seed 33) ---------------------------------------------------------
+
+def test_a_singular_prediction_names_the_epoch():
+    # a predicted covariance of exactly zero (no uncertainty at all) has no inverse: the
+    # smoother's gain P+ Phi' (P-)^-1 does not exist there, and it says where
+    t, _, fp = forward(np.random.default_rng(3), 30)
+    cov_pred = fp.cov_pred.copy()
+    cov_pred[12] = 0.0
+    with pytest.raises(ProcessingError, match=r"epoch 12 \(t = 1\.200 s\).*not positive "
+                                              r"definite"):
+        rts_backward(t, fp.x_pred, cov_pred, fp.x_filt, fp.cov_filt)
+
+
+def test_the_smoothers_extras_carry_their_units():
+    fused = kalman_result(np.random.default_rng(7))
+    out = Rts().fuse(Context(inputs={"forward": [fused.filtered]}, fused={"kf": fused},
+                             name="smooth"))
+    assert out.extras["x_smooth"][1] == "m, m, m/s, m/s (E, N grid; vE, vN)"
+    assert out.extras["cov_smooth"][1] == "products of m, m, m/s, m/s (4x4)"

@@ -237,3 +237,21 @@ def test_the_gap_distance_noise_follows_the_position_along_the_forward_axis():
     want[es.S_DIST, es.P] = want[es.P, es.S_DIST] = u * 4 / 3
     want[es.S_DIST, es.V] = want[es.V, es.S_DIST] = u * 1.0
     np.testing.assert_allclose(q, want, rtol=1e-12, atol=1e-18)
+
+
+# --- sample 13's survivors (seed 33) ---------------------------------------------------------
+
+def test_an_ahrs_fix_takes_each_angles_variance():
+    # sigma (0.01, 0.02, 0.03) rad per angle: R = diag(1e-4, 4e-4, 9e-4) rad^2
+    _, _, r = es.attitude_fix(np.zeros(3), np.zeros(3), np.array([0.01, 0.02, 0.03]))
+    np.testing.assert_allclose(r, np.diag([1e-4, 4e-4, 9e-4]), rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("wrong", ["cov_prior", "cov_post", "dx_applied"])
+def test_the_error_state_smoother_refuses_any_one_input_of_the_wrong_shape(wrong):
+    n, m = 5, es.N_STATES
+    args = {"phi": np.tile(np.eye(m), (n, 1, 1)), "cov_prior": np.tile(np.eye(m), (n, 1, 1)),
+            "cov_post": np.tile(np.eye(m), (n, 1, 1)), "dx_applied": np.zeros((n, m))}
+    args[wrong] = args[wrong][:-1]  # one epoch short
+    with pytest.raises(ValueError, match="must share the shape"):
+        es.rts_error_state(**args)
