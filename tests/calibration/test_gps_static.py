@@ -79,3 +79,15 @@ def test_fixes_without_times_give_the_sigmas_and_no_duration():
     enu = np.stack([gps.records[k] for k in ("e_m", "n_m", "u_m")], axis=1)
     np.testing.assert_allclose([res[f"sigma_{a}_m"] for a in "enu"],
                                np.sqrt(((enu - enu.mean(0)) ** 2).sum(0) / 49), rtol=1e-12)
+
+
+def test_the_duration_is_the_span_of_the_fixes_used():
+    # (exhaustive run, 16 Dec 2026.) fixes from 100 s on, once a second, the first 10 float
+    # (quality 2, dropped by qualities = [3]): the 190 kept span 110..299 s, 189 s
+    rng = np.random.default_rng(8)
+    quality = np.full(200, 3, np.int8)
+    quality[:10] = 2
+    gps = grid_input(rng, 200, quality=quality)
+    gps.records["t_s"] = gps.records["t_s"] + 100.0
+    res = GpsStatic(Options(qualities=(3,))).calibrate(Context(inputs={"gps": [gps]}))
+    assert res["n_fixes"] == 190 and res["duration_s"] == 189.0
