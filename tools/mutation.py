@@ -211,6 +211,20 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("dr_ak", "if (np.isfinite(yaw) & ~(np.isfinite(roll) & np.isfinite(pitch))).any():",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",
+    ("dr_ak", "len(grid_rad) - 1)", "core/ReplaceBinaryOperator_Sub_Add", 33):
+        "the clip's upper bound never binds (see its Sub_Mul entry): searchsorted - 1 is at "
+        "most r - 1, below r + 1 as well",
+    ("dr_ak", "if len(t_h) == 0:", "core/ReplaceComparisonOperator_Eq_LtE"):
+        "a length is never negative: len(t_h) <= 0 is len(t_h) == 0",
+    ("dr_ak", 'if t0 is None and static is not None and t_d[0] <= float(static["t1_s"]) < '
+              't_d[-1]:', "core/ReplaceComparisonOperator_LtE_IsNot"):
+        "t_d[0] (a numpy scalar made by the indexing) is never the float just made, so the "
+        "mutant also takes a standstill end t1 < t_d[0] as the start: t0 = t1 then keeps "
+        "t_d >= t1, every epoch (at least two, _distance_epochs), exactly what t0 = None "
+        "does; t0 is read nowhere else (a NaN t1 fails `< t_d[-1]` in both)",
+    ("dr_ak", "return idx, step[:, 0]", "core/NumberReplacer", 28, "return idx, step[:, -1]"):
+        "the branch is for p.shape[1] == 1: step has one column, so step[:, -1] is step[:, 0] "
+        "(step[:, 1] is not equivalent: an IndexError)",
     ("imu400cc", 'voltage = self.options.mode == "voltage"',
      "core/ReplaceComparisonOperator_Eq_GtE"):
         "mode is one of 'scaled', 'voltage', 'angle' (Options refuses others), and only "
@@ -241,6 +255,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "is np.gradient's central difference over their neighbours a - 1 .. b only (its "
         "one-sided edge formula falls on row b, not kept); the tracks are the same to the "
         "bit (checked: decimate 1 and 3, with and without a lever arm, chunks of 7 records)",
+    ("dr_imu", "if self.options.output_every > 1:", "core/ReplaceComparisonOperator_Gt_NotEq"):
+        "Options refuses output_every < 1 (validator ge(1), NaN included), and for x >= 1 "
+        "x > 1 is x != 1",
     ("ins", "if k + 1 - lo < 8:", "core/ReplaceBinaryOperator_Sub_LShift"):
         "k is a Python int (searchsorted wrapped in int, k1 + 1) and lo = max(k - 63, 0): "
         "for k < 63 lo = 0 and (k + 1) << 0 = k + 1 - 0; for k >= 63 both sides are at "

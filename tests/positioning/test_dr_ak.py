@@ -563,3 +563,52 @@ def test_live_gives_the_start_at_once_and_holds_a_step_for_a_later_compass_readi
     assert third.t_s.tolist() == [2.0, 3.0]
     np.testing.assert_allclose(third.enu_m[:, :2] - START[:2], [[0.0, 1.0], [0.5, 1.0]],
                                atol=1e-12)
+
+
+# --- sample 13's survivors (seed 33; tools/mutation.py, docs/testing.md) -------------------
+
+@pytest.mark.parametrize("name", ["min_distance_m", "sigma_distance_m", "sigma_heading_rad",
+                                  "initial_sigma_m"])
+def test_a_length_or_sigma_option_accepts_zero_and_refuses_a_negative_by_name(name):
+    # a minimum step, a sigma, a start point's sigma: 0 is the least each can be (the
+    # original's no minimum, an exact start point); anything below it, however little, is
+    # refused with the option's name
+    assert getattr(DrAkOptions(**{name: 0.0}), name) == 0.0
+    with pytest.raises(ValueError, match=rf"^'{name}' must be >= 0: -1e-06$"):
+        DrAkOptions(**{name: -1e-6})
+
+
+@pytest.mark.parametrize("mode", ["mean", "last"])
+def test_live_waits_past_compass_readings_that_share_the_epochs_time(mode):
+    # a compass whose readings are stamped to the half second, two of them at 1.0 s (0 and
+    # 60 deg: the same time stamp, in that order), fed one reading at a time after the
+    # odometer (0.5 m/s, epochs 0, 1, 2 s). A reading AT an epoch's time does not complete
+    # its step (docs/live.md: it waits for one later than it), since another may share the
+    # time: the step to 1 s comes out with the reading at 1.5 s only, and holds both
+    # readings at 1.0 s, as batch's interval (0, 1] does. Its bearing, by hand:
+    #   mean of 0, 0, 60 deg: atan2(sin 60, 2 + cos 60) = atan2(sqrt 3 / 2, 5 / 2), whose
+    #   sine and cosine are sqrt 3 / (2 sqrt 7) and 5 / (2 sqrt 7) (hypotenuse sqrt 7);
+    #   last: the later reading at 1.0 s, 60 deg.
+    # The step to 2 s is due east (90 deg) in both: east 0.5 m more
+    odo = stream(ODO, t_s=[0.0, 1.0, 2.0], distance_m=[0.0, 0.5, 1.0])
+    t_c = np.array([0.5, 1.0, 1.0, 1.5, 2.0, 2.5])
+    deg = np.array([0.0, 0.0, 60.0, 90.0, 90.0, 90.0])
+    heading = stream(HEADING, t_s=t_c, heading_rad=np.radians(deg))
+    if mode == "mean":
+        first = 0.5 * np.array([math.sqrt(3) / (2 * math.sqrt(7)), 5 / (2 * math.sqrt(7))])
+    else:
+        first = 0.5 * np.array([math.sin(60 * DEG), math.cos(60 * DEG)])
+    want = np.array([[0.0, 0.0], first, first + np.array([0.5, 0.0])]) + START[:2]
+    opts = DrAkOptions(heading_mode=mode)
+    live = DrAk(opts).live(context(heading, odo))
+    start = live.update(odo.ref, odo.records)
+    assert start.t_s.tolist() == [0.0]
+    out = [live.update(heading.ref, {"t_s": t_c[i:i + 1], "heading_rad": np.radians(deg[i:i + 1])})
+           for i in range(len(t_c))]
+    # the step to 1 s on the reading at 1.5 s (the 4th), the one to 2 s on 2.5 s (the 6th)
+    assert [o is not None for o in out] == [False, False, False, True, False, True]
+    assert out[3].t_s.tolist() == [1.0] and out[5].t_s.tolist() == [2.0]
+    np.testing.assert_allclose(np.concatenate([start.enu_m, out[3].enu_m, out[5].enu_m])[:, :2],
+                               want, rtol=0, atol=1e-12)
+    batch = DrAk(opts).compute(context(heading, odo))
+    np.testing.assert_allclose(batch.enu_m[:, :2], want, rtol=0, atol=1e-12)

@@ -845,3 +845,121 @@ def test_the_live_forms_first_rate_change_needs_no_earlier_record():
     out = live.update("imu.inertial", imu.records)
     assert n == 134 and len(out.t_s) == 67
     np.testing.assert_array_equal(out.enu_m, np.tile([550000.0, 6320000.0, 10.0], (67, 1)))
+
+
+# --- sample 13's survivors (seed 33; tools/mutation.py, docs/testing.md) -------------------
+
+def test_all_covariances_follow_the_growth_model_with_the_documented_defaults():
+    # standing still 60 s, no imu_growth or imu_static: the noise parameters are the options'
+    # defaults, which docs/dr_imu.md states (ARW 2.25 deg/sqrt(h), VRW 0.1 m/s/sqrt(h),
+    # residual biases 0.005 deg/s and 0.0005 m/s^2), the start tilt sigma_levelling_rad
+    # 0.005 deg and heading sigma_heading_rad 1.6 deg. Each error integrated by hand:
+    #   tilt s (constant)   -> force g s:        v = g s t,       p = g s t^2 / 2
+    #   accel bias b_a      ->                   v = b_a t,       p = b_a t^2 / 2
+    #   VRW (white force)   -> var v = VRW^2 t,  var p = VRW^2 t^3 / 3
+    #   ARW (tilt walk, var ARW^2 t) -> var v = g^2 ARW^2 t^3 / 3, var p = g^2 ARW^2 t^5 / 20
+    #   gyro bias b_g (tilt b_g t)   -> v = g b_g t^2 / 2,         p = g b_g t^3 / 6
+    # E and N alike, up only VRW and b_a, no cross terms; the attitude variances are the prior
+    # plus ARW^2 t + b_g^2 t^2. At 60 s up is (0.1/60)^2 60^3/3 + 0.0005^2 60^4/4 = 0.2 +
+    # 0.81 m^2 and its velocity (0.1/60)^2 60 = 1.67e-4 m^2/s^2
+    from tests.docfigures import stated
+
+    arw_deg, vrw, bg_deg, ba = map(float, stated(
+        "docs/dr_imu.md", r"else the options: ([\d.]+) deg/sqrt\(h\) and ([\d.]+) m/s/sqrt\(h\) "
+        r"\(IMU400CC data sheet, spec 2\.1\), ([\d.]+) deg/s and ([\d.]+) m/s\^2"))
+    arw, vrw, bg = math.radians(arw_deg) / 60.0, vrw / 60.0, math.radians(bg_deg)
+    s, h = math.radians(0.005), math.radians(1.6)
+    track = run(_still(60.0), covariances="all")
+    t, g2 = track.t_s - track.t_s[0], G**2
+    p_h = vrw**2 * t**3 / 3 + (g2 * s**2 + ba**2) * t**4 / 4 + g2 * arw**2 * t**5 / 20 \
+        + g2 * bg**2 * t**6 / 36
+    v_h = vrw**2 * t + (g2 * s**2 + ba**2) * t**2 + g2 * arw**2 * t**3 / 3 \
+        + g2 * bg**2 * t**4 / 4
+    grown = arw**2 * t + bg**2 * t**2
+
+    def diag(a, b, c):
+        return np.einsum("ni,ij->nij", np.stack([a, b, c], 1), np.eye(3))
+
+    assert 59.99 < t[-1] < 60.0  # the last record, 8039 / 134 s
+    np.testing.assert_allclose(track.cov_enu_m2, diag(p_h, p_h, vrw**2 * t**3 / 3
+                                                      + ba**2 * t**4 / 4), rtol=1e-9, atol=0)
+    np.testing.assert_allclose(track.cov_vel_m2ps2, diag(v_h, v_h, vrw**2 * t),
+                               rtol=1e-9, atol=0)
+    np.testing.assert_allclose(track.cov_att_rad2, diag(s**2 + grown, s**2 + grown,
+                                                        h**2 + grown), rtol=1e-9, atol=0)
+    assert track.cov_enu_m2[-1, 2, 2] == pytest.approx(1.01, rel=2e-3)
+    assert track.cov_vel_m2ps2[-1, 2, 2] == pytest.approx(1e-2 / 60, rel=2e-3)
+
+
+LEVELLING = StreamSpec("levelling", "levelling", (Column("bank_rad", "float64", "rad"),
+                                                  Column("elevation_rad", "float64", "rad")))
+
+
+def _levelling(t_l: np.ndarray) -> dict[str, np.ndarray]:
+    # an inclinometer whose reading k is bank k mrad, elevation -k/2 mrad
+    k = np.arange(len(t_l), dtype=float)
+    return {"t_s": t_l, "bank_rad": 1e-3 * k, "elevation_rad": -0.5e-3 * k}
+
+
+def test_the_levelling_stream_sets_the_start_bank_and_elevation_from_its_reading_at_the_start():
+    # readings at 0.5, 1.5, ..., 39.5 s; DR starts at the first IMU record at or after 20 s
+    # (20.0 s): the reading at the start is the first at or after it, reading 20 at 20.5 s
+    # (bank 20 mrad, elevation -10 mrad), not the stream's first (0) or last (39). Started at
+    # the first record (0 s), it is reading 0; started after the last reading, the last one
+    # (39 mrad at 39.5 s; the start 39.8 s)
+    lev = StreamInput("inclinometer.levelling", LEVELLING, _levelling(np.arange(0.5, 40.0)),
+                      Mounting(), "inclinometer")
+    for t0, k in ((20.0, 20), (None, 0), (39.8, 39)):
+        ctx = Context(inputs={"imu": [_still(40.0)], "levelling": [lev]}, calibration={},
+                      site=Site(crs="EPSG:25832", latitude_rad=LAT, start_heading_rad=0.0),
+                      name="dr")
+        track = DrImu(Options(t_start_s=t0)).compute(ctx)
+        np.testing.assert_allclose(track.att_rpy_rad[0], [1e-3 * k, -0.5e-3 * k, 0.0],
+                                   rtol=0, atol=1e-12, err_msg=f"t_start_s={t0}")
+
+
+@pytest.mark.parametrize("with_compass", [False, True], ids=["levelling-only", "and-compass"])
+def test_the_live_form_starts_from_the_levelling_and_compass_fed_before_the_imu(with_compass):
+    # live: the inclinometer (and compass) records fed before the first IMU record set the
+    # start attitude, whatever else arrives (a GPS fix: ignored); the levelling's latest
+    # reading before the start (reading 9 at 9.5 s: bank 9 mrad, elevation -4.5 mrad), the
+    # compass's mean over the alignment_s before it (123 deg, grid). Records fed after the
+    # start (bank 0.5 rad, 300 deg) change nothing. Without a compass the heading is the
+    # site's typed-in 40 deg
+    imu = _still(20.0)
+    inputs = {"imu": [imu], "levelling": [StreamInput(
+        "inclinometer.levelling", LEVELLING, LEVELLING.empty(), Mounting(), "inclinometer")]}
+    if with_compass:
+        inputs["heading"] = [StreamInput("compass.heading", HEADING, HEADING.empty(), Mounting(),
+                                         "azimuth1000", {"reference": "grid"})]
+    ctx = Context(inputs=inputs, calibration={}, name="dr",
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT,
+                            start_heading_rad=math.radians(40.0)))
+    live = DrImu(Options(t_start_s=10.0)).live(ctx)
+    lev, t_c = _levelling(np.arange(0.5, 10.0)), np.arange(0.05, 10.0, 0.1)
+    fed = []
+    for a in range(0, 10, 5):  # the streams interleaved in chunks, as they arrive
+        fed.append(live.update("inclinometer.levelling", {k: v[a:a + 5] for k, v in lev.items()}))
+        if with_compass:
+            sl = slice(10 * a, 10 * a + 50)
+            fed.append(live.update("compass.heading", {"t_s": t_c[sl], "heading_rad": np.full(
+                len(t_c[sl]), math.radians(123.0))}))
+        fed.append(live.update("gps.fix", {"t_s": np.array([a + 0.5]),
+                                           "enu_m": np.zeros((1, 3))}))
+    assert fed == [None] * len(fed)
+    t = imu.records["t_s"]
+    half = len(t) // 2 + 40
+    first = live.update("imu.inertial", {k: v[:half] for k, v in imu.records.items()})
+    live.update("inclinometer.levelling", {"t_s": np.array([15.0]), "bank_rad": np.array([0.5]),
+                                           "elevation_rad": np.array([0.5])})
+    if with_compass:
+        live.update("compass.heading", {"t_s": np.array([15.0]),
+                                        "heading_rad": np.array([math.radians(300.0)])})
+    later = live.update("imu.inertial", {k: v[half:] for k, v in imu.records.items()})
+    assert first.t_s[0] == t[np.searchsorted(t, 10.0)]
+    heading = math.radians(123.0 if with_compass else 40.0)
+    np.testing.assert_allclose(first.att_rpy_rad[0], [9e-3, -4.5e-3, heading], rtol=0,
+                               atol=1e-9)
+    # standing still, no rotation: the attitude holds through both chunks
+    np.testing.assert_allclose(later.att_rpy_rad, np.tile(first.att_rpy_rad[0], (len(later), 1)),
+                               rtol=0, atol=1e-12)
