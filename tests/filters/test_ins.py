@@ -463,11 +463,12 @@ def test_the_start_place_disturbance_sets_the_aligned_heading_sigma(tmp_path):
 # --- seed 24's survivors (tools/mutation.py, docs/testing.md) ------------------------------
 
 def _bare_forward(compass: bool = False, compiled: bool = True, aiding: tuple = (),
-                  **options):
+                  known_points: tuple = (), calibration: dict | None = None, **options):
     """An InsForward on an IMU stream alone (level sensor frame, no calibration, a typed-in
     start heading), at 57 deg N; ``compass``: with an (uncalibrated) compass input too;
     ``aiding``: more inputs by slot name (their records added later); ``compiled``: the
-    compiled loop or the numpy path."""
+    compiled loop or the numpy path; ``known_points``: the site's; ``calibration``: the
+    context's (name -> CalibrationResult)."""
     from ns1002_core.interfaces import Mounting, Site, StreamInput
     from ns1002_core.streams import Column, StreamSpec
     from ns1002_plugins.filters.ins import InsForward, InsOptions
@@ -486,9 +487,10 @@ def _bare_forward(compass: bool = False, compiled: bool = True, aiding: tuple = 
     for slot in aiding:
         inputs[slot] = [StreamInput(f"{slot}.{slot}", None, {"t_s": np.zeros(0)}, Mounting(),
                                     slot)]
-    ctx = Context(inputs=inputs, name="ins",
+    ctx = Context(inputs=inputs, name="ins", calibration=calibration or {},
                   site=Site(latitude_rad=math.radians(57.0), start_heading_rad=0.3,
-                            start_heading_sigma_rad=math.radians(5.0)))
+                            start_heading_sigma_rad=math.radians(5.0),
+                            known_points=tuple(known_points)))
     return InsForward(Ins(InsOptions(**options)), ctx, compiled=compiled)
 
 
@@ -858,3 +860,188 @@ def test_the_compiled_loops_gates_are_the_chi2_quantiles_per_dof():
     assert cfg[loop.C_GATE2] == pytest.approx(-2 * math.log(0.01), rel=1e-9)
     for dof, idx in ((1, loop.C_GATE1), (2, loop.C_GATE2), (3, loop.C_GATE3)):
         assert cfg[idx] == pytest.approx(chi2.ppf(0.99, dof), rel=1e-9), dof
+
+
+# --- seed 33's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+def test_the_deviation_covariance_of_all_five_terms_is_over_the_sectors_circular_centres():
+    # the pairs path with all five terms (1, sin h, cos h, sin 2h, cos 2h): two pairs 2 deg
+    # either side of each of eight centres 45 deg apart (2.5, 47.5, ..., 317.5 deg), each
+    # pair inside the centre's 10-degree sector, so the sectors' circular means are those
+    # centres; eight equally spaced centres make A'A = diag(8, 4, 4, 4, 4) (every sum of a
+    # sine or cosine of c, 2c, 3c or 4c over them is 0). The residuals about the five
+    # coefficients average m = +-0.01, +-0.02 rad per sector (the two pairs +-0.005 about
+    # it), so s^2 = sum m^2 / (8 - 5) = 2e-3 / 3 and the covariance s^2 diag(1/8, 1/4, ...);
+    # a pair not kept (pair_kept False), 0.5 rad off, is left out
+    from ns1002_core.interfaces import CalibrationResult
+    from ns1002_plugins.filters.ins import deviation_covariance
+
+    coeffs = np.array([0.02, -0.01, 0.015, 0.005, -0.004])
+    centres = np.radians(2.5 + 45.0 * np.arange(8))
+    m = np.tile([0.01, -0.01, 0.02, -0.02], 2)
+    h = np.concatenate([np.stack([centres - math.radians(2.0), centres + math.radians(2.0)],
+                                 axis=1).ravel(), [math.radians(100.0)]])
+    resid = np.concatenate([np.stack([m - 0.005, m + 0.005], axis=1).ravel(), [0.5]])
+    dev = (coeffs[0] + coeffs[1] * np.sin(h) + coeffs[2] * np.cos(h) + coeffs[3] * np.sin(2 * h)
+           + coeffs[4] * np.cos(2 * h))  # the deviation series (spec 5)
+    kept = np.r_[np.ones(16, bool), False]
+    cal = CalibrationResult({"pair_heading_rad": (h, "rad"), "pair_deviation_rad": (dev + resid,
+                                                                                    "rad"),
+                             "pair_kept": (kept, ""), "sigma_heading_rad": (0.01, "rad")})
+    cov = deviation_covariance(cal, coeffs)
+    s2 = 2e-3 / 3
+    np.testing.assert_allclose(cov, s2 * np.diag([1 / 8, 1 / 4, 1 / 4, 1 / 4, 1 / 4]),
+                               rtol=1e-9, atol=1e-15)
+
+
+def test_the_fix_sigma_is_the_streams_else_the_gps_calibrations_rms_else_2_cm():
+    # the precedence the fix_sigma_m option's doc states: the stream's sigma_m column, a
+    # gps_static calibration, else 0.02 m. The calibration's per-axis sigmas 0.03 (east)
+    # and 0.04 m (north) give the RMS per horizontal axis sqrt((0.03^2 + 0.04^2) / 2) =
+    # 0.05 / sqrt 2 = 0.035355 m; the option, where set, is taken whatever the stream says
+    from ns1002_core.interfaces import CalibrationResult
+    from ns1002_plugins.filters.ins import InsForward
+
+    gps = {"gps": CalibrationResult({"sigma_e_m": (0.03, "m"), "sigma_n_m": (0.04, "m"),
+                                     "sigma_u_m": (0.06, "m")})}
+    t = np.arange(3.0)
+    cases = ((gps, {}, None, 0.05 / math.sqrt(2)), (gps, {}, 0.011, 0.011),
+             (None, {}, None, 0.02), (gps, {"fix_sigma_m": 0.07}, 0.011, 0.07))
+    for cal, opt, sigma_m, want in cases:
+        fwd = _bare_forward(aiding=("fixes",), calibration=cal, **opt)
+        rec = {"t_s": t, "e_m": t, "n_m": t, "u_m": t, "quality": np.full(3, 4.0)}
+        if sigma_m is not None:
+            rec["sigma_m"] = np.full(3, sigma_m)
+        fwd.add("fixes", rec)
+        got = [InsForward._fix_sigma_of(fwd, i) for i in range(3)]
+        np.testing.assert_allclose(got, want, rtol=1e-12, err_msg=str((opt, sigma_m)))
+
+
+def test_a_session_that_starts_moving_is_levelled_on_its_first_second():
+    # moving from the first sample (the accelerometer's x alternating +-0.5 m/s^2 at 100 Hz:
+    # far above the standstill bound, and exactly 0 on average over any even number of
+    # samples), rolled 5 deg right for the first second (samples 0-99) and level after it:
+    # the levelling takes the mean force of the first second only, so roll = 5 deg exactly
+    # (atan2(-f_y, -f_z), Groves eq. 5.101; over two seconds it would be about 2.5 deg)
+    fwd = _bare_forward()
+    t = np.arange(0.0, 20.0, 0.01)
+    g, r = fwd.gravity, math.radians(5.0)
+    acc = np.tile([0.0, 0.0, -g], (len(t), 1))
+    acc[:100] = [0.0, -g * math.sin(r), -g * math.cos(r)]
+    acc[:, 0] = 0.5 * (-1.0) ** np.arange(len(t))
+    fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)), "accel_mps2": acc})
+    assert fwd._align(20.0)
+    assert fwd._t_motion < 0.05  # moving from the start
+    roll, pitch, _ = fwd._facts["initial_rpy_deg"]
+    assert roll == pytest.approx(5.0, abs=1e-9)
+    assert pitch == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_derived_column_grown_record_by_record_doubles_its_room():
+    # 1000 fixes added one at a time, a column derived from them after each: the column is
+    # kept and extended with the new row only, and its room doubles when full, max(2 n, 64)
+    # rows: 64, 130 (at n = 65), 262 (131), 526 (263), 1054 (527), five arrays in all, not
+    # one per few records; its rows are those derived from all the records at once
+    from ns1002_plugins.filters.ins import InsForward
+
+    stub = _buffers_stub()
+    n = 1000
+    sigma = np.linspace(0.01, 0.05, n)
+    arrays = {}
+    for i in range(n):
+        InsForward.add(stub, "fixes", {"t_s": np.array([float(i)]), "e_m": np.zeros(1),
+                                       "n_m": np.zeros(1), "u_m": np.zeros(1),
+                                       "quality": np.full(1, 3.0),
+                                       "sigma_m": sigma[i:i + 1]})
+        col = InsForward._derived(stub, "fixes", "s2", lambda a, b: stub.buf["fixes"][
+            "sigma_m"][a:b] ** 2)
+        assert len(col) == i + 1
+        room = stub._columns[("fixes", "s2")][2]
+        arrays[id(room)] = room  # kept: an id is not reused while its array lives
+    np.testing.assert_array_equal(col, sigma ** 2)
+    assert sorted({len(a) for a in arrays.values()}) == [64, 130, 262, 526, 1054]
+    assert len(arrays) == 5
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_zaru_needs_three_rate_samples_in_its_tick(compiled):
+    # at rest with ticks of 0.1 s: at 25 Hz an epoch comes every third sample (0.12 s) and
+    # the ZARU averages the three since the last one, so every standstill tick has a ZUPT
+    # and a ZARU; at 20 Hz only the two since the last one (0.05 and 0.1 s): no ZARU at all
+    for rate, zaru in ((25.0, True), (20.0, False)):
+        fwd = _bare_forward(compiled=compiled)
+        t = np.arange(0.0, 20.0, 1.0 / rate)
+        acc = np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))
+        moving = t >= 10.0 - 1e-9
+        acc[moving] += np.random.default_rng(0).normal(0, 0.5, (int(moving.sum()), 3))
+        fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)), "accel_mps2": acc})
+        fwd.advance(20.0, final=True)
+        st = fwd.stats
+        n_zupt = st["zupt"].accepted + st["zupt"].rejected
+        assert n_zupt > 80  # ~9.7 s of standstill at 8-10 ticks a second
+        assert st["zaru"].accepted + st["zaru"].rejected == (n_zupt if zaru else 0), rate
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_imu_gap_adds_the_documented_coasting_noise_with_the_distance_state(compiled):
+    # 100 Hz, still 10 s, then vibration, the samples of 12.0-12.49 s lost: the epoch at
+    # 12.5 s closes a gap of T = 0.51 s. Its prior covariance with gap_accel_sigma_mps2 0.6
+    # less that with 0.3 is the acceleration's part of the gap noise alone (the rest of the
+    # run is the same), times 0.6^2 - 0.3^2 = 0.27 (docs/estimator.md, IMU gaps; errorstate
+    # gap_distance_noise): per axis pp T^4/3, pv T^3/2, vv T^2, and for the distance state
+    # ss T^4/3, s-p u T^4/3, s-v u T^3/2 along the body x axis u in NED (from the attitude,
+    # unchanged over the coast); nothing else
+    from ns1002_core.nav import errorstate as es
+
+    t = np.arange(0.0, 20.0, 0.01)
+    t = t[(t < 12.0 - 1e-9) | (t >= 12.5 - 1e-9)]
+    pm = {}
+    for sa in (0.6, 0.3):
+        fwd = _bare_forward(compiled=compiled, gap_accel_sigma_mps2=sa)
+        acc = np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))
+        moving = t >= 10.0 - 1e-9
+        acc[moving] += np.random.default_rng(0).normal(0, 0.5, (int(moving.sum()), 3))
+        fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)), "accel_mps2": acc})
+        fwd.advance(20.0, final=True)
+        a = fwd.arrays()
+        i = int(np.flatnonzero(a["t"] >= 12.5 - 1e-9)[0])
+        assert a["t"][i - 1] == pytest.approx(11.91) and a["t"][i] == pytest.approx(12.5)
+        pm[sa] = a["pm"][i]
+        w, x, y, z = a["q"][i - 1]
+    u = np.array([w * w + x * x - y * y - z * z, 2 * (x * y + w * z), 2 * (x * z - w * y)])
+    big_t, a2 = 0.51, 0.6**2 - 0.3**2
+    want = np.zeros((es.N_STATES, es.N_STATES))
+    for j in range(3):
+        p, v = es.P.start + j, es.V.start + j
+        want[p, p] = a2 * big_t**4 / 3
+        want[p, v] = want[v, p] = a2 * big_t**3 / 2
+        want[v, v] = a2 * big_t**2
+    s = es.S_DIST
+    want[s, s] = a2 * big_t**4 / 3
+    want[s, es.P] = want[es.P, s] = u * a2 * big_t**4 / 3
+    want[s, es.V] = want[es.V, s] = u * a2 * big_t**3 / 2
+    # u from the attitude stored at the epoch before: the estimated gyro bias turns it by
+    # ~1e-8 rad over the 8 samples up to the gap, ~2e-10 on the s-p and s-v terms
+    np.testing.assert_allclose(pm[0.6] - pm[0.3], want, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_end_point_where_the_vehicle_does_not_stand_is_used_with_a_warning(compiled,
+                                                                               caplog):
+    # a known point "at the end" (the start's place, 1 cm): standing at the end (at rest
+    # over all 20 s; align_max_s 15 s aligns it) it is applied quietly; moving at the end
+    # (vibration from 10 s) it is applied all the same, with the warning the code promises
+    from ns1002_core.interfaces import KnownPoint
+
+    for still_s, warned in ((30.0, False), (10.0, True)):
+        caplog.clear()
+        fwd = _bare_forward(compiled=compiled, align_max_s=15.0, known_points=(
+            KnownPoint("end manhole", (0.0, 0.0, 0.0), 0.01, at="end"),))
+        _still_then_shaking(fwd, still_s)
+        fwd.advance(20.0, final=True)
+        fwd.finish()
+        st = fwd.stats["known_point"]
+        assert st.accepted + st.rejected == 1, still_s
+        assert ("'at the end', but the vehicle does not stand at the end" in caplog.text) == \
+            warned, still_s
+        assert "never reached" not in caplog.text
