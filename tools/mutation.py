@@ -134,6 +134,11 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
                  "TIMER_MODULUS", "core/ReplaceBinaryOperator_Mod_BitXor"):
         "x ^ 65536 flips bit 16 only, and the words are cast to big-endian uint16, which keeps "
         "the low 16 bits: the same bytes (as x - 65536 above)",
+    ("imu400cc", "return (TIMER_MODULUS - 1 - np.rint(t / tick_s).astype(np.int64)) % "
+                 "TIMER_MODULUS", "core/ReplaceBinaryOperator_Sub_BitXor", 38):
+        "(65536 - 1) ^ x (the ^ binds after the -) complements x's low 16 bits and keeps the "
+        "others, which % 65536 drops: 65535 - (x mod 2^16) = (65535 - x) mod 2^16 for every "
+        "int64 x, negative too (two's complement; checked over -3e5..3e5)",
     ("compass_deviation", "sector = np.floor(((np.asarray(heading_rad) + width / 2) % "
                           "(2 * np.pi)) / width).astype(int)",
      "core/ReplaceBinaryOperator_Div_FloorDiv", 76):
@@ -228,6 +233,13 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("compass_deviation", "a, b = t_g[i0] + (o.settle_s if i0 > 0 else 0.0), t_g[i1 - 1] - 0.5",
      "core/ReplaceComparisonOperator_Gt_NotEq"):
         "i0 runs over the leg bounds, which start at 0 and increase: i0 > 0 is i0 != 0",
+    ("compass_deviation", "return h[j][near] % (2 * np.pi), b[near] % (2 * np.pi)",
+     "core/ReplaceBinaryOperator_Mod_Add", 49):
+        "the reference bearings b of _heading_pairs enter the result only through "
+        "wrap_pi(b - h - correction) (the robust fit and pair_deviation_rad; they are not "
+        "stored), which is 2 pi periodic: b + 2 pi and b mod 2 pi differ by whole turns, so "
+        "the results differ only in the rounding of that one addition (1 ulp of |b| + 2 pi: "
+        "2e-15 rad for a bearing within a turn), not in any figure a test can ask for",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "
@@ -274,6 +286,8 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "x holds finite times only here (the pairs with a non-finite time are dropped above), "
         "so np.ptp(x) = max - min is >= 0 (+inf at most, on overflow) and never NaN: "
         "`<= 0` is `== 0`",
+    ("timebase", "if len(chunk_end) == 0:", "core/ReplaceComparisonOperator_Eq_LtE"):
+        "len() is never negative, so `<= 0` is `== 0`",
     ("kalman", "for j in range(c + 1, 4):", "core/ReplaceBinaryOperator_Add_Mul", 33):
         "the PSD check's elimination from column c on: j = c also sets w[i, c] to "
         "w[i, c] - (w[i, c] / d) d, a column no later pivot reads (pivot c' > c reads rows "

@@ -917,3 +917,120 @@ def test_each_legs_gyro_heading_is_its_mean_over_that_leg_only():
     h = np.radians(np.arange(0.0, 360.0, 1.0))
     err = np.degrees(design(h) @ cal["coeffs_rad"]) - hand_deviation_deg(h)
     assert np.max(np.abs(err)) < 1e-6
+
+
+# --- sample 13's survivors (seed 33; tools/mutation.py, docs/testing.md) -------------------
+
+def test_true_north_references_take_the_declination_and_no_convergence():
+    # a typed-in table of true bearings (reference_north = "true"), noise-free: b = h +
+    # decl + deviation(h). Grid convergence (0.4 deg, given) is stored but not taken off
+    # true bearings: each pair's deviation is b - h - decl, and the series is TRUE_COEFFS
+    # to round-off; the same table read as grid bearings would put 0.4 deg into A
+    decl, conv = 1.446 * DEG, 0.4 * DEG
+    pairs = table(np.random.default_rng(9), sigma_ref=0.0, decl=decl)
+    h, b = (np.radians(np.array(pairs)[:, i]) for i in (0, 1))
+    opts = CompassDeviationOptions(pairs_deg=pairs, reference_north="true", declination_rad=decl,
+                                   convergence_source="option", convergence_rad=conv)
+    cal = CompassDeviation(opts).calibrate(Context(name="compass"))
+    assert cal["convergence_rad"] == conv and cal.attrs["reference_north"] == "true"
+    want = np.remainder(b - h - decl + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(cal["pair_deviation_rad"], want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, rtol=0, atol=1e-9)
+    grid = CompassDeviation(attrs.evolve(opts, reference_north="grid")).calibrate(
+        Context(name="compass"))
+    np.testing.assert_allclose(grid["coeffs_rad"], TRUE_COEFFS + np.array([conv, 0, 0, 0, 0]),
+                               rtol=0, atol=1e-9)
+
+
+def test_a_step_holding_a_single_compass_reading_gives_a_pair():
+    # a reference driving north 1 m a second (min_step_m = 0.5: every fix starts a step) and
+    # a compass read once a second, 0.5 s after each fix: each step (t_k-1, t_k] holds one
+    # reading, whose circular mean is the reading itself, of spread 0: ten pairs, bearing 0
+    from ns1002_plugins.calibration import compass_deviation as cd
+
+    t = np.arange(11.0)
+    reading = 0.1 * np.arange(10)
+    mean, bearing, t0, t1 = cd._bearing_steps(t[:-1] + 0.5, reading, t, np.zeros(11), t, 0.5,
+                                              3 * DEG)
+    assert len(mean) == 10
+    np.testing.assert_allclose(mean, reading, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(bearing, 0.0, atol=1e-12)
+    np.testing.assert_array_equal(t0, t[:-1])
+    np.testing.assert_array_equal(t1, t[1:])
+
+
+def octagon_drive(decl, conv):
+    """8 straight legs of 12 s at 0.5 m/s, grid headings 0, 135, 270, ... deg (turns of
+    +135 deg on the spot at 15 deg/s, 9 s); noise-free gyro at 128 Hz (binary-exact times),
+    compass at 10 Hz lagging 10 deg for 3 s after each turn (settling), else reading the
+    heading; three fixes per leg, at the start, the middle and the end of the leg's window.
+    Returns the streams and each leg's steady compass reading.
+
+    The window (compass_deviation._joint): turns are where the 0.5 s (64-sample) mean rate
+    exceeds 2 deg/s, i.e. the 64 samples i-32 .. i+31 hold 9 or more of the turn's (8 x 15
+    / 64 = 1.875, 9: 2.11 deg/s): a turn over samples T .. T+1151 is marked from T - 23 to
+    T + 1175. A leg is from settle_s (3 s) after the turn before it (the first leg: from the
+    first sample, no turn before it) to 0.5 s before the next turn's mark, both ends in."""
+    leg, turn, dt = 1536, 1152, 1 / 128
+    rate, speed = [], []
+    for k in range(8):
+        rate.append(np.zeros(leg))
+        speed.append(np.full(leg, 0.5))
+        if k < 7:
+            rate.append(np.full(turn, math.radians(15.0)))
+            speed.append(np.zeros(turn))
+    rate, speed = np.concatenate(rate), np.concatenate(speed)
+    t_g = np.arange(len(rate)) * dt
+    psi = np.concatenate([[0.0], np.cumsum(rate[:-1] * dt)])
+    e = np.concatenate([[0.0], np.cumsum((speed * np.sin(psi))[:-1] * dt)])
+    n = np.concatenate([[0.0], np.cumsum((speed * np.cos(psi))[:-1] * dt)])
+    turns = leg + (leg + turn) * np.arange(7)  # first sample of each turn
+    starts = np.r_[0.0, t_g[turns + 1176] + 3.0]
+    ends = np.r_[t_g[turns - 24] - 0.5, t_g[-1] - 0.5]
+    t_c = np.arange(0.05, t_g[-1], 0.1)
+    grid = np.interp(t_c, t_g, psi)
+    m = grid - decl + conv
+    for _ in range(30):  # the reading whose corrected value is the grid heading
+        m = grid - decl + conv - np.radians(hand_deviation_deg(m))
+    settling = np.zeros(len(t_c), bool)
+    for s in t_g[turns + turn]:  # the first straight sample after each turn
+        settling |= (t_c >= s) & (t_c < s + 3.0)
+    reading = np.mod(m + np.where(settling, 10 * DEG, 0.0), 2 * math.pi)
+    g_leg = np.radians(135.0 * np.arange(8) % 360.0)  # each leg's grid heading
+    m_leg = g_leg - decl + conv
+    for _ in range(30):
+        m_leg = g_leg - decl + conv - np.radians(hand_deviation_deg(m_leg))
+    t_f = np.sort(np.r_[starts, 0.5 * (starts + ends), ends])
+    gyro = np.zeros((len(t_g), 3))
+    gyro[:, 2] = rate
+    return (stream(HEADING, t_s=t_c, heading_rad=reading),
+            stream(GRID, t_s=t_f, e_m=np.interp(t_f, t_g, e) + 552000.0,
+                   n_m=np.interp(t_f, t_g, n) + 6322000.0, u_m=np.zeros(len(t_f)),
+                   quality=np.full(len(t_f), 3)),
+            StreamInput("imu.inertial", INERTIAL, {
+                "t_s": t_g, "gyro_radps": gyro,
+                "accel_mps2": np.tile([0.0, 0.0, -9.81], (len(t_g), 1))}, Mounting(), "imu"),
+            m_leg % (2 * math.pi))
+
+
+def test_a_joint_legs_window_starts_settle_s_after_a_turn_and_holds_fixes_at_both_ends():
+    # the octagon drive: each leg has exactly three fixes, two of them on its window's ends
+    # (a leg needs three), so every leg counts only if both ends are in the window; the
+    # first leg's window starts at the first sample (no turn before it: its fix at 0 s is
+    # in). The lagging readings (10 deg off, the 3 s after each turn) are all before the
+    # window: each leg's compass mean is its steady reading (noise-free, to round-off),
+    # while 3 s of them in a window of 11 s would spread the readings by 4.4 deg
+    # (10 deg x sqrt(0.27 x 0.73), over max_spread_rad = 3 deg) and drop the leg
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu, steady = octagon_drive(decl, conv)  # steady: each leg's reading
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    cal = CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv,
+        drift_knot_s=1e6)).calibrate(ctx)
+    assert cal.attrs["n_legs"] == 8
+    np.testing.assert_allclose(cal["pair_heading_rad"], steady, rtol=0, atol=1e-9)
+    # and with the fixes' bearings and the gyro the series is the hand-written deviation
+    h = np.radians(np.arange(0.0, 360.0, 1.0))
+    err = np.degrees(design(h) @ cal["coeffs_rad"]) - hand_deviation_deg(h)
+    assert np.max(np.abs(err)) < 1e-6

@@ -370,3 +370,34 @@ def test_the_polynomial_degree_may_be_as_low_as_one():
     assert problems == []
     _, problems = build_options(Options, {"degree": 0})
     assert problems and problems[0].key == "options.degree"
+
+
+# --- sample 13's survivors (seed 33; tools/mutation.py, docs/testing.md) -------------------
+
+def test_each_interval_variance_is_the_sample_variance_of_the_end_points():
+    # 6 s at 10 Hz (61 samples), level, heading north, gyro 0, accelerometers reading only
+    # gravity but for single-sample impulses of c = 1 m/s^2: north (x) +c at sample 5 and -c
+    # at 55, east (y) +c at 12 and -c at 33. Each axis sums to 0, so the recording's own
+    # bias and levelling are 0. With the trapezoidal mechanisation an impulse c at sample s
+    # inside an interval of k steps moves its end point by c dt^2 (k - s) (the velocity
+    # steps by c dt/2 at s and again at s + 1). In units of c dt^2 = 0.01 m:
+    #   1 s intervals (k = 10, m = 6): north 5, 0, 0, 0, 0, -5; east 0, 8, 0, -7, 0, 0
+    #   2 s intervals (k = 20, m = 3): north 15, 0, -5;          east 8, -7, 0
+    # sample variances (sum of squares less m mean^2, over m - 1 degrees of freedom):
+    #   north (50 - 0) / 5 = 10 and (250 - 3 (10/3)^2) / 2 = 108.33..;
+    #   east (113 - 6 (1/6)^2) / 5 = 22.566.. and (113 - 3 (1/3)^2) / 2 = 56.33..
+    n = 61
+    t = np.arange(n) * 0.1
+    accel = np.tile([0.0, 0.0, -G], (n, 1))
+    accel[5, 0], accel[55, 0], accel[12, 1], accel[33, 1] = 1.0, -1.0, 1.0, -1.0
+    imu = StreamInput("imu.inertial", INERTIAL, {"t_s": t, "gyro_radps": np.zeros((n, 3)),
+                                                 "accel_mps2": accel}, Mounting(), "imu400cc")
+    res = ImuGrowth(Options(methods=("interval",), degree=1, interval_lengths_s=(1.0, 2.0),
+                            standstill="all", min_duration_s=1.0, gravity_mps2=G)
+                    ).calibrate(Context(inputs={"imu": [imu]}, site=SITE))
+    assert list(res["n_intervals"]) == [6, 3]
+    u = 0.01**2  # (c dt^2)^2, m^2
+    np.testing.assert_allclose(res["var_n_m2"], [10.0 * u, (250.0 - 100.0 / 3.0) / 2.0 * u],
+                               rtol=1e-9)
+    np.testing.assert_allclose(res["var_e_m2"], [(113.0 - 1.0 / 6.0) / 5.0 * u,
+                                                (113.0 - 1.0 / 3.0) / 2.0 * u], rtol=1e-9)

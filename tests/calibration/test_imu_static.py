@@ -411,3 +411,28 @@ def test_the_levelling_stream_is_averaged_over_the_whole_standstill():
     assert res.attrs["levelling"] == "levelling stream"
     assert res["bank_rad"] == pytest.approx(BANK, abs=1e-12)
     assert res["elevation_rad"] == pytest.approx(ELEV, abs=1e-12)
+
+
+# --- sample 13's survivors (seed 33; tools/mutation.py, docs/testing.md) -------------------
+
+def test_the_white_noise_sigma_of_a_bias_is_the_sample_deviation_over_sqrt_n():
+    # 1608 samples (12 s at 134 Hz), every axis the bias plus +s, -s, +s, ... (s = 0.01 deg/s
+    # on the gyros, 0.003 m/s^2 on the accelerometers): each half (804 samples, an even
+    # count) has the bias as its mean, so the halves' term is 0 and the sigma is the
+    # standard error s_x / sqrt(n) with the sample deviation s_x = s sqrt(n / (n - 1))
+    # (n - 1 degrees of freedom, the mean estimated): s / sqrt(n - 1), not s / sqrt(n)
+    n = 1608
+    t = np.arange(n) / RATE_HZ
+    alt = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)[:, None]
+    sg, sa = 0.01 * math.pi / 180, 0.003
+    gyro = BG + sg * alt
+    accel = expected_specific_force(BANK, ELEV, G) + BA + sa * alt
+    imu = StreamInput("imu.inertial", INERTIAL, {"t_s": t + 100.0, "gyro_radps": gyro,
+                                                 "accel_mps2": accel}, Mounting(), "imu400cc")
+    cal = calibrate(imu, standstill="all", bank_rad=BANK, elevation_rad=ELEV)
+    assert cal["n_samples"] == n
+    np.testing.assert_allclose(cal["gyro_bias_halves_radps"], [BG, BG], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(cal["sigma_gyro_bias_radps"], np.full(3, sg / math.sqrt(n - 1)),
+                               rtol=1e-9)
+    np.testing.assert_allclose(cal["sigma_accel_bias_mps2"], np.full(3, sa / math.sqrt(n - 1)),
+                               rtol=1e-9)

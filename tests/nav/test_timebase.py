@@ -404,3 +404,60 @@ def test_a_reconnect_alone_starts_a_new_piece():
     t_s, _, fit = timebase.sync_clock(t_dev, t_rx, reconnects_s=np.array([30.02]))
     assert fit.pieces == 2
     np.testing.assert_allclose(t_s, t_rx, rtol=0, atol=1e-9)
+
+
+# --- sample 13's survivors (seed 33; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_stream_of_fewer_than_min_points_records_is_fitted_as_one_piece():
+    # ten records at 1 Hz (fewer than min_points = 20, the default): no piece can stand, so
+    # the whole stream is one piece, not none. Its span (9 s) is under min_span_s (10 s), so
+    # it takes no drift and only its offset: the least reception - device difference, the
+    # 1 ms of record 3 (others 2-5 ms late), so t_s = t_dev - 1000 + 0.05 + 0.001
+    k = np.arange(10.0)
+    latency = np.array([3, 2, 4, 1, 5, 2, 3, 4, 2, 3]) * 1e-3
+    t_dev = 1000.0 + k
+    t_s, _, fit = timebase.sync_clock(t_dev, k + 0.05 + latency)
+    assert (fit.pieces, fit.n) == (1, 10)
+    np.testing.assert_allclose(t_s, k + 0.051, rtol=0, atol=1e-9)
+    # the piece edges themselves: a cut at 4 of 10 records is merged away, one piece is kept
+    np.testing.assert_array_equal(timebase._merge_tiny(np.array([0, 4, 10]), 20), [0, 10])
+    np.testing.assert_array_equal(timebase._merge_tiny(np.array([0, 10]), 20), [0, 10])
+
+
+def test_a_fit_without_stats_is_the_same_line_with_zero_jitter_and_latency():
+    # 100 records at 10 Hz, clock 50 ppm fast, offset 2 s; every third record (k % 3 == 0,
+    # 34 of them) 1 ms late, the other 66 3 ms: the envelope is the line of the 1 ms ones,
+    # offset 2.001 s, drift 50 ppm. With stats the jitter is the RMS of the 2 ms excess,
+    # 2 ms x sqrt(66 / 100), and the 99th percentile is 2 ms; without stats (sync_clock's
+    # per-piece fits) both are 0, as the docstring says, and the line is the same
+    k = np.arange(100)
+    t_dev = k * 0.1
+    t_rx = 2.0 + (1 + 50e-6) * t_dev + np.where(k % 3 == 0, 0.001, 0.003)
+    full = timebase.fit_clock(t_dev, t_rx)
+    bare = timebase.fit_clock(t_dev, t_rx, stats=False)
+    for fit in (full, bare):
+        assert fit.offset_s == pytest.approx(2.001, abs=1e-12)
+        assert fit.drift == pytest.approx(50e-6, abs=1e-12)
+        assert fit.n == 100
+    assert full.jitter_s == pytest.approx(0.002 * np.sqrt(0.66), abs=1e-12)
+    assert full.latency_p99_s == pytest.approx(0.002, abs=1e-12)
+    assert (bare.jitter_s, bare.latency_p99_s) == (0.0, 0.0)
+
+
+def test_a_lost_record_is_a_gap_at_the_default_gap_factor_and_a_late_one_is_not():
+    # 10 Hz for 60 s, 1 ms latency; one record lost after 20 s (a device step of 0.2 s, two
+    # periods), two after 40 s (0.3 s), and the record of 50 s sent 0.04 s late (device and
+    # reception steps of 0.14 and 0.06 s). A gap is a step above gap_factor = 1.5 periods (the
+    # default, as the IMU400CC decoder's documented one, docs/instruments/imu400cc.md, so a
+    # single lost packet counts in both): 0.2 and 0.3 s are gaps, 0.14 s is not; no step
+    # reaches cut_s, so one piece, and the gap lengths are the device steps
+    t = np.round(np.arange(600) * 0.1, 10)
+    t = t[(t != 20.1) & (t != 40.1) & (t != 40.2)]
+    t = t + np.where(t == 50.0, 0.04, 0.0)
+    t_dev = t + 1000.0
+    _, _, fit = timebase.sync_clock(t_dev, t + 0.001)
+    assert (fit.gaps, fit.pieces) == (2, 1)
+    np.testing.assert_allclose([d for _, d in fit.gap_list], [0.2, 0.3], rtol=0, atol=1e-6)
+    np.testing.assert_allclose([s for s, _ in fit.gap_list], [20.001, 40.001], rtol=0,
+                               atol=1e-6)
+    assert timebase.fit_clock(t_dev, t + 0.001).gaps == 2
