@@ -166,3 +166,19 @@ def test_the_block_integral_of_the_force_is_per_navigation_axis():
     compiled()(t, np.zeros((len(t), 3)), np.tile(force, (len(t), 1)), 1, len(t), nav, z, z, z,
                G, np.inf, acc)
     np.testing.assert_allclose(acc[1:4], force * 1.0, rtol=1e-12)
+
+
+def test_the_block_integral_of_the_rate_is_per_body_axis():
+    # (seed 33.) a constant body rate (0.01, -0.02, 0.03) rad/s for 1 s, at 100 Hz and at
+    # 50 Hz: whatever the attitude does, the block's integral of w_b is that rate times
+    # 1 s on each axis, independent of the step (what the error model's bias coupling reads)
+    rate = np.array([0.01, -0.02, 0.03])
+    for step in (0.01, 0.02):
+        t = np.arange(0.0, 1.0 + 1e-9, step)
+        nav = new_nav(np.array([1.0, 0.0, 0.0, 0.0]), t[0])
+        nav[10:13] = rate
+        acc = np.zeros(11)
+        z = np.zeros(3)
+        compiled()(t, np.tile(rate, (len(t), 1)), np.tile([0.0, 0.0, -G], (len(t), 1)), 1,
+                   len(t), nav, z, z, z, G, np.inf, acc)
+        np.testing.assert_allclose(acc[4:7], rate * 1.0, rtol=1e-12)
