@@ -461,3 +461,18 @@ def test_a_lost_record_is_a_gap_at_the_default_gap_factor_and_a_late_one_is_not(
     np.testing.assert_allclose([s for s, _ in fit.gap_list], [20.001, 40.001], rtol=0,
                                atol=1e-6)
     assert timebase.fit_clock(t_dev, t + 0.001).gaps == 2
+
+
+def test_the_wraps_across_a_gap_are_read_on_the_records_next_to_it_not_the_whole_run():
+    # (seed 34.) a device clock 100 ppm slow against the host (x = 0.9999 t), a 0.5 s timer,
+    # 10 Hz for 5000 s, then a 5.05 s gap and 10 s more; 1 ms latency throughout. Over the
+    # run the offset t_rx - t_dev grows by 0.5 s, one whole wrap: only the window of
+    # records next to the gap (64 each side) gives the offset's jump across it, 5.05e-4 s,
+    # so the 10 wraps hidden in it (0.9999 x 5.05 = 5.0495 s, seen as 0.0495 s) are restored
+    # and not 11
+    wrap = 0.5
+    t = np.concatenate([0.1 * np.arange(50_000), 5000.0 - 0.1 + 5.05 + 0.1 * np.arange(100)])
+    x_true = 0.9999 * t
+    seen = np.concatenate([[0.0], np.cumsum(np.diff(x_true) % wrap)])  # < a wrap a step
+    fixed = timebase.resolve_wraps(seen, t + 0.001, wrap, window=64)
+    np.testing.assert_allclose(fixed, x_true, rtol=0, atol=1e-6)
