@@ -276,6 +276,20 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("dr_imu", "if self.options.output_every > 1:", "core/ReplaceComparisonOperator_Gt_NotEq"):
         "Options refuses output_every < 1 (validator ge(1), NaN included), and for x >= 1 "
         "x > 1 is x != 1",
+    ("dr_imu", "d, lo, hi = self.options.decimate, max(a - 1, 0), min(b + 1, len(self._t))",
+     "core/NumberReplacer", 51,
+     "d, lo, hi = self.options.decimate, max(a - 2, 0), min(b + 1, len(self._t))"):
+        "one more record read before row a - 1 (from the second chunk on; a = 1 gives lo = 0 "
+        "either way), cut off again by w[a - lo:b - lo]: rows are turned into the body frame "
+        "one by one, and the lever arm's w' at the rows kept is np.gradient's central "
+        "difference over their neighbours a - 1 .. b only (row a - 1, now inside, is not "
+        "kept); the tracks are the same to the bit (checked: decimate 1, 2, 3, chunks of 7, "
+        "100, 1000 and 2^18, with and without a lever arm and a mounting rotation)",
+    ("dr_imu", "rate = (len(tu) - 1) / (tu[-1] - tu[0]) if len(tu) > 1 and tu[-1] > tu[0] "
+               "else 1.0", "core/NumberReplacer", 61,
+     "rate = (len(tu) - 1) / (tu[-1] - tu[0]) if len(tu) > 0 and tu[-1] > tu[0] else 1.0"):
+        "len(tu) >= 1 here (no reading in the window returned None above), and with one "
+        "reading tu[-1] > tu[0] compares it with itself, False (NaN too): both give 1.0",
     ("ins", "if k + 1 - lo < 8:", "core/ReplaceBinaryOperator_Sub_LShift"):
         "k is a Python int (searchsorted wrapped in int, k1 + 1) and lo = max(k - 63, 0): "
         "for k < 63 lo = 0 and (k + 1) << 0 = k + 1 - 0; for k >= 63 both sides are at "

@@ -387,7 +387,7 @@ class DrImuPropagator:
         # only the epochs kept (every n-th from ks) are allocated: at 134 Hz the full track
         # of a 6 h run would be 0.44 GB
         out = self._allocate(-(-max(k1 - ks, 0) // every))
-        if not self._emitted_first:
+        if not self._emitted_first and k1:  # a call before the start leaves it to a later one
             s = self._state
             self._fill(out, 0, self._t[:1], s.att[None], s.vel_ned_mps[None], s.pos_ned_m[None])
             self._emitted_first = True

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ns1002_core.interfaces import CalibrationResult, Context, Mounting, Site, StreamInput
 from ns1002_core.nav.gravity import normal_gravity
@@ -963,3 +965,237 @@ def test_the_live_form_starts_from_the_levelling_and_compass_fed_before_the_imu(
     # standing still, no rotation: the attitude holds through both chunks
     np.testing.assert_allclose(later.att_rpy_rad, np.tile(first.att_rpy_rad[0], (len(later), 1)),
                                rtol=0, atol=1e-12)
+
+
+# --- sample 14's survivors (seed 34; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_second_restart_without_velocity_carries_the_tilt_grown_since_the_start():
+    # gyro white noise alone (ARW a; no VRW, biases or start tilt): the tilt is a random walk,
+    # var a^2 t since the start. Two restarts without the filter's velocity, at t1 (10 s) and
+    # t2 (20 s): each adds the velocity error grown over its leg of length d, from the tilt
+    # at the leg's start (var T^2) held, g T d, and the walk since, var g^2 a^2 d^3 / 3:
+    #   leg 1 (T^2 = 0):          V1 = g^2 a^2 d1^3 / 3
+    #   leg 2 (T^2 = a^2 t1):     V2 = g^2 a^2 t1 d2^2 + g^2 a^2 d2^3 / 3
+    # and after t2, tau s on, E and N are the restart's 0.01 m^2 + (V1 + V2) tau^2 + the
+    # tilt's (now var a^2 (t1 + d2)) g^2 T^2 tau^4 / 4 + the walk's g^2 a^2 tau^5 / 20. The
+    # tilt carried into leg 2 is 2.1 mrad (1 sigma): V2 is 0.055 m^2/s^2 with it, 0.014 with
+    # the start's 0
+    a = math.radians(2.25) / 60.0
+    prop = DrImu(Options(arw_rad_per_sqrt_s=a, vrw_mps_per_sqrt_h=0.0, gyro_bias_sigma_radps=0.0,
+                         accel_bias_sigma_mps2=0.0, sigma_levelling_rad=0.0,
+                         gravity_mps2=G)).propagator(context(_still(40.0)))
+    t0 = prop.t_s
+    ends = []
+    for t_restart in (10.0, 20.0):
+        leg = prop.advance(t_restart)
+        ends.append(float(leg.t_s[-1]))
+        prop.reset(prop.t_s, leg.enu_m[-1], np.diag([0.01, 0.01, 0.04]))
+    third = prop.advance(30.0)
+    t1, t2 = ends[0] - t0, ends[1] - t0
+    d1, d2, g2a2 = t1, t2 - t1, G**2 * a**2
+    v = g2a2 * d1**3 / 3 + g2a2 * t1 * d2**2 + g2a2 * d2**3 / 3
+    tau = third.t_s - ends[1]
+    want = 0.01 + v * tau**2 + g2a2 * t2 * tau**4 / 4 + g2a2 * tau**5 / 20
+    np.testing.assert_allclose(third.cov_enu_m2[:, 0, 0], want, rtol=1e-12)
+    np.testing.assert_allclose(third.cov_enu_m2[:, 1, 1], want, rtol=1e-12)
+
+
+def test_a_stream_is_integrated_in_passes_of_the_documented_chunk():
+    # docs/dr_imu.md: the mechanisation runs "in chunks of 2^18 records" (the temporaries
+    # bounded): a 2^18 + 10 record stream (33 min at 134 Hz) is two passes, of 2^18 records
+    # (the start record is the state, so they are records 1 .. 2^18) and of the 9 left
+    import ns1002_plugins.positioning.dr_imu as mod
+    from tests.docfigures import stated
+
+    (power,) = stated("docs/dr_imu.md", r"array passes in chunks of 2\^(\d+) records")
+    n = 2 ** int(power) + 10
+    imu = imu_input(np.arange(n) / RATE_HZ, np.zeros((n, 3)), np.tile([0.0, 0.0, -G], (n, 1)))
+    passes = []
+
+    def counted(state, t, *args):
+        passes.append(len(t))
+        return real(state, t, *args)
+
+    real = mod.mechanise
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(mod, "mechanise", counted)
+        track = run(imu, gravity_mps2=G, output_every=4096)
+    assert passes == [2 ** int(power), 9]
+    assert track.t_s[-1] == (n - 1 - (n - 1) % 4096) / RATE_HZ  # every 4096th record kept
+
+
+def test_a_standstill_ending_before_the_stream_is_not_its_start():
+    # an imu_static standstill that ended before this stream began (t1 = -5 s) does not lie in
+    # it: the dead reckoning starts at the first record, and when too few records are left to
+    # integrate (three, every third kept: one) the message does not name the standstill's
+    # end as the start. With t_start_s (0.01 s, after the second of the three records) the
+    # message names that start
+    cal = {"static": CalibrationResult({"gyro_bias_radps": (np.zeros(3), "rad/s"),
+                                        "accel_bias_mps2": (np.zeros(3), "m/s^2"),
+                                        "t0_s": (-25.0, "s"), "t1_s": (-5.0, "s")})}
+    imu = _still(2.0)
+    assert run(imu, cal).t_s[0] == imu.records["t_s"][0]
+    short = imu_input(*(v[:3] for v in (imu.records["t_s"], imu.records["gyro_radps"],
+                                        imu.records["accel_mps2"])))
+    with pytest.raises(ValueError, match="fewer than two IMU records") as refused:
+        run(short, cal, decimate=3)
+    assert "-5" not in str(refused.value)
+    with pytest.raises(ValueError, match=r"fewer than two IMU records .*t=0\.01 s"):
+        run(short, cal, t_start_s=0.01)
+
+
+def test_a_live_form_with_an_empty_compass_starts_from_the_typed_in_heading(caplog):
+    # live, the compass input present but empty (its columns, no reading yet: what the live
+    # runner hands over when the compass has sent nothing before the start) and nothing fed
+    # before the IMU: no reading in the alignment_s before the start (10 s) nor after it, so
+    # the log names that window, 10.0-20.0 s, and the heading is the site's typed-in 40 deg
+    imu = _still(20.0)
+    compass = StreamInput("compass.heading", HEADING, {"t_s": np.empty(0),
+                                                       "heading_rad": np.empty(0)},
+                          Mounting(), "azimuth1000", {"reference": "grid"})
+    ctx = Context(inputs={"imu": [imu], "heading": [compass]}, calibration={}, name="dr",
+                  site=Site(crs="EPSG:25832", latitude_rad=LAT,
+                            start_heading_rad=math.radians(40.0)))
+    live = DrImu(Options(t_start_s=10.0)).live(ctx)
+    with caplog.at_level("WARNING"):
+        out = live.update("imu.inertial", imu.records)
+    assert "no compass reading of compass.heading within 10.0-20.0 s" in caplog.text
+    assert math.degrees(out.att_rpy_rad[0, 2]) == pytest.approx(40.0, abs=1e-12)
+
+
+def test_a_propagators_call_before_its_start_keeps_the_start_for_the_next():
+    # a filter may ask for the state before DR-IMU's start (a GPS fix in the standstill, the
+    # start being its end at 2 s): nothing has been integrated then, so the call returns no
+    # epoch, and the start epoch (the first record at or after 2 s, at the start point) comes
+    # with the next call, followed by every record up to its end (found by the property
+    # test below: the start was marked as given and was lost)
+    imu = _still(5.0)
+    t = imu.records["t_s"]
+    cal = {"static": CalibrationResult({"gyro_bias_radps": (np.zeros(3), "rad/s"),
+                                        "accel_bias_mps2": (np.zeros(3), "m/s^2"),
+                                        "t0_s": (0.0, "s"), "t1_s": (2.0, "s")})}
+    prop = DrImu(Options(gravity_mps2=G)).propagator(context(imu, cal))
+    k0 = int(np.searchsorted(t, 2.0))
+    assert len(prop.advance(1.0)) == 0 and prop.t_s == t[k0]
+    k1 = int(np.searchsorted(t, 3.0, side="right"))
+    later = prop.advance(3.0)
+    np.testing.assert_array_equal(later.t_s, t[k0:k1])
+    np.testing.assert_array_equal(later.enu_m[0], [550000.0, 6320000.0, 10.0])
+
+# --- any chunking, any start, against batch (samples 12-14: the live form, the propagator's
+# calls and chunks, decimation and thinning, the start's levelling and compass) -------------
+
+_C_T, _C_GYRO, _C_ACCEL, _, _ = circle(12.0, rng=np.random.default_rng(11))
+_C_LT = np.arange(0.25, 12.0, 0.5)                # inclinometer at 2 Hz
+_C_HT = np.arange(0.05, 12.0, 0.1)                # compass at 10 Hz
+_C_FIELDS = ("t_s", "enu_m", "vel_enu_mps", "att_rpy_rad", "cov_enu_m2", "cov_vel_m2ps2",
+             "cov_att_rad2")
+
+
+def _aids(lt: np.ndarray, ht: np.ndarray) -> dict[str, StreamInput]:
+    # bank k x 0.1 mrad at reading k, and a heading swinging 123 +- 5 deg (so the start
+    # attitude depends on exactly which readings are used)
+    k = np.searchsorted(_C_LT, lt).astype(float)
+    return {"levelling": StreamInput("inclinometer.levelling", LEVELLING,
+                                     {"t_s": lt, "bank_rad": 1e-4 * k, "elevation_rad": -5e-5 * k},
+                                     Mounting(), "inclinometer"),
+            "heading": StreamInput("compass.heading", HEADING,
+                                   {"t_s": ht, "heading_rad": np.radians(123 + 5 * np.sin(ht))},
+                                   Mounting(), "azimuth1000", {"reference": "grid"})}
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(decimate=st.integers(1, 3), output_every=st.integers(1, 3),
+       start=st.sampled_from(["first", "t_start_s", "standstill"]), lever=st.booleans(),
+       first_order=st.booleans(), aids=st.booleans(), chunk=st.sampled_from([3, 17, 100, 1 << 18]),
+       cuts=st.lists(st.integers(1, len(_C_T) - 1), max_size=12),
+       ends=st.lists(st.floats(-1.0, 13.0), max_size=5),
+       split=st.tuples(st.integers(0, len(_C_LT)), st.integers(0, len(_C_HT))))
+def test_any_chunking_of_the_propagator_and_the_live_form_gives_the_batch_track(
+        decimate, output_every, start, lever, first_order, aids, chunk, cuts, ends, split):
+    # one 12 s circle (jittered times), every combination of decimation, thinning, start
+    # (first record, t_start_s, an imu_static standstill's end), lever arm, attitude update
+    # and start aids (inclinometer and compass), integrated three ways besides batch:
+    # - the propagator, advanced to random times in chunks of `chunk` records: its epochs are
+    #   the full-rate batch track's, each call keeping its first new record and every
+    #   output_every-th after it (the Propagator contract), to the bit (exact update; the
+    #   first-order numpy scan's rounding depends on the blocks, 1e-12);
+    # - the live form fed the records in random pieces (from the standstill's end on, as the
+    #   live runner does), the start aids split at random between its context and updates
+    #   before the IMU: the batch track itself, to the bit without a lever arm; with one its w'
+    #   is the backward difference, off by dt w''/2 <= (3/134 s)(1/125 rad/s^3)/2, x |l| =
+    #   0.37 m and 1/2 (12 s)^2: 2.4 mm at most, and the live form in pieces is the live
+    #   form fed at once, to the bit (first order: 1e-12)
+    import ns1002_plugins.positioning.dr_imu as mod
+
+    opts = dict(decimate=decimate, covariances="all", gravity_mps2=G,
+                attitude_update="first_order" if first_order else "exact")
+    cal, k_feed = {}, 0
+    if start == "t_start_s":
+        opts["t_start_s"] = 1.23
+    elif start == "standstill":
+        cal = {"static": CalibrationResult({"gyro_bias_radps": (np.zeros(3), "rad/s"),
+                                            "accel_bias_mps2": (np.zeros(3), "m/s^2"),
+                                            "t0_s": (0.0, "s"), "t1_s": (2.0, "s")})}
+        k_feed = int(np.searchsorted(_C_T, 2.0))
+    mounting = Mounting(lever_arm_m=(0.3, 0.1, -0.2)) if lever else Mounting()
+    imu = imu_input(_C_T, _C_GYRO, _C_ACCEL, mounting)
+    site = Site(crs="EPSG:25832", start_enu_m=(550000.0, 6320000.0, 10.0), latitude_rad=LAT,
+                start_heading_rad=0.0)
+
+    def ctx(**inputs):
+        return Context(inputs={"imu": [imu], **inputs}, calibration=cal, site=site, name="dr")
+
+    full_aids = _aids(_C_LT, _C_HT) if aids else {}
+    batch_ctx = ctx(**{k: [v] for k, v in full_aids.items()})
+    full = DrImu(Options(**opts)).compute(batch_ctx)
+    batch = DrImu(Options(**opts, output_every=output_every)).compute(batch_ctx)
+    tol = dict(rtol=0, atol=1e-12 if first_order else 0)
+    for name in _C_FIELDS:
+        np.testing.assert_allclose(getattr(batch, name), getattr(full, name)[::output_every],
+                                   **tol, err_msg=name)
+    if start == "t_start_s":
+        assert full.t_s[0] == _C_T[np.searchsorted(_C_T, 1.23)]
+    assert np.all(np.diff(full.t_s) > 0)
+
+    # the propagator in calls and chunks
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(mod, "CHUNK", chunk)
+        prop = DrImu(Options(**opts, output_every=output_every)).propagator(batch_ctx)
+        calls = [prop.advance(e) for e in [*sorted(ends), math.inf]]
+    rows, k = [], 0
+    for e in [*sorted(ends), math.inf]:  # the full-rate epochs a call covers: up to its end
+        kb = int(np.searchsorted(full.t_s, e, side="right"))
+        rows.append(np.arange(k, max(kb, k))[::output_every])
+        k = max(kb, k)
+    rows = np.concatenate(rows)
+    assert k == len(full)
+    for name in _C_FIELDS:
+        got = np.concatenate([getattr(c, name) for c in calls])
+        np.testing.assert_allclose(got, getattr(full, name)[rows], **tol, err_msg=name)
+
+    # the live form in pieces, its start aids split between context and updates
+    def live_run(pieces):
+        before = _aids(_C_LT[:split[0]], _C_HT[:split[1]]) if aids else {}
+        live = DrImu(Options(**opts, output_every=output_every)).live(
+            ctx(**{k: [v] for k, v in before.items()}))
+        if aids:
+            rest = _aids(_C_LT[split[0]:], _C_HT[split[1]:])
+            for item in rest.values():
+                assert live.update(item.ref, item.records) is None
+        out = [live.update("imu.inertial", {k: v[a:b] for k, v in imu.records.items()})
+               for a, b in itertools.pairwise(pieces)]
+        return {name: np.concatenate([getattr(p, name) for p in out if p is not None])
+                for name in _C_FIELDS}
+
+    pieces = sorted({k_feed, len(_C_T), *(c for c in cuts if c > k_feed)})
+    live = live_run(pieces)
+    if lever:
+        whole = live_run([k_feed, len(_C_T)])
+        for name in _C_FIELDS:
+            np.testing.assert_allclose(live[name], whole[name], **tol, err_msg=name)
+        np.testing.assert_array_equal(live["t_s"], batch.t_s)
+        np.testing.assert_allclose(live["enu_m"], batch.enu_m, rtol=0, atol=2.4e-3)
+    else:
+        for name in _C_FIELDS:
+            np.testing.assert_allclose(live[name], getattr(batch, name), **tol, err_msg=name)
