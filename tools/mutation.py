@@ -260,6 +260,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "stored), which is 2 pi periodic: b + 2 pi and b mod 2 pi differ by whole turns, so "
         "the results differ only in the rounding of that one addition (1 ulp of |b| + 2 pi: "
         "2e-15 rad for a bearing within a turn), not in any figure a test can ask for",
+    ("compass_deviation", "m_, b, g, t, wsum = (np.array(c) for c in list(zip(*rows, "
+                          "strict=True))[:5])", "core/ReplaceTrueWithFalse"):
+        "zip(*rows) zips the legs' rows with each other, and every row is the same 6-tuple "
+        "(the one rows.append in _joint): strict=True never finds unequal lengths to refuse",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "

@@ -1034,3 +1034,90 @@ def test_a_joint_legs_window_starts_settle_s_after_a_turn_and_holds_fixes_at_bot
     h = np.radians(np.arange(0.0, 360.0, 1.0))
     err = np.degrees(design(h) @ cal["coeffs_rad"]) - hand_deviation_deg(h)
     assert np.max(np.abs(err)) < 1e-6
+
+
+# --- sample 14's survivors (seed 34; tools/mutation.py, docs/testing.md) -------------------
+
+@pytest.mark.skipif(not HAS_PYGEOMAG, reason="pygeomag not installed (extra `geo`)")
+@pytest.mark.parametrize("epoch", [2010, 2015, 2020, 2025])
+@pytest.mark.parametrize("into", [0.0, 2.5, 4.9])
+def test_each_wmm_model_gives_the_declination_of_its_own_five_years_without_a_warning(
+        caplog, epoch, into):
+    # pygeomag ships WMM 2010, 2015, 2020 and 2025, each valid for [epoch, epoch + 5): a date
+    # in those years takes that model's declination (pygeomag's own answer with that
+    # base_year, at 57.04 N 9.92 E; another model differs there by 0.01-0.3 deg, far over the
+    # 1e-9 deg asked) and no "outside" warning
+    from pygeomag import GeoMag
+
+    year = epoch + into
+    want = GeoMag(base_year=epoch).calculate(glat=57.04, glon=9.92, alt=0.0, time=year).d
+    with caplog.at_level("WARNING"):
+        got = math.degrees(declination_wmm_rad(9.92, 57.04, 0.0, year))
+    assert got == pytest.approx(want, abs=1e-9)
+    assert "outside WMM" not in caplog.text
+
+
+def _legs_for_origin(headings_deg, origin_deg):
+    """Noise-free legs of the joint fit, one every 4 s at the given grid headings (36 or 16
+    legs: 140 or 60 s, whole multiples of 20 s): each leg's compass reading is the one whose
+    corrected value (TRUE_COEFFS, decl - conv = 0.02) is its bearing; the gyro heading is the
+    bearing less the gyro's origin and a drift that is piecewise linear between knots every
+    20 s from the first leg (the fit's drift_knot_s = 20)."""
+    n = len(headings_deg)
+    t = 4.0 * np.arange(n)
+    b = np.radians(np.asarray(headings_deg, float)) % (2 * np.pi)
+    m = _reading_of(b, 0.02)
+    knots = np.arange(0.0, t[-1] + 20.0, 20.0)
+    drift = np.interp(t, knots, np.radians(0.3 * np.sin(np.arange(len(knots)))))
+    g = b - math.radians(origin_deg) - drift
+    return m, b, g, t
+
+
+@pytest.mark.parametrize("origin_deg", [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0,
+                                        -90.0])
+@pytest.mark.parametrize("headings_deg", [
+    list(range(0, 360, 10)),  # the 36-gon
+    # drives along one street and back: headings within 40 deg of north or south (cos 2h >
+    # 0), and of east or west (cos 2h < 0)
+    [320, 340, 0, 20, 40, 140, 160, 180, 200, 220, 330, 10, 30, 150, 190, 210],
+    [50, 70, 90, 110, 130, 230, 250, 270, 290, 310, 60, 100, 120, 240, 280, 300]],
+    ids=["36-gon", "north-south", "east-west"])
+def test_the_joint_fit_does_not_depend_on_the_gyros_heading_origin(origin_deg, headings_deg):
+    # the gyro heading is an integrated rate of arbitrary origin (fit_deviation_gyro's
+    # docstring): whatever the origin, the noise-free fit is the deviation written in
+    # TRUE_COEFFS and each leg's fitted grid heading is its bearing, to round-off
+    from ns1002_plugins.calibration.compass_deviation import fit_deviation_gyro
+
+    m, b, g, t = _legs_for_origin(headings_deg, origin_deg)
+    fit = fit_deviation_gyro(m, b, g, t, 0.02, drift_knot_s=20.0)
+    np.testing.assert_allclose(fit["coeffs_rad"], TRUE_COEFFS, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(wrap_pi(fit["heading_rad"] - b), 0.0, atol=1e-9)
+    assert np.all(fit["kept"])
+
+
+def test_reference_bearings_past_either_end_of_the_compass_pair_with_its_end_readings():
+    # the compass of test_each_reference_bearing_pairs_with_the_nearest_compass_reading (read
+    # once a second over 0..369 s, turning 10 deg every 10 s, noise-free), and besides its 36
+    # bearings (0.3 s before each turn) four outside the compass's span: 0.4 s before its
+    # first reading (bearing 0: reading 0's heading) and 0.6 s after its last (bearing 360 =
+    # 0 deg: reading 369's), both within max_gap_s = 1 s, so paired with those end readings;
+    # and 1.5 s before and after, over max_gap_s, left out: 38 pairs, the fit still exact
+    k = np.arange(1, 37)
+    t_c = np.arange(0.0, 370.0)
+    true_b = np.floor(t_c / 10.0) * 10 * DEG
+    h = true_b.copy()
+    a, b, c, d, e = TRUE_COEFFS
+    for _ in range(30):
+        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
+    t_ref = np.r_[-1.5, -0.4, 10.0 * k - 0.3, 369.6, 370.5]
+    bearing = np.r_[0.0, 0.0, (10 * k * DEG) % (2 * np.pi), 0.0, 0.0]
+    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
+                          attrs={"reference": "grid"})
+    ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
+                          "reference": [stream(ref_spec, t_s=t_ref, heading_rad=bearing)]})
+    cal = CompassDeviation(CompassDeviationOptions(max_gap_s=1.0)).calibrate(ctx)
+    paired = np.asarray(cal["pair_heading_rad"])
+    assert len(paired) == 38
+    assert paired[0] == pytest.approx(h[0] % (2 * np.pi), abs=1e-12)
+    assert paired[-1] == pytest.approx(h[-1] % (2 * np.pi), abs=1e-12)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)
