@@ -293,6 +293,13 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "k >= 0 is an int and lo = max(k - 63, 0): for k < 63 lo = 0 and (k + 1) | 0 = k + 1 "
         "- 0; for k >= 63 (k + 1) | lo >= k + 1 >= 64 (an or of non-negative ints is at least "
         "each), never < 8, as k + 1 - lo = 64 is not (see the LShift entry of this line)",
+    ("ins", "if d > 0:", "core/NumberReplacer", 15, "if d > -1:"):
+        "_grow_store's drop of shown epochs: d = min(shown, n - 1) >= -1 (shown, n >= 0) and "
+        "-1 > -1 is False, so the mutant differs at d = 0 only, where it copies rows [0, n) "
+        "onto themselves, subtracts and adds 0 and sets shown = 0, which it already is: "
+        "shown <= n - 1 always (0, or n - 1 as the live form's _emit sets it; n only grows "
+        "after that but for a drop, which resets shown to 0), so d = shown; d > 1 is not "
+        "equivalent (one shown epoch kept)",
     ("imu_growth", "left = (np.arange(len(tau_s)) <= max(kmin, 1)) & (tau_s <= tau_s[-1] / 10)",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",

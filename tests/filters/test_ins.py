@@ -1045,3 +1045,85 @@ def test_an_end_point_where_the_vehicle_does_not_stand_is_used_with_a_warning(co
         assert ("'at the end', but the vehicle does not stand at the end" in caplog.text) == \
             warned, still_s
         assert "never reached" not in caplog.text
+
+
+# --- seed 34's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+@pytest.mark.parametrize(("still_s", "said"), [
+    (0.5, "0.24"),   # the detector's half window: the last still sample is 0.26 s earlier
+    (1.2, "0.94"),   # still under 1 s of standstill: rough all the same
+    (1.3, None)])    # 1.04 s of standstill: an ordinary start, no warning
+def test_a_start_in_motion_is_warned_of_with_the_length_of_its_standstill(caplog, still_s,
+                                                                           said):
+    # the warning the code promises when the session starts moving within 1 s, with the
+    # standstill it had (first sample to the last still one: 0.5 - 0.26 = 0.24 s, 1.2 - 0.26
+    # = 0.94 s), not some other sample's time
+    fwd = _bare_forward()
+    _still_then_shaking(fwd, still_s)
+    assert fwd._align(20.0)
+    if said is None:
+        assert "the session starts moving" not in caplog.text
+    else:
+        assert f"the session starts moving ({said} s of standstill)" in caplog.text
+
+
+def test_a_standstill_aligns_once_it_has_lasted_the_documented_120_s():
+    # at rest at 100 Hz for 121 s: with the default align_max_s (docs/estimator.md: 120 s)
+    # the alignment waits while the standstill has lasted 119.99 s and takes it at 120.00 s
+    # (the first sample to the last one: 12000 / 100 exactly), its end then the motion's start
+    (stated_s,) = stated("docs/estimator.md", r"once it has lasted `align_max_s`, (\d+) s by "
+                                               r"default")
+    fwd = _bare_forward()
+    t = np.arange(12100) / 100.0
+    fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)),
+                    "accel_mps2": np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))})
+    assert float(stated_s) == 120.0
+    assert not fwd._align(119.995)
+    assert fwd._align(120.0)
+    assert fwd._t_motion == 120.0
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_compass_settle_time_of_0_updates_the_compass_while_turning(compiled):
+    # at rest 10 s, then turning on the spot at 20 deg/s (10 x the 2 deg/s turn threshold)
+    # for 10 s, the compass (10 Hz from 0 s) following the turn. A compass update takes the
+    # readings of an interval (1 s) from the first unused one, so they fall at 1.0, 2.1,
+    # 3.2, ..., 9.8 s at rest (9), then 10.9, 12.0, ..., 19.7 s (9 more) in the turn. With
+    # the default compass_settle_s (2 s) none of the turn's is made (every epoch of it is
+    # within 2 s of turning); with compass_settle_s = 0 there is no hold-off at all, so all
+    # nine are
+    t = np.arange(2000) / 100.0
+    rate = math.radians(20.0)
+    th = np.arange(200) / 10.0
+    counts = {}
+    for settle in (2.0, 0.0):
+        fwd = _bare_forward(compass=True, compiled=compiled, compass_settle_s=settle)
+        gyro = np.zeros((len(t), 3))
+        gyro[t > 10.0, 2] = rate
+        fwd.add("imu", {"t_s": t, "gyro_radps": gyro,
+                        "accel_mps2": np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))})
+        fwd.add("heading", {"t_s": th, "heading_rad": 0.3 + rate * np.maximum(th - 10.0, 0)})
+        fwd.advance(20.0, final=True)
+        counts[settle] = fwd.stats["compass"].accepted + fwd.stats["compass"].rejected
+    assert counts == {2.0: 9, 0.0: 18}
+
+
+def test_the_aligned_attitudes_prior_is_the_documented_2_deg_tilt_and_10_deg_heading():
+    # docs/estimator.md's state table: psi's prior sigma is 2 deg of tilt and 10 deg of
+    # heading when the compass sets the heading; a typed-in heading (no compass) has its
+    # own sigma instead, the site's 5 deg here. The alignment's epoch stores that prior
+    # (before the levelling update, which then shrinks the tilt only)
+    tilt_deg, heading_deg = stated("docs/estimator.md",
+                                   r"\| attitude \| (\d+) deg tilt, (\d+) deg heading")
+    want = {True: float(heading_deg), False: 5.0}
+    for compass in (True, False):
+        fwd = _bare_forward(compass=compass)
+        _still_then_shaking(fwd, 10.0)
+        if compass:
+            fwd.add("heading", {"t_s": np.arange(200) / 10.0, "heading_rad": np.full(200, 0.3)})
+        assert fwd._align(20.0)
+        assert fwd._facts["initial_heading_source"] == ("compass" if compass else "typed-in")
+        pm = fwd.arrays()["pm"][0]
+        np.testing.assert_allclose(np.sqrt(np.diag(pm)[6:9]),
+                                   np.radians([float(tilt_deg)] * 2 + [want[compass]]),
+                                   rtol=1e-12, err_msg=str(compass))
