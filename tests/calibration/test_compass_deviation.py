@@ -464,20 +464,29 @@ def test_a_drive_without_a_step_gives_no_pairs():
     assert [a.shape for a in out] == [(0,)] * 4  # headings, bearings, step starts, ends
 
 
+def _turning_compass():
+    """A compass read once a second over 0..369 s, turning 10 deg every 10 s, noise-free:
+    the times, the readings and the grid bearing reference's spec. Each reading is the one
+    whose corrected value h + deviation(h) is the true bearing (spec 7.3's series, written
+    out here, solved by fixed-point iteration)."""
+    t_c = np.arange(0.0, 370.0)
+    true_b = np.floor(t_c / 10.0) * 10 * DEG
+    h = true_b.copy()
+    a, b, c, d, e = TRUE_COEFFS
+    for _ in range(30):
+        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
+    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
+                          attrs={"reference": "grid"})
+    return t_c, h, ref_spec
+
+
 def test_each_reference_bearing_pairs_with_the_nearest_compass_reading():
     # a compass read once a second, turning 10 deg every 10 s; each total-station bearing is
     # taken 0.3 s before the turn's first reading (10 k s), so its nearest reading is the
     # one after it (0.3 s away), not the one before (0.7 s away, 10 deg behind). Noise-free:
     # the fit is the hand-written deviation to rounding
     k = np.arange(1, 37)
-    t_c = np.arange(0.0, 370.0)
-    true_b = np.floor(t_c / 10.0) * 10 * DEG
-    h = true_b.copy()
-    a, b, c, d, e = TRUE_COEFFS  # spec 7.3's series, written out here
-    for _ in range(30):  # the reading whose corrected value h + deviation(h) is the bearing
-        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
-    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
-                          attrs={"reference": "grid"})
+    t_c, h, ref_spec = _turning_compass()
     ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
                           "reference": [stream(ref_spec, t_s=10.0 * k - 0.3,
                                                heading_rad=(10 * k * DEG) % (2 * np.pi))]})
@@ -489,14 +498,7 @@ def test_a_reference_bearing_exactly_max_gap_s_from_a_reading_is_paired():
     # as above, but each bearing is taken 0.25 s after a reading (exact in binary) and
     # max_gap_s = 0.25: "within max_gap_s" includes the limit, so every bearing is paired
     k = np.arange(1, 37)
-    t_c = np.arange(0.0, 370.0)
-    true_b = np.floor(t_c / 10.0) * 10 * DEG
-    h = true_b.copy()
-    a, b, c, d, e = TRUE_COEFFS
-    for _ in range(30):
-        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
-    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
-                          attrs={"reference": "grid"})
+    t_c, h, ref_spec = _turning_compass()
     ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
                           "reference": [stream(ref_spec, t_s=10.0 * k + 0.25,
                                                heading_rad=(10 * k * DEG) % (2 * np.pi))]})
@@ -1103,16 +1105,9 @@ def test_reference_bearings_past_either_end_of_the_compass_pair_with_its_end_rea
     # 0 deg: reading 369's), both within max_gap_s = 1 s, so paired with those end readings;
     # and 1.5 s before and after, over max_gap_s, left out: 38 pairs, the fit still exact
     k = np.arange(1, 37)
-    t_c = np.arange(0.0, 370.0)
-    true_b = np.floor(t_c / 10.0) * 10 * DEG
-    h = true_b.copy()
-    a, b, c, d, e = TRUE_COEFFS
-    for _ in range(30):
-        h = true_b - (a + b * np.sin(h) + c * np.cos(h) + d * np.sin(2 * h) + e * np.cos(2 * h))
+    t_c, h, ref_spec = _turning_compass()
     t_ref = np.r_[-1.5, -0.4, 10.0 * k - 0.3, 369.6, 370.5]
     bearing = np.r_[0.0, 0.0, (10 * k * DEG) % (2 * np.pi), 0.0, 0.0]
-    ref_spec = StreamSpec("bearing", "heading", (Column("heading_rad", "float64", "rad"),),
-                          attrs={"reference": "grid"})
     ctx = Context(inputs={"heading": [stream(HEADING, t_s=t_c, heading_rad=h)],
                           "reference": [stream(ref_spec, t_s=t_ref, heading_rad=bearing)]})
     cal = CompassDeviation(CompassDeviationOptions(max_gap_s=1.0)).calibrate(ctx)
