@@ -294,6 +294,10 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
      "rate = (len(tu) - 1) / (tu[-1] - tu[0]) if len(tu) > 0 and tu[-1] > tu[0] else 1.0"):
         "len(tu) >= 1 here (no reading in the window returned None above), and with one "
         "reading tu[-1] > tu[0] compares it with itself, False (NaN too): both give 1.0",
+    ("dr_imu", "rate = (len(tu) - 1) / (tu[-1] - tu[0]) if len(tu) > 1 and tu[-1] > tu[0] "
+               "else 1.0", "core/ReplaceComparisonOperator_Gt_NotEq", 74):
+        "tu is sorted (np.sort of the readings' times in the window [lo, hi], so finite): "
+        "tu[-1] >= tu[0], where tu[-1] > tu[0] is tu[-1] != tu[0]",
     ("ins", "if k + 1 - lo < 8:", "core/ReplaceBinaryOperator_Sub_LShift"):
         "k is a Python int (searchsorted wrapped in int, k1 + 1) and lo = max(k - 63, 0): "
         "for k < 63 lo = 0 and (k + 1) << 0 = k + 1 - 0; for k >= 63 both sides are at "

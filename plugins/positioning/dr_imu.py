@@ -335,7 +335,7 @@ class DrImuPropagator:
         if reference in ("true", "grid"):  # spec 5: what the chain still has to add
             decl = 0.0
             conv = 0.0 if reference == "grid" else conv
-        tu = t[use]
+        tu = np.sort(t[use])  # the rate over the readings' span, in whatever order given
         rate = (len(tu) - 1) / (tu[-1] - tu[0]) if len(tu) > 1 and tu[-1] > tu[0] else 1.0
         return compass_alignment(h[use], coeffs, decl, conv, sigma_reading_rad=sigma,
                                  cov_coeffs_rad2=cov,

@@ -1121,3 +1121,94 @@ def test_reference_bearings_past_either_end_of_the_compass_pair_with_its_end_rea
     assert paired[0] == pytest.approx(h[0] % (2 * np.pi), abs=1e-12)
     assert paired[-1] == pytest.approx(h[-1] % (2 * np.pi), abs=1e-12)
     np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, atol=1e-6 * DEG)
+
+
+# --- sample 15's survivors (seed 35; tools/mutation.py, docs/testing.md) -------------------
+
+def test_a_typed_in_table_takes_its_angles_modulo_a_turn():
+    # the noise-free table of TRUE_COEFFS (b = h + deviation(h)) with its angles written
+    # outside 0-360: every other compass heading as h - 360, the bearings as b - 360, b and
+    # b + 360 in turn (a survey's 370 deg, -10 deg). They are the same directions: the pairs'
+    # headings are h in [0, 2 pi), their deviations b - h, and the series TRUE_COEFFS, to
+    # round-off, as from the table written within 0-360
+    pairs = np.array(table(np.random.default_rng(15), sigma_ref=0.0))
+    k = np.arange(len(pairs))
+    shifted = np.stack([pairs[:, 0] - 360.0 * (k % 2), pairs[:, 1] + 360.0 * (k % 3 - 1)], 1)
+    assert shifted.min() < -300 and shifted.max() > 600
+    cal = CompassDeviation(CompassDeviationOptions(pairs_deg=shifted.tolist())).calibrate(
+        Context(name="compass"))
+    h, b = np.radians(pairs[:, 0]), np.radians(pairs[:, 1])
+    np.testing.assert_allclose(cal["pair_heading_rad"], h, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cal["pair_deviation_rad"], wrap_pi(b - h), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cal["coeffs_rad"], TRUE_COEFFS, rtol=0, atol=1e-9)
+
+
+def test_the_robust_fits_default_rejection_is_the_documented_three_robust_sigmas():
+    # docs/dr_ak.md: pairs over reject_sigma (3) robust sigmas are dropped. 36 pairs 10 deg
+    # apart, noise 0.5 deg x cos 3h (orthogonal to the order-2 series over equally spaced
+    # headings: the fit leaves it whole) and pair 3 (30 deg, where cos 3h = 0) 1.5 deg off:
+    # its residual is 1.5 x (1 - 5/36) = 1.2917 deg (the order-2 series' leverage of each of
+    # 36 equally spaced pairs is 5/36), about 0.50 deg the robust sigma (1.4826 x MAD: 0.51
+    # deg for the cos 3h pattern alone), so 2.6 sigmas: kept at 3, dropped at 2
+    from ns1002_core.nav.compass import deviation_rad as dev
+
+    h = np.arange(0, 360, 10) * DEG
+    d = dev(h, TRUE_COEFFS) + 0.5 * DEG * np.cos(3 * h)
+    d[3] += 1.5 * DEG
+    (three,) = stated("docs/dr_ak.md", r"`reject_sigma` \((\d+)\) robust sigmas")
+    _, _, resid, kept = fit_deviation_robust(h, d)
+    assert resid[3] == pytest.approx(1.5 * DEG * 31 / 36, abs=1e-12)
+    assert kept.all()
+    assert fit_deviation_robust(h, d, reject_sigma=float(three))[3].all()
+    assert np.flatnonzero(~fit_deviation_robust(h, d, reject_sigma=2.0)[3]).tolist() == [3]
+
+
+def _octagon_calibration(heading, grid, imu):
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    ctx = Context(inputs={"heading": [heading], "reference": [grid], "gyro": [imu]},
+                  site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    return CompassDeviation(CompassDeviationOptions(
+        declination_rad=decl, convergence_source="option", convergence_rad=conv,
+        drift_knot_s=1e6)).calibrate(ctx)
+
+
+def _octagon_error_deg(cal) -> float:
+    h = np.radians(np.arange(0.0, 360.0, 1.0))
+    return float(np.max(np.abs(np.degrees(design(h) @ cal["coeffs_rad"])
+                               - hand_deviation_deg(h))))
+
+
+def test_a_joint_fit_leaves_out_compass_readings_without_a_value():
+    # the octagon drive with every 7th compass reading lost (NaN heading, its time kept):
+    # each leg's compass mean is over its other readings, all its steady reading, so the 8
+    # legs and their means are those of the whole drive and the series is the hand-written
+    # deviation to round-off (a NaN among them would make the leg's mean NaN)
+    heading, grid, imu, steady = octagon_drive(1.446 * DEG, 0.815 * DEG)
+    h = np.array(heading.records["heading_rad"])
+    h[::7] = np.nan
+    lost = attrs.evolve(heading, records={**heading.records, "heading_rad": h})
+    cal = _octagon_calibration(lost, grid, imu)
+    assert cal.attrs["n_legs"] == 8
+    np.testing.assert_allclose(cal["pair_heading_rad"], steady, rtol=0, atol=1e-9)
+    assert _octagon_error_deg(cal) < 1e-6
+
+
+def test_a_yaw_jolt_shorter_than_the_turn_window_does_not_split_a_leg():
+    # the octagon drive (128 Hz) with a jolt in every leg, 7.8 s into it: 5 samples at
+    # +10 deg/s and 5 at -10 deg/s (a pothole; the heading back where it was 0.08 s later).
+    # Its single rates are over the 2 deg/s of a turn, but the turn detector looks at the
+    # 0.5 s (64-sample) mean, at most 5 x 10 / 64 = 0.78 deg/s: no turn, the 8 legs stay
+    # whole (split at the jolt, no part would hold the three fixes a leg needs). The jolt's
+    # 0.39 deg for 10 samples moves a leg's mean gyro heading by under 0.39 x 10 / 1300 =
+    # 0.003 deg, so the series stays within 0.01 deg of the hand-written deviation
+    heading, grid, imu, steady = octagon_drive(1.446 * DEG, 0.815 * DEG)
+    gyro = np.array(imu.records["gyro_radps"])
+    for k in range(8):
+        j = k * (1536 + 1152) + 1000
+        gyro[j:j + 5, 2] += math.radians(10.0)
+        gyro[j + 5:j + 10, 2] -= math.radians(10.0)
+    jolted = attrs.evolve(imu, records={**imu.records, "gyro_radps": gyro})
+    cal = _octagon_calibration(heading, grid, jolted)
+    assert cal.attrs["n_legs"] == 8
+    np.testing.assert_allclose(cal["pair_heading_rad"], steady, rtol=0, atol=1e-9)
+    assert _octagon_error_deg(cal) < 0.01

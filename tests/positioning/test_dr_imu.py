@@ -1199,3 +1199,63 @@ def test_any_chunking_of_the_propagator_and_the_live_form_gives_the_batch_track(
     else:
         for name in _C_FIELDS:
             np.testing.assert_allclose(live[name], getattr(batch, name), **tol, err_msg=name)
+
+
+# --- sample 15's survivors (seed 35; tools/mutation.py, docs/testing.md) -------------------
+
+def _grid_compass(t_c: np.ndarray, deg: np.ndarray) -> StreamInput:
+    return StreamInput("compass.heading", HEADING, {"t_s": t_c, "heading_rad": np.radians(deg)},
+                       Mounting(), "azimuth1000", {"reference": "grid"})
+
+
+def test_a_short_alignment_s_takes_only_the_readings_of_its_own_window():
+    # no imu_static, the start at 20 s; a 10 Hz grid compass reads 250 deg up to 19.45 s and
+    # 123 deg from 19.55 s on. alignment_s = 0.5 s (any positive length is allowed) takes the
+    # 5 readings 19.55-19.95 s only: 123 deg, variance sigma^2 x (2 x 0.6 s x 10 Hz) / 5 with
+    # the rate (5 - 1) / 0.4 s = 10 Hz, sigma 1.6 deg (no calibration); the default 10 s
+    # would average in 95 readings of 250 deg. A length of 0 is refused by name
+    t_c = np.arange(0.05, 40.0, 0.1)
+    deg = np.where(t_c < 19.5, 250.0, 123.0)
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [_grid_compass(t_c, deg)]},
+                  calibration={}, site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(t_start_s=20.0, alignment_s=0.5, covariances="all")).compute(ctx)
+    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
+    assert track.cov_att_rad2[0, 2, 2] == pytest.approx(math.radians(1.6) ** 2 * 12 / 5,
+                                                        rel=1e-9)
+    assert Options(alignment_s=1e-3).alignment_s == 1e-3
+    with pytest.raises(ValueError, match="'alignment_s' must be > 0: 0"):
+        Options(alignment_s=0.0)
+
+
+def test_the_plugin_listing_shows_the_levelling_and_compass_inputs_as_optional(capsys):
+    # docs/dr_imu.md: the IMU is needed, a levelling stream and a compass `heading` are
+    # optional (without them the options, the calibration, the site's heading): the listing
+    # gives each input's count as min..max, so 1..1 for the IMU and 0..1 for the other two
+    from ns1002_core.cli import main
+
+    assert main(["plugins", "--details", "dr_imu"]) == 0
+    out = capsys.readouterr().out
+    assert "input imu (inertial, 1..1)" in out
+    assert "input levelling (levelling, 0..1)" in out
+    assert "input heading (heading/attitude, 0..1)" in out
+
+
+@pytest.mark.parametrize("order", ["reversed", "shuffled"])
+def test_compass_readings_out_of_time_order_give_the_heading_and_sigma_of_those_in_order(order):
+    # the readings of _compass_after (123 deg, 100 at 10 Hz over 20.05-29.95 s after the
+    # start) handed over in another order: a mean and a rate do not depend on it, so the
+    # heading is 123 deg and the variance sigma^2 x (2 x 0.6 s x 10 Hz) / 100 = 12 / 100 of
+    # sigma^2 (1.6 deg), as in order (the rate from the first and last reading as given would
+    # be negative reversed, and 1 Hz taken for it)
+    c = _compass_after()
+    t_c, h = np.asarray(c.records["t_s"]), np.asarray(c.records["heading_rad"])
+    idx = (np.arange(len(t_c))[::-1] if order == "reversed"
+           else np.random.default_rng(35).permutation(len(t_c)))
+    compass = _grid_compass(t_c[idx], np.degrees(h[idx]))
+    ctx = Context(inputs={"imu": [_still(40.0)], "heading": [compass]},
+                  calibration={}, site=Site(crs="EPSG:25832", latitude_rad=LAT), name="dr")
+    track = DrImu(Options(t_start_s=20.0, covariances="all")).compute(ctx)
+    assert math.degrees(track.att_rpy_rad[0, 2]) == pytest.approx(123.0, abs=1e-9)
+    assert track.cov_att_rad2[0, 2, 2] == pytest.approx(math.radians(1.6) ** 2 * 12 / 100,
+                                                        rel=1e-9)
+
