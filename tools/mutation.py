@@ -318,6 +318,19 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "shown <= n - 1 always (0, or n - 1 as the live form's _emit sets it; n only grows "
         "after that but for a drop, which resets shown to 0), so d = shown; d > 1 is not "
         "equivalent (one shown epoch kept)",
+    ("ins", "if k + 1 - lo < 8:", "core/ReplaceBinaryOperator_Sub_BitXor"):
+        "(k + 1) ^ lo (the comparison binds last): for k < 63 lo = 0 and (k + 1) ^ 0 = k + 1 "
+        "- 0; for k >= 63 k + 1 = lo + 64, and adding 64 to lo changes a bit at 6 or above "
+        "(bit 6 or a carry past it), so the xor has such a bit: >= 64, never < 8, as k + 1 - "
+        "lo = 64 is not (checked for k up to 2e6; see the LShift entry of this line)",
+    ("ins", "table = (np.zeros(2), np.zeros(2)) if table is None else table",
+     "core/NumberReplacer"):
+        "the placeholder sigma table (any size) is never read: _fixed_config returns no table "
+        "only with a finite constant compass sigma (an infinite one comes as a table of it, "
+        "_table_for), which it puts in C_COMPASS_SIGMA, and the compiled loop reads the table "
+        "only "
+        "where that is not finite (compass_updates); its type (two 1-d float64 arrays) does "
+        "not change with the size, so no other compilation either",
     ("imu_growth", "left = (np.arange(len(tau_s)) <= max(kmin, 1)) & (tau_s <= tau_s[-1] / 10)",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
         "the product of two boolean arrays is their logical and, of dtype bool",

@@ -1127,3 +1127,143 @@ def test_the_aligned_attitudes_prior_is_the_documented_2_deg_tilt_and_10_deg_hea
         np.testing.assert_allclose(np.sqrt(np.diag(pm)[6:9]),
                                    np.radians([float(tilt_deg)] * 2 + [want[compass]]),
                                    rtol=1e-12, err_msg=str(compass))
+
+
+# --- seed 35's survivors (tools/mutation.py, docs/testing.md) ------------------------------
+
+@pytest.mark.parametrize("k_sigma", [None, 0.05])
+def test_the_aligned_priors_are_the_documented_state_tables(k_sigma):
+    # docs/estimator.md's state table: v 0.01 m/s, bg 0.02 deg/s, ba 0.03 m/s^2, sg 0.003,
+    # the odometer scale k 0.01 (the options' defaults); an odometer_scale_sigma of 0.05
+    # gives k the variance 0.05^2 = 2.5e-3. The alignment's epoch stores the prior (the
+    # levelling update touches only psi and ba after it)
+    from ns1002_core.nav import errorstate as es
+
+    row = r"\| {} \| [^|]+ \| ([0-9.]+) {}"
+    (v,) = stated("docs/estimator.md", row.format(r"v \(3\)", r"m/s"))
+    (bg,) = stated("docs/estimator.md", row.format(r"bg \(3\)", r"deg/s"))
+    (ba,) = stated("docs/estimator.md", row.format(r"ba \(3\)", r"m/s\^2"))
+    (sg,) = stated("docs/estimator.md", r"\| sg \(3\) \| [^|]+ \| ([0-9.]+) \|")
+    (k,) = stated("docs/estimator.md", r"\| k \(1\) \| odometer scale factor \| ([0-9.]+) \|")
+    fwd = _bare_forward(**({} if k_sigma is None else {"odometer_scale_sigma": k_sigma}))
+    _still_then_shaking(fwd, 10.0)
+    assert fwd._align(20.0)
+    d = np.sqrt(np.diag(fwd.arrays()["pm"][0]))
+    want_k = float(k) if k_sigma is None else 0.05
+    assert d[es.K_ODO] == pytest.approx(want_k, rel=1e-12)
+    np.testing.assert_allclose(d[es.V], float(v), rtol=1e-12)
+    np.testing.assert_allclose(d[es.BG], math.radians(float(bg)), rtol=1e-12)
+    np.testing.assert_allclose(d[es.BA], float(ba), rtol=1e-12)
+    np.testing.assert_allclose(d[es.SG], float(sg), rtol=1e-12)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_advance_returns_the_number_of_new_epochs_and_none_before_the_alignment(compiled):
+    # still for 10 s, then shaking, fed a second at a time: before the standstill's end
+    # (the alignment waits for it, align_max_s 120 s) no epoch is made and advance says 0;
+    # after it, what each advance says adds up to the epochs stored after the alignment's
+    # own (which _align records)
+    fwd = _bare_forward(compiled=compiled)
+    t = np.arange(0.0, 20.0, 0.01)
+    acc = np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))
+    moving = t >= 10.0 - 1e-9
+    acc[moving] += np.random.default_rng(0).normal(0, 0.5, (int(moving.sum()), 3))
+    said = []
+    for s in range(20):
+        sel = (t >= s - 1e-9) & (t < s + 1 - 1e-9)
+        fwd.add("imu", {"t_s": t[sel], "gyro_radps": np.zeros((int(sel.sum()), 3)),
+                        "accel_mps2": acc[sel]})
+        said.append(fwd.advance(s + 1.0, final=s == 19))
+    assert said[:10] == [0] * 10
+    n = len(fwd.arrays()["t"])
+    assert n > 100 and sum(said) == n - 1
+
+
+def test_a_gnss_velocity_fix_updates_the_velocity_by_its_kalman_gain():
+    # fix_velocity_sigma_mps 0.01 (the numpy loop): at the alignment's epoch the velocity
+    # is 0 with the prior sigma 0.01 m/s per axis, uncorrelated with the rest (the
+    # levelling update does not touch it); a fix at the start point (the position fix then
+    # leaves v alone) with a Doppler velocity of (0.02, -0.01, 0) m/s NED: the gain per axis
+    # is 1e-4 / (1e-4 + 1e-4) = 1/2, so v = (0.01, -0.005, 0) and its variance 5e-5
+    from ns1002_core.nav import errorstate as es
+
+    fwd = _bare_forward(aiding=("fixes",), fix_velocity_sigma_mps=0.01)
+    _still_then_shaking(fwd, 10.0)
+    fwd.add("fixes", {"t_s": np.array([0.0]), "e_m": np.zeros(1), "n_m": np.zeros(1),
+                      "u_m": np.zeros(1), "quality": np.full(1, 4.0),
+                      "sigma_m": np.full(1, 0.02), "vel_ned_mps": np.array([[0.02, -0.01, 0]])})
+    assert fwd._align(20.0) and not fwd.compiled
+    assert np.diag(fwd.cov)[es.V] == pytest.approx([1e-4] * 3, rel=1e-12)
+    t0 = float(fwd.nav[16])
+    fwd._fix_epoch(0, t0, t0)
+    np.testing.assert_allclose(fwd.nav[4:7], [0.01, -0.005, 0.0], atol=1e-12)
+    np.testing.assert_allclose(np.diag(fwd.cov)[es.V], 5e-5, rtol=1e-9)
+    assert fwd.stats["gnss_velocity"].accepted == 1
+
+
+def test_with_no_heading_at_all_the_start_is_grid_north_with_the_documented_30_deg(caplog):
+    # no compass, no typed-in heading, no AHRS, no fix velocities: docs/estimator.md's
+    # alignment: grid north with 30 deg and a warning; the alignment's epoch stores it
+    import attrs
+
+    (deg,) = stated("docs/estimator.md", r"with neither,\s+grid north with (\d+) deg and a "
+                                         r"warning")
+    fwd = _bare_forward()
+    fwd.site = attrs.evolve(fwd.site, start_heading_rad=None, start_heading_sigma_rad=None)
+    _still_then_shaking(fwd, 10.0)
+    assert fwd._align(20.0)
+    assert fwd._facts["initial_heading_source"] == "none"
+    assert fwd._facts["initial_rpy_deg"][2] == 0.0
+    assert math.sqrt(fwd.arrays()["pm"][0][8, 8]) == pytest.approx(math.radians(float(deg)),
+                                                                   rel=1e-12)
+    assert "no compass and no start heading: starting at grid north with a 30 deg sigma" in \
+        caplog.text
+
+
+def test_a_record_with_a_non_finite_value_is_dropped_but_an_infinite_sigma_is_kept():
+    # the input buffers drop a record with a NaN or an infinite value, except in the AHRS's
+    # variances, where an infinite one means the angle unused (attitude_yaw false: the yaw
+    # row's variance is inf) and only a NaN drops it: of five AHRS records the one with a
+    # NaN roll goes, the four others stay with an infinite yaw variance; of four fixes the
+    # ones with an infinite east and a NaN north go
+    fwd = _bare_forward(aiding=("attitude", "fixes"), attitude_yaw=False,
+                        attitude_sigma_rad=0.01)
+    t = np.arange(5.0)
+    roll = np.array([0.0, 0.01, np.nan, 0.02, 0.0])
+    fwd.add("attitude", {"t_s": t, "roll_rad": roll, "pitch_rad": np.zeros(5),
+                         "yaw_rad": np.full(5, 0.3)})
+    a = fwd.buf["attitude"]
+    np.testing.assert_array_equal(a["t_s"], [0.0, 1.0, 3.0, 4.0])
+    np.testing.assert_array_equal(a["var"][:, :2], 1e-4)
+    assert np.isposinf(a["var"][:, 2]).all()
+    t4 = np.arange(4.0)
+    fwd.add("fixes", {"t_s": t4, "e_m": np.array([0.0, np.inf, 0.0, 0.0]),
+                      "n_m": np.array([0.0, 0.0, np.nan, 0.0]), "u_m": np.zeros(4),
+                      "quality": np.full(4, 4.0), "sigma_m": np.full(4, 0.02)})
+    np.testing.assert_array_equal(fwd.buf["fixes"]["t_s"], [0.0, 3.0])
+
+
+def test_the_warm_up_runs_the_live_form_on_its_synthetic_imu():
+    # Ins.warm_up runs the live form on 10 s of a synthetic 134 Hz IMU (three gyro and
+    # three accelerometer axes: 5 s at rest, then 0.5 m/s^2 forward), compiling the epoch
+    # loop (or loading it from numba's cache) before a live recording's first packet: it
+    # runs through without an error (the live navigator calls it at start-up)
+    Ins.warm_up()
+
+
+def test_an_infinite_compass_sigma_leaves_the_heading_to_the_prior_in_both_loops():
+    # compass_sigma_rad = inf (the validator's gt(0) takes it): the compass carries nothing.
+    # Aligned after 5 s at rest on the compass's 0.8 rad (10 deg sigma), the typed-in prior
+    # 0.3 rad (5 deg) pulls the heading to 0.8 - 0.5 * 10^2 / (10^2 + 5^2) = 0.4 rad and the
+    # compass updates leave it there. (The compiled loop took an infinite constant sigma
+    # for "the calibration's table" and interpolated a placeholder of zeros: sigma 0, the
+    # heading pinned to the compass's 0.8 rad.)
+    t = np.arange(2000) / 100.0
+    for compiled in (False, True):
+        fwd = _bare_forward(compass=True, compiled=compiled, compass_sigma_rad=math.inf,
+                            align_max_s=5.0)
+        fwd.add("imu", {"t_s": t, "gyro_radps": np.zeros((len(t), 3)),
+                        "accel_mps2": np.tile([0.0, 0.0, -fwd.gravity], (len(t), 1))})
+        fwd.add("heading", {"t_s": np.arange(200) / 10.0, "heading_rad": np.full(200, 0.8)})
+        fwd.advance(20.0, final=True)
+        assert fwd._rpy()[2] == pytest.approx(0.4, abs=1e-3), compiled
