@@ -367,6 +367,18 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "zip(*rows) zips the rows, each a 4-tuple built by the one rows.append above: "
         "its iterables all have length 4, so strict can never fire",
 }
+# imu_static's first prefix, every other operator of its line (the exhaustive run of 16 Dec
+# 2026): 16 * w and 1 << 16 each still meet the other in max(), so the prefix is at least
+# min(n, 16 w) long, at least one window, and its length does not change the answer (the
+# NumberReplacer entry of the line)
+EQUIVALENT.update({
+    ("imu_static", "m = min(n, max(16 * w, 1 << 16))", f"core/ReplaceBinaryOperator_{op}"):
+        "the first prefix's length only, at least one window long (see the NumberReplacer "
+        "entry of this line)"
+    for op in ("LShift_Add", "LShift_BitOr", "LShift_BitXor", "LShift_Div", "LShift_FloorDiv",
+               "LShift_Mod", "LShift_Mul", "LShift_Pow", "LShift_RShift", "Mul_Add",
+               "Mul_BitAnd", "Mul_BitOr", "Mul_BitXor", "Mul_Div", "Mul_FloorDiv", "Mul_LShift",
+               "Mul_Mod", "Mul_Pow", "Mul_RShift", "Mul_Sub")})
 
 
 def _function_lines(source: str, names: tuple[str, ...]) -> list[tuple[int, int]]:
