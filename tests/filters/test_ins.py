@@ -1243,12 +1243,21 @@ def test_a_record_with_a_non_finite_value_is_dropped_but_an_infinite_sigma_is_ke
     np.testing.assert_array_equal(fwd.buf["fixes"]["t_s"], [0.0, 3.0])
 
 
-def test_the_warm_up_runs_the_live_form_on_its_synthetic_imu():
+def test_the_warm_up_runs_the_live_form_on_its_synthetic_imu(monkeypatch):
     # Ins.warm_up runs the live form on 10 s of a synthetic 134 Hz IMU (three gyro and
     # three accelerometer axes: 5 s at rest, then 0.5 m/s^2 forward), compiling the epoch
-    # loop (or loading it from numba's cache) before a live recording's first packet: it
-    # runs through without an error (the live navigator calls it at start-up)
+    # loop (or loading it from numba's cache) before a live recording's first packet (the
+    # live navigator calls it at start-up). It aligns on the standstill, level and heading
+    # north, and by the last sample (9.9925 s) has gone 0.25 (t - 5)^2 = 6.231 m north,
+    # to the 9 mm the trapezoid across the step at 5 s adds (0.25 dt (t - 5)), none east
+    made = []
+    live = Ins.live
+    monkeypatch.setattr(Ins, "live", lambda self, ctx: made.append(live(self, ctx)) or made[-1])
     Ins.warm_up()
+    arr = made[0].fwd.arrays()
+    assert made[0].fwd._aligned and arr["t"][-1] == pytest.approx(1339 / 134)
+    assert arr["p"][-1, 0] == pytest.approx(0.25 * (1339 / 134 - 5.0) ** 2, abs=0.015)
+    assert abs(arr["p"][-1, 1]) < 1e-9
 
 
 def test_an_infinite_compass_sigma_leaves_the_heading_to_the_prior_in_both_loops():
