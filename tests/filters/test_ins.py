@@ -3,11 +3,14 @@ end fix, the live form equal to the batch forward pass, runs without a compass."
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
 from ns1002_core.interfaces import Context
 from ns1002_core.pipeline import run, step_context
@@ -1267,3 +1270,169 @@ def test_an_infinite_compass_sigma_leaves_the_heading_to_the_prior_in_both_loops
         fwd.add("heading", {"t_s": np.arange(200) / 10.0, "heading_rad": np.full(200, 0.8)})
         fwd.advance(20.0, final=True)
         assert fwd._rpy()[2] == pytest.approx(0.4, abs=1e-3), compiled
+
+
+# --- the forward pass as a whole: any chunking of its input, either loop ------------------
+
+def _scene(aids: frozenset, gap: bool, seed: int) -> dict[str, dict[str, np.ndarray]]:
+    """8 s at 100 Hz: 3 s exactly at rest (the typed-in 0.3 rad heading), then 0.4 m/s^2
+    forward to 6 s and on at that speed, turning 3 deg/s over 6-7 s, with 0.3 m/s^2 of
+    vibration; ``gap``: the IMU's samples of 5.0-5.3 s missing (an IMU gap). The aiding of
+    ``aids`` roughly consistent with it: a 10 Hz compass and odometer (1 cm counts), 1 Hz
+    fixes (qualities 3 and 4), a 2 Hz inclinometer and a 5 Hz AHRS, each with its noise."""
+    rng = np.random.default_rng(seed)
+    g = 9.8157  # about the site's normal gravity (57 deg N); the filter uses its own
+    t = np.arange(800) / 100.0
+    a_fwd = np.where((t >= 3.0) & (t < 6.0), 0.4, 0.0)
+    rate = np.where((t >= 6.0) & (t < 7.0), math.radians(3.0), 0.0)
+    speed = np.cumsum(a_fwd) * 0.01
+    s = np.cumsum(speed) * 0.01
+    yaw = 0.3 + np.cumsum(rate) * 0.01
+    moving = t >= 3.0
+    acc = np.c_[a_fwd, speed * rate, np.full(len(t), -g)]
+    acc[moving] += rng.normal(0.0, 0.3, (int(moving.sum()), 3))
+    gyro = np.c_[np.zeros(len(t)), np.zeros(len(t)), rate]
+    gyro[moving] += rng.normal(0.0, 1e-3, (int(moving.sum()), 3))
+    keep = ~((t >= 5.0) & (t < 5.3)) if gap else np.ones(len(t), bool)
+    out = {"imu": {"t_s": t[keep], "gyro_radps": gyro[keep], "accel_mps2": acc[keep]}}
+
+    def at(period, offset=0.0):
+        tt = np.arange(offset, 8.0, period)
+        i = np.minimum(np.round(tt * 100).astype(int), len(t) - 1)
+        return tt, i
+
+    if "heading" in aids:
+        tt, i = at(0.1, 0.05)
+        out["heading"] = {"t_s": tt, "heading_rad": yaw[i] + rng.normal(0, 0.01, len(i))}
+    if "distance" in aids:
+        tt, i = at(0.1, 0.03)
+        out["distance"] = {"t_s": tt, "distance_m": np.floor(s[i] / 0.01) * 0.01,
+                           "resolution_m": np.full(len(i), 0.01)}
+    if "fixes" in aids:
+        tt, i = at(1.0, 0.5)
+        out["fixes"] = {"t_s": tt, "e_m": s[i] * math.sin(0.3) + rng.normal(0, 0.02, len(i)),
+                        "n_m": s[i] * math.cos(0.3) + rng.normal(0, 0.02, len(i)),
+                        "u_m": rng.normal(0, 0.02, len(i)),
+                        "quality": rng.choice([3.0, 4.0], len(i)),
+                        "sigma_m": np.full(len(i), 0.02)}
+    if "levelling" in aids:
+        tt, i = at(0.5, 0.2)
+        out["levelling"] = {"t_s": tt, "bank_rad": rng.normal(0, 2e-4, len(i)),
+                            "elevation_rad": rng.normal(0, 2e-4, len(i))}
+    if "attitude" in aids:
+        tt, i = at(0.2, 0.1)
+        out["attitude"] = {"t_s": tt, "roll_rad": rng.normal(0, 0.005, len(i)),
+                           "pitch_rad": rng.normal(0, 0.005, len(i)),
+                           "yaw_rad": yaw[i] + rng.normal(0, 0.01, len(i))}
+    return out
+
+
+def _scene_known_points(which: frozenset) -> tuple:
+    """Known points on the scene's route (2 cm): at 5.5 s (1.25 m driven), at 2 m of
+    chainage, at the end (4.2 m; the vehicle does not stand there: applied anyway)."""
+    from ns1002_core.interfaces import KnownPoint
+
+    def on_route(s):
+        return (s * math.sin(0.3), s * math.cos(0.3), 0.0)
+
+    points = {"time": KnownPoint("at 5.5 s", on_route(1.25), 0.02, t_s=5.5),
+              "chainage": KnownPoint("at 2 m", on_route(2.0), 0.02, distance_m=2.0),
+              "end": KnownPoint("end", on_route(4.2), 0.02, at="end")}
+    return tuple(points[k] for k in sorted(which))
+
+
+def _scene_forward(scene, compiled, options, chunks=None):
+    """The forward pass of ``scene``: all of it added at once and advanced once (batch), or
+    fed as ``chunks`` says: (seed, advance times): each input's records cut at random points,
+    the pieces added in a random interleaving (each input's in time order), the pass
+    advanced to each time once every input has been added 2 s beyond it (what InsLive's
+    hold_s promises: no record arrives later than that after the IMU samples of its time)."""
+    fwd = _bare_forward(compass="heading" in scene, compiled=compiled,
+                        aiding=tuple(k for k in scene if k not in ("imu", "heading")),
+                        **options)
+    assert fwd.compiled == (compiled and "attitude" not in scene)
+    if chunks is None:
+        for key, rec in scene.items():
+            fwd.add(key, rec)
+    else:
+        seed, times = chunks
+        rng = np.random.default_rng(seed)
+        pieces = {}
+        for key, rec in scene.items():
+            n = len(rec["t_s"])
+            cuts = np.unique(rng.integers(0, n + 1, int(rng.integers(0, 12))))
+            bounds = [0, *cuts.tolist(), n]
+            pieces[key] = [{c: v[a:b] for c, v in rec.items()}
+                           for a, b in itertools.pairwise(bounds) if b > a]
+        for t_adv in [*times, math.inf]:
+            while True:  # the pieces that start before t_adv + 2 s, interleaved at random
+                due = [k for k, p in pieces.items()
+                       if p and p[0]["t_s"][0] < t_adv + 2.0]
+                if not due:
+                    break
+                key = due[int(rng.integers(len(due)))]
+                fwd.add(key, pieces[key].pop(0))
+            if math.isfinite(t_adv):
+                fwd.advance(t_adv)
+    fwd.advance(math.inf, final=True)
+    assert fwd._aligned
+    fwd.finish()
+    return fwd
+
+
+_SCENE_AIDS = ("heading", "distance", "fixes", "levelling", "attitude")
+
+
+@settings(max_examples=20, deadline=None, derandomize=True)
+@given(aids=hst.frozensets(hst.sampled_from(_SCENE_AIDS)),
+       gap=hst.booleans(), compiled=hst.booleans(),
+       zupt=hst.booleans(), zaru=hst.booleans(), nhc=hst.booleans(),
+       vibration=hst.booleans(), settle=hst.sampled_from([0.0, 2.0]),
+       fixes_use=hst.sampled_from(["position", "distance"]),
+       gate=hst.sampled_from([0.9999, 0.9]),
+       disturbance=hst.sampled_from([0.0, math.radians(0.5)]),
+       levelling_at_rest=hst.booleans(),
+       known=hst.frozensets(hst.sampled_from(["time", "chainage", "end"])),
+       chunk_seed=hst.integers(0, 2**32 - 1),
+       times=hst.lists(hst.floats(0.0, 8.5), max_size=8).map(sorted))
+def test_the_forward_pass_is_the_same_whatever_the_chunking_and_in_either_loop(
+        aids, gap, compiled, zupt, zaru, nhc, vibration, settle, fixes_use, gate, disturbance,
+        levelling_at_rest, known, chunk_seed, times):
+    """The forward pass on a small scene (a subset of the aiding, a drawn set of options,
+    an IMU gap or not) fed in random pieces, interleaved and advanced at random times, is
+    the pass fed all at once, bit for bit (the epochs' times, states and covariances, every
+    kind's accepted and rejected updates and NIS values): the detector, the measurement
+    windows and the epochs depend on the data up to each epoch only (the class's promise,
+    InsLive's). And the compiled loop's batch pass is the numpy reference's, to round-off
+    (the tolerances of test_compiled_pass_equals_the_numpy_reference: the two order their
+    sums differently, a few ulps that the feedback carries on), with the same counts."""
+    options = dict(zupt=zupt, zaru=zaru, nhc=nhc, vibration=vibration,
+                   compass_settle_s=settle, fixes_use=fixes_use, gate_probability=gate,
+                   compass_disturbance_sigma_rad=disturbance,
+                   levelling_at_rest=levelling_at_rest, align_max_s=20.0,
+                   known_points=_scene_known_points(known))
+    scene = _scene(aids, gap, seed=5)
+    batch = {c: _scene_forward(scene, c, options) for c in (True, False)}
+    fed = _scene_forward(scene, compiled, options, chunks=(chunk_seed, times))
+    want = batch[compiled]
+    assert fed.compiled == want.compiled
+    a, b = fed.arrays(), want.arrays()
+    assert len(b["t"]) > 50
+    for key, value in b.items():
+        np.testing.assert_array_equal(a[key], value, err_msg=key)
+    for kind, stb in want.stats.items():
+        sta = fed.stats[kind]
+        assert (sta.accepted, sta.rejected, sta.nis, sta.t_rejected_s) == \
+            (stb.accepted, stb.rejected, stb.nis, stb.t_rejected_s), kind
+    # the compiled loop against the numpy one (with an AHRS both run the numpy one)
+    fast, ref = batch[True], batch[False]
+    a, b = fast.arrays(), ref.arrays()
+    np.testing.assert_array_equal(a["t"], b["t"])
+    for k in ("p", "v"):
+        np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-9, err_msg=k)
+    np.testing.assert_allclose(np.abs(a["q"]), np.abs(b["q"]), atol=1e-12)
+    np.testing.assert_allclose(a["pp"], b["pp"], rtol=1e-7, atol=1e-16)
+    for kind, st_ref in ref.stats.items():
+        got = fast.stats[kind]
+        assert (got.accepted, got.rejected) == (st_ref.accepted, st_ref.rejected), kind
+        np.testing.assert_allclose(got.nis, st_ref.nis, rtol=1e-6, atol=1e-12, err_msg=kind)
