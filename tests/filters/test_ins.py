@@ -1399,7 +1399,7 @@ def _scene_draw(bits: int) -> dict:
                 gap=bit(5), compiled=bit(6), zupt=not bit(7), zaru=bit(8), nhc=bit(9),
                 vibration=not bit(10), settle=2.0 * bit(11),
                 fixes_use="distance" if bit(12) else "position",
-                gate=0.9 if bit(13) else 0.9999,
+                gate=0.5 if bit(13) else 0.9999,
                 disturbance=math.radians(0.5) * bit(14), levelling_at_rest=bit(15),
                 known=frozenset(k for i, k in enumerate(("time", "chainage", "end"), 16)
                                 if bit(i)))
