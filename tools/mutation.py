@@ -264,6 +264,17 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
                           "strict=True))[:5])", "core/ReplaceTrueWithFalse"):
         "zip(*rows) zips the legs' rows with each other, and every row is the same 6-tuple "
         "(the one rows.append in _joint): strict=True never finds unequal lengths to refuse",
+    ("compass_deviation", "table = np.radians(np.asarray(o.pairs_deg, dtype=float).reshape(-1, "
+                          "2))", "core/NumberReplacer", 77,
+     "table = np.radians(np.asarray(o.pairs_deg, dtype=float).reshape(- 2, 2))"):
+        "numpy's reshape takes any negative size as the one unknown dimension, not only -1 "
+        "(numpy 2.4.6 here: (-2, 2) gives the same (n, 2) table, an empty one for an empty "
+        "list, and the same ValueError 'cannot reshape array of size 3 into shape (2)' for an "
+        "odd count, without a warning)",
+    ("compass_deviation", 'correction = declination - (conv if o.reference_north == "grid" else '
+                          '0.0)', "core/ReplaceComparisonOperator_Eq_LtE"):
+        "reference_north is 'grid' or 'true' (its Literal: the spec's options refuse others), "
+        "and of the two only 'grid' is <= 'grid' as a string ('t' > 'g')",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):
         "c | 1 = c + 1 for even c; for odd c it leaves the last record before the step out of "

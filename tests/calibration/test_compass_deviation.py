@@ -1207,3 +1207,63 @@ def test_a_yaw_jolt_shorter_than_the_turn_window_does_not_split_a_leg():
     assert cal.attrs["n_legs"] == 8
     np.testing.assert_allclose(cal["pair_heading_rad"], steady, rtol=0, atol=1e-9)
     assert _octagon_error_deg(cal) < 0.01
+
+
+# --- samples 16 and 17's survivors (seeds 36, 37; tools/mutation.py, docs/testing.md) ------
+
+@pytest.mark.parametrize("per_leg, n_legs", [(5, 36), (4, 0)])
+def test_a_leg_needs_five_compass_readings_for_the_joint_fit(per_leg, n_legs):
+    # the swing drive with its compass thinned to readings 5.05, 6.05, ... s into each 13 s
+    # leg-and-turn (inside the leg's window: 3 s settle after the turn, 0.5 s before the next,
+    # about 3.25 .. 11.25 s): five readings per leg make every one of the 36 legs count, four
+    # leave none (and the fit is refused: it needs more than 1 + 2 x 2 = 5 legs)
+    decl, conv = 1.446 * DEG, 0.815 * DEG
+    heading, grid, imu = swing_drive(np.random.default_rng(2), decl, conv)
+    into = np.mod(np.asarray(heading.records["t_s"]), 13.0)
+    sel = np.any(np.isclose(into[:, None], 5.05 + np.arange(per_leg), atol=1e-6), axis=1)
+    heading = attrs.evolve(heading, records={k: np.asarray(v)[sel]
+                                             for k, v in heading.records.items()})
+    assert sel.sum() == 36 * per_leg
+    if n_legs:
+        assert _calibrate_swing(heading, grid, imu, decl, conv).attrs["n_legs"] == n_legs
+    else:
+        with pytest.raises(ProcessingError, match=r"only 0 straight legs"):
+            _calibrate_swing(heading, grid, imu, decl, conv)
+
+
+@pytest.mark.parametrize("which", ["no heading", "no reference", "heading reference",
+                                   "track reference"])
+def test_a_joint_fit_without_a_compass_and_grid_positions_is_explained(which):
+    # the joint fit with the gyro takes the bearings of lines through grid fixes: without a
+    # compass, without a reference, or with a heading stream or a track as the reference, it
+    # is refused with the plugin's message (not a KeyError/AttributeError from deeper in)
+    heading, grid, imu = swing_drive(np.random.default_rng(0), 0.0, 0.0)
+    ref = {"no heading": grid, "no reference": None,
+           "heading reference": stream(attrs.evolve(HEADING, name="ref"),
+                                       t_s=heading.records["t_s"],
+                                       heading_rad=heading.records["heading_rad"]),
+           "track reference": Track(np.asarray(grid.records["t_s"]),
+                                    np.stack([grid.records["e_m"], grid.records["n_m"],
+                                              grid.records["u_m"]], 1),
+                                    np.zeros((len(grid.records["t_s"]), 3, 3)))}[which]
+    inputs = {"gyro": [imu]}
+    if which != "no heading":
+        inputs["heading"] = [heading]
+    if ref is not None:
+        inputs["reference"] = [ref]
+    ctx = Context(inputs=inputs, site=Site("local", (552000.0, 6322000.0, 0.0)), name="cal")
+    with pytest.raises(ProcessingError, match=r"cal: the joint fit with the gyro needs a "
+                                              r"compass `heading` and grid positions"):
+        CompassDeviation(CompassDeviationOptions(convergence_source="option")).calibrate(ctx)
+
+
+@pytest.mark.parametrize("which", ["heading", "reference"])
+def test_pairs_from_only_a_heading_or_only_a_reference_are_explained(which):
+    # without pairs_deg the pairs need both a compass heading stream and a reference: either
+    # one alone is refused with the plugin's message
+    t = np.arange(0.0, 10.0, 1.0)
+    one = stream(HEADING, t_s=t, heading_rad=np.zeros_like(t))
+    ctx = Context(inputs={which: [one]}, name="compass")
+    with pytest.raises(ProcessingError, match=r"compass: give pairs_deg, or inputs with a "
+                                              r"heading stream and a reference"):
+        CompassDeviation().calibrate(ctx)
