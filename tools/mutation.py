@@ -273,7 +273,8 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
         "odd count, without a warning)",
     ("compass_deviation", 'correction = declination - (conv if o.reference_north == "grid" else '
                           '0.0)', "core/ReplaceComparisonOperator_Eq_LtE"):
-        "reference_north is 'grid' or 'true' (its Literal: the spec's options refuse others), "
+        "reference_north is 'grid' or 'true' (its validator refuses others, from a spec or "
+        "Python), "
         "and of the two only 'grid' is <= 'grid' as a string ('t' > 'g')",
     ("timebase", "a, b = max(bounds[j], c + 1 - window), c + 1           # the records before "
                  "the step", "core/ReplaceBinaryOperator_Add_BitOr", 49):

@@ -345,7 +345,8 @@ class CompassDeviationOptions:
         factory=list, unit="deg",
         doc="Table of (compass heading, reference bearing) pairs, deg; used instead of streams")
     reference_north: Literal["grid", "true"] = option(
-        "grid", doc="North of the reference bearings: 'grid' (total station, RTK track) or 'true'")
+        "grid", doc="North of the reference bearings: 'grid' (total station, RTK track) or 'true'",
+        validator=attrs.validators.in_(("grid", "true")))  # the spec checks it; Python too
     declination_source: Literal["option", "wmm"] = option(
         "option", doc="'option': declination_rad; 'wmm': World Magnetic Model (pygeomag)")
     declination_rad: float = option(

@@ -1267,3 +1267,11 @@ def test_pairs_from_only_a_heading_or_only_a_reference_are_explained(which):
     with pytest.raises(ProcessingError, match=r"compass: give pairs_deg, or inputs with a "
                                               r"heading stream and a reference"):
         CompassDeviation().calibrate(ctx)
+
+
+def test_a_reference_north_other_than_grid_or_true_is_refused_in_python_too():
+    # the spec's Literal check does not run when the options are built in Python: "Grid"
+    # would have been taken for "true" (no grid convergence applied)
+    with pytest.raises(ValueError, match="reference_north"):
+        CompassDeviationOptions(reference_north="Grid")
+    assert CompassDeviationOptions(reference_north="true").reference_north == "true"
