@@ -1487,3 +1487,59 @@ def test_the_forward_pass_is_the_same_whatever_the_chunking_and_in_either_loop(
         got = fast.stats[kind]
         assert (got.accepted, got.rejected) == (st_ref.accepted, st_ref.rejected), kind
         np.testing.assert_allclose(got.nis, st_ref.nis, rtol=1e-6, atol=1e-12, err_msg=kind)
+
+
+# --- seeds 36 and 37's survivors (samples 16 and 17; tools/mutation.py) -------------------
+
+def test_an_ahrs_reading_is_used_once_however_long_it_stays_the_newest():
+    # an AHRS at 0.5 Hz (readings at 0.05, 2.05, ..., 18.05 s: 10) and attitude_interval_s
+    # 1 s: each reading is the newest for 2 s, two intervals, but is used once: 10 updates
+    # over 0-20 s (a reading used again when the interval has passed would give 20)
+    fwd = _bare_forward(aiding=("attitude",))
+    _still_then_shaking(fwd, 10.0)
+    ta = np.arange(0.05, 20.0, 2.0)
+    fwd.add("attitude", {"t_s": ta, "roll_rad": np.zeros(len(ta)),
+                         "pitch_rad": np.zeros(len(ta)), "yaw_rad": np.full(len(ta), 0.3)})
+    fwd.advance(20.0, final=True)
+    st = fwd.stats["attitude"]
+    assert not fwd.compiled and st.accepted + st.rejected == 10
+
+
+def test_one_advance_reserves_exactly_a_tick_each_and_64_spare_past_the_first_doubling():
+    # 100 Hz from 0 to 42.67 s (4268 samples), update_interval_s 0.095 s, no aiding: the
+    # advance after alignment starts at sample 1 (0.01 s) with one epoch stored (the
+    # alignment's), the epochs to come floor((42.67 - 0.01) / 0.095) = floor(449.05) = 449
+    # ticks (a sample less, 42.66 s: 448.95, 448) + 64 spare = 513; 1 + 513 = 514 is past
+    # the first doubling (2 x 256), so that is the store's room to the epoch
+    fwd = _bare_forward(update_interval_s=0.095)
+    _still_then_shaking(fwd, 10.0, end_s=42.675)
+    assert len(fwd.buf["imu"]["t_s"]) == 4268
+    fwd.advance(43.0, final=True)
+    assert fwd.compiled and len(fwd._store["t"]) == 514
+    # (an epoch is the first sample at or after its tick, 0.10 s apart on the 0.01 s grid:
+    # fewer epochs than ticks, all within the room, none grew it)
+    assert fwd._n < 514
+
+
+def test_a_derived_column_is_computed_again_after_two_restarts_of_its_buffer():
+    # a buffer restarted (set from outside) twice between two reads of a derived column:
+    # each restart is a new generation (0, 1, 2), so the column (t^2) is that of the rows
+    # now, [400, 441, 484], not the first buffer's rows [0, 1, 4] kept and extended
+    from types import SimpleNamespace
+
+    from ns1002_plugins.filters.ins import InsForward, _appended
+
+    rooms: dict = {}
+    stub = SimpleNamespace(buf={}, _room=rooms, _columns={})
+
+    def sq():
+        return InsForward._derived(stub, "x", "sq",
+                                   lambda i0, i1: stub.buf["x"]["t_s"][i0:i1] ** 2)
+
+    stub.buf["x"] = _appended(rooms, "x", None, {"t_s": np.arange(3.0)})
+    np.testing.assert_array_equal(sq(), [0.0, 1.0, 4.0])
+    stub.buf["x"] = _appended(rooms, "x", {"t_s": np.array([10.0])}, {"t_s": np.array([11.0])})
+    stub.buf["x"] = _appended(rooms, "x", {"t_s": np.array([20.0, 21.0])},
+                              {"t_s": np.array([22.0])})
+    assert [rooms["x"][2]] == [2]
+    np.testing.assert_array_equal(sq(), [400.0, 441.0, 484.0])
