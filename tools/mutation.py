@@ -156,13 +156,6 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("ins", "return moving[:1] + k0", "core/NumberReplacer", 31, "return moving[: 2] + k0"):
         "_first_moving's one caller (_align) reads only whether the array is empty and its "
         "first element: [:2] has the same first element and is empty exactly when [:1] is",
-    ("ins", "k0, size = k1, 2 * size", "core/NumberReplacer"):
-        "_first_moving's chunk sizes (4096, then doubled; tripled: 4096, 12288, ...) change "
-        "only where the chunks start: each sample's flag is from its own window, read past "
-        "the chunk's ends (lo = k0 - h, hi = k1 + h in _imu_static and _ins_loop.imu_static; "
-        "the odometer's test by times), and the first moving sample is the first over the "
-        "chunks in order whatever their sizes (only the running sums' start, k0 - h, moves: "
-        "the window sums' last bits, not constructed as an input here)",
     ("ins", "lo = max(a - 1, 0)", "core/NumberReplacer", 21, "lo = max(a - 2, 0)"):
         "the lever-arm force's backward difference at row a uses rows a - 1 and a only; one "
         "more row before them is computed and cut off again by fo[a - lo:] (row for row the "
