@@ -252,7 +252,7 @@ def compass_updates(head, sig_table, t_k, xs, ws, out, cfg):  # pragma: no cover
     mag = math.atan2(ms / n, mc / n)
     bearing = math.atan2(gs / n, gc / n)
     sigma = cfg[C_COMPASS_SIGMA]
-    if not math.isfinite(sigma):  # the calibration's sigma by direction, periodic
+    if math.isnan(sigma):  # NaN: the calibration's sigma by direction, periodic
         sigma = np.interp(mag % (2 * math.pi), sig_table[0], sig_table[1])
     mdl.rpy_of(nav[0:4], rpy)
     # white reading noise averages down; the place's disturbance does not (Gelb 3.8); the

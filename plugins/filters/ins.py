@@ -1118,7 +1118,7 @@ class InsForward:
         }
         for i, v in values.items():
             cfg[i] = v
-        return cfg, _table_for(cfg[loop.C_COMPASS_SIGMA], table)
+        return cfg, table
 
     def _next_measurement_time(self) -> float:
         nxt = math.inf
@@ -1769,12 +1769,3 @@ class InsLive:
         fwd.shown = fwd._n - 1
         return track
 
-
-def _table_for(sigma: float, table: tuple | None) -> tuple | None:
-    """The compass sigma table the loop takes: the compiled loop reads a non-finite constant
-    sigma as "the calibration's sigma by direction" (``C_COMPASS_SIGMA`` NaN), so an infinite
-    one (``compass_sigma_rad = inf``: the compass unused) comes as a table of it, not as the
-    placeholder of zeros (which gave a sigma of 0: the heading pinned to the compass)."""
-    if table is None and not math.isfinite(sigma):
-        return np.array([0.0, 2 * math.pi]), np.full(2, sigma)
-    return table

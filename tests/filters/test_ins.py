@@ -1270,6 +1270,8 @@ def test_an_infinite_compass_sigma_leaves_the_heading_to_the_prior_in_both_loops
     # compass updates leave it there. (The compiled loop took an infinite constant sigma
     # for "the calibration's table" and interpolated a placeholder of zeros: sigma 0, the
     # heading pinned to the compass's 0.8 rad.)
+    # (The loops still count those updates differently: the numpy one as accepted with a
+    # NIS of 0, the compiled one as rejected, its update of an infinite R giving a NaN NIS.)
     t = np.arange(2000) / 100.0
     for compiled in (False, True):
         fwd = _bare_forward(compass=True, compiled=compiled, compass_sigma_rad=math.inf,
