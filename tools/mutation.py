@@ -342,10 +342,9 @@ EQUIVALENT: dict[tuple[str, str, str] | tuple[str, str, str, int] | tuple[str, s
     ("ins", "table = (np.zeros(2), np.zeros(2)) if table is None else table",
      "core/NumberReplacer"):
         "the placeholder sigma table (any size) is never read: _fixed_config returns no table "
-        "only with a finite constant compass sigma (an infinite one comes as a table of it, "
-        "_table_for), which it puts in C_COMPASS_SIGMA, and the compiled loop reads the table "
-        "only "
-        "where that is not finite (compass_updates); its type (two 1-d float64 arrays) does "
+        "only with a constant compass sigma, which it puts in C_COMPASS_SIGMA, and the "
+        "compiled loop reads the table only where that is NaN, the sentinel of a table "
+        "(compass_updates); its type (two 1-d float64 arrays) does "
         "not change with the size, so no other compilation either",
     ("imu_growth", "left = (np.arange(len(tau_s)) <= max(kmin, 1)) & (tau_s <= tau_s[-1] / 10)",
      "core/ReplaceBinaryOperator_BitAnd_Mul"):
