@@ -763,19 +763,21 @@ def test_the_imu_gap_defaults_are_the_documented_ones():
                   "gap_yaw_rate_sigma_radps (deg/s)")
 
 
-def test_the_ahrs_attitude_is_used_once_an_interval():
-    # an AHRS at 10 Hz reading level and 0.3 rad (the start's heading): its newest reading
-    # is used once every attitude_interval_s (1 s), not at every epoch (0.1 s): over the
-    # epochs of 0-20 s (the aligned filter runs from the first sample) 20 updates, +-1 for
-    # where the first falls and the ticks' round-off
+@pytest.mark.parametrize("period_s, uses", [(0.1, (19, 21)), (2.0, (10, 10))])
+def test_the_ahrs_attitude_is_used_once_an_interval_and_each_reading_once(period_s, uses):
+    # an AHRS reading level and 0.3 rad (the start's heading), attitude_interval_s 1 s, over
+    # the epochs of 0-20 s (the aligned filter runs from the first sample). At 10 Hz its
+    # newest reading is used once an interval, not at every 0.1 s epoch: 20 updates, +-1 for
+    # where the first falls and the ticks' round-off. At 0.5 Hz (10 readings) each is the
+    # newest for two intervals but is used once: 10 (used again, 20)
     fwd = _bare_forward(aiding=("attitude",))
     _still_then_shaking(fwd, 10.0)
-    ta = np.arange(0.05, 20.0, 0.1)
+    ta = np.arange(0.05, 20.0, period_s)
     fwd.add("attitude", {"t_s": ta, "roll_rad": np.zeros(len(ta)),
                          "pitch_rad": np.zeros(len(ta)), "yaw_rad": np.full(len(ta), 0.3)})
     fwd.advance(20.0, final=True)
     st = fwd.stats["attitude"]
-    assert not fwd.compiled and 19 <= st.accepted + st.rejected <= 21
+    assert not fwd.compiled and uses[0] <= st.accepted + st.rejected <= uses[1]
 
 
 # --- seed 32's survivors (tools/mutation.py, docs/testing.md) ------------------------------
@@ -1492,20 +1494,6 @@ def test_the_forward_pass_is_the_same_whatever_the_chunking_and_in_either_loop(
 
 
 # --- seeds 36 and 37's survivors (samples 16 and 17; tools/mutation.py) -------------------
-
-def test_an_ahrs_reading_is_used_once_however_long_it_stays_the_newest():
-    # an AHRS at 0.5 Hz (readings at 0.05, 2.05, ..., 18.05 s: 10) and attitude_interval_s
-    # 1 s: each reading is the newest for 2 s, two intervals, but is used once: 10 updates
-    # over 0-20 s (a reading used again when the interval has passed would give 20)
-    fwd = _bare_forward(aiding=("attitude",))
-    _still_then_shaking(fwd, 10.0)
-    ta = np.arange(0.05, 20.0, 2.0)
-    fwd.add("attitude", {"t_s": ta, "roll_rad": np.zeros(len(ta)),
-                         "pitch_rad": np.zeros(len(ta)), "yaw_rad": np.full(len(ta), 0.3)})
-    fwd.advance(20.0, final=True)
-    st = fwd.stats["attitude"]
-    assert not fwd.compiled and st.accepted + st.rejected == 10
-
 
 def test_one_advance_reserves_exactly_a_tick_each_and_64_spare_past_the_first_doubling():
     # 100 Hz from 0 to 42.67 s (4268 samples), update_interval_s 0.095 s, no aiding: the
